@@ -1,0 +1,21 @@
+/* Definitions every C file of an FMU shares, before any model type: symbol visibility and M_PI. */
+#ifndef FMU_DEFS_H
+#define FMU_DEFS_H
+
+#include <math.h>
+
+#ifndef M_PI
+#define M_PI 3.14159265358979323846
+#endif
+
+/* Only the FMI functions are exported; everything else is marked hidden explicitly, so the
+ * binary exports nothing else even when built without -fvisibility=hidden. */
+#if defined(__GNUC__)
+#define FMU_INTERNAL __attribute__((visibility("hidden")))
+#define FMU_PRINTF(a, b) __attribute__((format(printf, a, b)))
+#else
+#define FMU_INTERNAL
+#define FMU_PRINTF(a, b)
+#endif
+
+#endif

@@ -1,0 +1,139 @@
+/* Shared FMI glue: what every C FMU of the project has in common.
+ *
+ * A model folder provides
+ *   model/variables.h, model/variables.c  generated from interface.toml (the Variables struct,
+ *                                         value references, the VARIABLE_INFO table)
+ *   model/model.h                         the ModelState struct: plain data, no pointers, so an
+ *                                         FMU state is a byte copy of it
+ *   model/model.c                         model_reset, model_initialize, model_step
+ * and fmi2_api.c / fmi3_api.c turn it into an FMI 2.0 / 3.0 co-simulation FMU.
+ *
+ * Only the FMI functions are exported: everything declared here is hidden.
+ */
+#ifndef FMU_GLUE_H
+#define FMU_GLUE_H
+
+#include <math.h>
+#include <stdarg.h>
+#include <stdbool.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#include "fmi/fmu_defs.h"
+
+typedef enum { FMU_OK = 0, FMU_WARNING, FMU_DISCARD, FMU_ERROR, FMU_FATAL } FmuStatus;
+
+typedef enum { TYPE_FLOAT64, TYPE_INT32, TYPE_BOOLEAN, TYPE_STRING } VarType;
+
+typedef enum {
+    CAUSALITY_INDEPENDENT,
+    CAUSALITY_PARAMETER,
+    CAUSALITY_CALCULATED_PARAMETER,
+    CAUSALITY_INPUT,
+    CAUSALITY_OUTPUT,
+    CAUSALITY_LOCAL
+} Causality;
+
+typedef struct {
+    const char *name;
+    VarType type;
+    Causality causality;
+    bool tunable;
+    size_t offset; /* into Variables */
+    bool has_min;
+    double min;
+    bool has_max;
+    double max;
+} VariableInfo;
+
+#include "model/variables.h"
+#include "model/model.h"
+
+/* The FMI state machine, common to FMI 2 and 3 co-simulation (bit masks). */
+typedef enum {
+    STATE_INSTANTIATED = 1 << 0,
+    STATE_INITIALIZATION = 1 << 1,
+    STATE_STEP = 1 << 2,
+    STATE_TERMINATED = 1 << 3,
+    STATE_ERROR = 1 << 4,
+    STATE_FATAL = 1 << 5
+} FmuState;
+
+#define STATES_ANY (STATE_INSTANTIATED | STATE_INITIALIZATION | STATE_STEP | STATE_TERMINATED | STATE_ERROR)
+#define STATES_GET (STATE_INITIALIZATION | STATE_STEP | STATE_TERMINATED | STATE_ERROR)
+#define STATES_SET (STATE_INSTANTIATED | STATE_INITIALIZATION | STATE_STEP)
+#define STATES_FMU_STATE (STATE_INSTANTIATED | STATE_INITIALIZATION | STATE_STEP | STATE_TERMINATED | STATE_ERROR)
+
+/* Everything that an FMU state snapshot holds: restore it and the model continues bit-identically. */
+typedef struct {
+    double time; /* [s] */
+    Variables v;
+    ModelState s;
+} InstanceData;
+
+struct Instance;
+typedef void (*LogSink)(const struct Instance *inst, FmuStatus status, const char *category, const char *message);
+
+typedef struct Instance {
+    char name[256];
+    char resource_dir[FMU_STRING_MAX]; /* native path ending in '/', or "" when the importer gave none */
+    FmuState state;
+    bool logging_on;
+    LogSink log_sink;      /* set by fmi2_api.c / fmi3_api.c */
+    const void *callbacks; /* the importer's logger and environment, as that FMI version defines them */
+    void *environment;
+    InstanceData d;
+} Instance;
+
+/* Generated (model/variables.c). */
+FMU_INTERNAL extern const VariableInfo VARIABLE_INFO[N_VARIABLES];
+FMU_INTERNAL void variables_set_start(Variables *v);
+
+/* Implemented by each model (model/model.c). */
+FMU_INTERNAL void model_reset(Instance *inst);          /* start values are set; clear ModelState */
+FMU_INTERNAL FmuStatus model_initialize(Instance *inst); /* exit initialization: check parameters, load
+                                                            resources, compute the outputs at start time */
+FMU_INTERNAL FmuStatus model_step(Instance *inst, double t, double h); /* advance from t [s] by h [s] */
+
+/* Logging: errors and warnings always reach the importer; info only with logging on. */
+FMU_INTERNAL void fmu_log(const Instance *inst, FmuStatus status, const char *category, const char *fmt, ...)
+    FMU_PRINTF(4, 5);
+#define fmu_error(inst, ...) fmu_log((inst), FMU_ERROR, "logStatusError", __VA_ARGS__)
+#define fmu_warning(inst, ...) fmu_log((inst), FMU_WARNING, "logStatusWarning", __VA_ARGS__)
+#define fmu_event(inst, ...) fmu_log((inst), FMU_OK, "logEvents", __VA_ARGS__)
+
+/* Lifecycle, shared by both FMI versions. fn is the FMI function name, for the log. */
+FMU_INTERNAL Instance *fmu_instantiate(const char *name, const char *token, const char *resource_dir,
+                                       bool logging_on, LogSink sink, const void *callbacks, void *environment,
+                                       const char *fn);
+FMU_INTERNAL void fmu_free(Instance *inst);
+FMU_INTERNAL bool fmu_allowed(Instance *inst, const char *fn, unsigned states);
+FMU_INTERNAL FmuStatus fmu_enter_initialization(Instance *inst, const char *fn, double start_time);
+FMU_INTERNAL FmuStatus fmu_exit_initialization(Instance *inst, const char *fn);
+FMU_INTERNAL FmuStatus fmu_do_step(Instance *inst, const char *fn, double t, double h);
+FMU_INTERNAL FmuStatus fmu_terminate(Instance *inst, const char *fn);
+FMU_INTERNAL FmuStatus fmu_reset(Instance *inst, const char *fn);
+
+/* The variable behind a value reference, checked for type and, for set, causality and state.
+ * Returns NULL (and logs) when the access is not allowed. */
+FMU_INTERNAL void *fmu_variable(Instance *inst, const char *fn, uint32_t vr, VarType type, bool for_set);
+FMU_INTERNAL FmuStatus fmu_set_float64(Instance *inst, const char *fn, uint32_t vr, double value);
+FMU_INTERNAL FmuStatus fmu_set_int32(Instance *inst, const char *fn, uint32_t vr, int32_t value);
+FMU_INTERNAL FmuStatus fmu_set_string(Instance *inst, const char *fn, uint32_t vr, const char *value);
+FMU_INTERNAL FmuStatus fmu_type_not_declared(Instance *inst, const char *fn, size_t nvr);
+FMU_INTERNAL FmuStatus fmu_not_supported(Instance *inst, const char *fn);
+
+/* FMU state snapshots (get/set/free, serialize/deserialize). */
+FMU_INTERNAL void *fmu_state_new(Instance *inst, const char *fn);
+FMU_INTERNAL FmuStatus fmu_state_copy_to(Instance *inst, const char *fn, void *snapshot);
+FMU_INTERNAL FmuStatus fmu_state_restore(Instance *inst, const char *fn, const void *snapshot);
+FMU_INTERNAL void fmu_state_free(void *snapshot);
+FMU_INTERNAL size_t fmu_state_serialized_size(void);
+FMU_INTERNAL FmuStatus fmu_state_serialize(Instance *inst, const char *fn, const void *snapshot, uint8_t *bytes,
+                                           size_t size);
+FMU_INTERNAL void *fmu_state_deserialize(Instance *inst, const char *fn, const uint8_t *bytes, size_t size);
+
+/* Resource location: turn an FMI 2 URI ("file:///a/b%20c/") into a native path with trailing '/'. */
+FMU_INTERNAL bool fmu_uri_to_path(const char *uri, char *path, size_t size);
+
+#endif

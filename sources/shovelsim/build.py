@@ -1,0 +1,182 @@
+"""Build the C FMUs: ``python -m shovelsim.build [NAME ...]`` (``make fmus``).
+
+For each model folder ``sources/<Fmu>/`` (``interface.toml``, ``model.h``, ``model.c``) this
+stages an FMU tree per FMI version under ``build/<Fmu>/fmi<N>/``::
+
+    modelDescription.xml                 generated from interface.toml
+    sources/fmi/...                      the shared glue (fmu_glue.h, fmu_common.c, fmi<N>_api.c)
+    sources/lib/...                      the shared numerics the model lists
+    sources/model/...                    the model, plus the generated variables.h / variables.c
+    sources/buildDescription.xml         (FMI 3)
+    resources/...                        the files the model lists
+    binaries/<platform>/<Fmu>.so         compiled here with -Wall -Wextra -Werror
+
+and zips it to ``fmus/fmi<N>/<Fmu>.fmu``. The FMI headers come from the installed fmpy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import os
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import fmpy
+
+from . import fmi_interface
+
+ROOT = Path(__file__).resolve().parents[2]
+SOURCES = ROOT / "sources"
+BUILD = ROOT / "build"
+FMUS = ROOT / "fmus"
+DOCS = ROOT / "docs" / "interfaces"
+
+# Every C FMU of the project, in build order.
+C_FMUS = ["LoadPinSensor", "LoadPinProcessor"]
+
+FMI_HEADERS = Path(fmpy.__file__).parent / "c-code"
+CFLAGS = ["-std=c99", "-O2", "-fPIC", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror"]
+PLATFORM = {2: "linux64", 3: "x86_64-linux"}
+
+
+class BuildError(RuntimeError):
+    pass
+
+
+def fmu_path(name: str, fmi_version: int = 2) -> Path:
+    """Where the built FMU of ``name`` lies."""
+    return FMUS / f"fmi{fmi_version}" / f"{name}.fmu"
+
+
+def _source_files(iface: fmi_interface.Interface, model_dir: Path, fmi_version: int) -> list[str]:
+    model_c = sorted(p.name for p in model_dir.glob("*.c"))
+    return ([f"fmi/fmu_common.c", f"fmi/fmi{fmi_version}_api.c", "model/variables.c"]
+            + [f"model/{c}" for c in model_c] + list(iface.sources))
+
+
+def stage(name: str, fmi_version: int) -> Path:
+    """Write the FMU tree of ``name`` for one FMI version; return its folder."""
+    model_dir = SOURCES / name
+    iface = fmi_interface.load(model_dir / "interface.toml")
+    if iface.model_name != name:
+        raise BuildError(f"{model_dir / 'interface.toml'}: model_name {iface.model_name!r} differs from folder {name!r}")
+    tree = BUILD / name / f"fmi{fmi_version}"
+    if tree.exists():
+        shutil.rmtree(tree)
+    src = tree / "sources"
+    (src / "fmi").mkdir(parents=True)
+    (src / "model").mkdir()
+    for f in ("fmu_defs.h", "fmu_glue.h", "fmu_common.c", f"fmi{fmi_version}_api.c"):
+        shutil.copy2(SOURCES / "fmi" / f, src / "fmi" / f)
+    for f in sorted(model_dir.iterdir()):
+        if f.suffix in (".c", ".h"):
+            shutil.copy2(f, src / "model" / f.name)
+    for rel in iface.sources:
+        if not rel.startswith("lib/"):
+            raise BuildError(f"{model_dir / 'interface.toml'}: [fmu] sources entry {rel!r} must lie in lib/")
+        lib_c = SOURCES / rel
+        (src / "lib").mkdir(exist_ok=True)
+        shutil.copy2(lib_c, src / rel)
+        shutil.copy2(lib_c.with_suffix(".h"), src / Path(rel).with_suffix(".h"))
+    (src / "model" / "variables.h").write_text(fmi_interface.c_header(iface))
+    (src / "model" / "variables.c").write_text(fmi_interface.c_source(iface))
+    files = _source_files(iface, model_dir, fmi_version)
+    if fmi_version == 2:
+        (tree / "modelDescription.xml").write_text(fmi_interface.fmi2_model_description(iface, files))
+    else:
+        (tree / "modelDescription.xml").write_text(fmi_interface.fmi3_model_description(iface))
+        (src / "buildDescription.xml").write_text(fmi_interface.fmi3_build_description(iface, files))
+    resources = _resources(model_dir)
+    if resources:
+        (tree / "resources").mkdir()
+        for res in resources:
+            shutil.copy2(res, tree / "resources" / res.name)
+    return tree
+
+
+def _resources(model_dir: Path) -> list[Path]:
+    """Files a model ships in resources/: listed, one path per line, in its ``resources.txt``."""
+    listing = model_dir / "resources.txt"
+    if not listing.exists():
+        return []
+    paths = []
+    for line in listing.read_text().splitlines():
+        line = line.split("#", 1)[0].strip()
+        if line:
+            path = (ROOT / line).resolve()
+            if not path.exists():
+                raise BuildError(f"{listing}: resource {line!r} does not exist (for the calibration table: "
+                                 "run 'shovelsim calibrate')")
+            paths.append(path)
+    return paths
+
+
+def compile_tree(tree: Path, name: str, fmi_version: int, cc: str = "gcc", extra_flags: list[str] | None = None) -> Path:
+    """Compile the staged sources into binaries/<platform>/<name>.so."""
+    from fmpy import read_model_description
+
+    md = read_model_description(str(tree))
+    files = md.buildConfigurations[0].sourceFileSets[0].sourceFiles
+    out = tree / "binaries" / PLATFORM[fmi_version] / f"{name}.so"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cmd = ([cc, *CFLAGS, *(extra_flags or []), "-shared", "-I", str(tree / "sources"), "-I", str(FMI_HEADERS)]
+           + [str(tree / "sources" / f) for f in files] + ["-o", str(out), "-lm"])
+    result = subprocess.run(cmd, capture_output=True, text=True)
+    if result.returncode != 0:
+        raise BuildError(f"compiling {name} (FMI {fmi_version}) failed:\n{result.stderr}")
+    return out
+
+
+def zip_tree(tree: Path, target: Path) -> Path:
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = target.with_suffix(".fmu.tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+        for path in sorted(tree.rglob("*")):
+            if path.is_file():
+                zf.write(path, path.relative_to(tree).as_posix())
+    os.replace(tmp, target)
+    return target
+
+
+def write_docs(name: str) -> Path:
+    iface = fmi_interface.load(SOURCES / name / "interface.toml")
+    DOCS.mkdir(parents=True, exist_ok=True)
+    path = DOCS / f"{name}.md"
+    path.write_text(fmi_interface.markdown(iface))
+    return path
+
+
+def build(name: str, fmi_version: int) -> Path:
+    tree = stage(name, fmi_version)
+    compile_tree(tree, name, fmi_version)
+    return zip_tree(tree, fmu_path(name, fmi_version))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m shovelsim.build", description=__doc__.splitlines()[0])
+    parser.add_argument("names", nargs="*", help=f"FMUs to build (default: all of {', '.join(C_FMUS)})")
+    args = parser.parse_args(argv)
+    names = args.names or C_FMUS
+    unknown = [n for n in names if n not in C_FMUS]
+    if unknown:
+        print(f"error: unknown FMU {', '.join(unknown)}; known: {', '.join(C_FMUS)}", file=sys.stderr)
+        return 2
+    jobs = [(n, v) for n in names for v in (2, 3)]
+    try:
+        with concurrent.futures.ThreadPoolExecutor(max_workers=os.cpu_count() or 2) as pool:
+            for (n, v), path in zip(jobs, pool.map(lambda job: build(*job), jobs)):
+                print(f"built {path.relative_to(ROOT)}")
+        for n in names:
+            write_docs(n)
+    except (BuildError, fmi_interface.InterfaceError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

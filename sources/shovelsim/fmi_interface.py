@@ -1,0 +1,454 @@
+"""One interface declaration per FMU, and everything generated from it.
+
+Each C FMU has ``sources/<Fmu>/interface.toml``: its variables (name, causality,
+variability, type, unit, display unit, start, min/max, description) declared once.
+From it this module writes
+
+- the FMI 2.0 and FMI 3.0 ``modelDescription.xml`` (co-simulation),
+- the FMI 3.0 ``buildDescription.xml`` (FMI 2 lists its sources in ``<SourceFiles>``),
+- the C value-reference table ``variables.h`` / ``variables.c`` that the shared glue in
+  ``sources/fmi`` uses for get/set, and
+- ``docs/interfaces/<Fmu>.md``.
+
+Value references are assigned in declaration order from 1; value reference 0 is the
+independent variable ``time`` (declared in FMI 3 only, as FMI 3 requires).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import tomllib
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from xml.sax.saxutils import escape, quoteattr
+
+GENERATOR = "shovelsim.fmi_interface"
+
+TYPES = ("Real", "Integer", "Boolean", "String")
+CAUSALITIES = ("parameter", "calculatedParameter", "input", "output", "local")
+FMI3_TYPE = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
+C_TYPE = {"Real": "double", "Integer": "int32_t", "Boolean": "bool", "String": "char"}
+C_ENUM = {"Real": "TYPE_FLOAT64", "Integer": "TYPE_INT32", "Boolean": "TYPE_BOOLEAN", "String": "TYPE_STRING"}
+
+# SI base-unit exponents and the display units tools may show.
+# Display value = factor * SI value + offset (the FMI convention).
+UNITS: dict[str, dict] = {
+    "N": {"base": {"kg": 1, "m": 1, "s": -2}, "display": {"kN": 1e-3, "MN": 1e-6}},
+    "kg": {"base": {"kg": 1}, "display": {"t": 1e-3}},
+    "m": {"base": {"m": 1}, "display": {"mm": 1e3}},
+    "s": {"base": {"s": 1}, "display": {"ms": 1e3}},
+    "Hz": {"base": {"s": -1}, "display": {}},
+    "rad": {"base": {"rad": 1}, "display": {"deg": 180.0 / math.pi}},
+    "V": {"base": {"kg": 1, "m": 2, "s": -3, "A": -1}, "display": {"mV": 1e3}},
+    "A": {"base": {"A": 1}, "display": {"mA": 1e3}},
+    "Ohm": {"base": {"kg": 1, "m": 2, "s": -3, "A": -2}, "display": {}},
+    "V/V": {"base": {}, "display": {"mV/V": 1e3}},
+    "V/V/s": {"base": {"s": -1}, "display": {"mV/V/s": 1e3}},
+    "1": {"base": {}, "display": {"%": 100.0}},
+}
+
+
+class InterfaceError(ValueError):
+    """A broken interface declaration; the message names the file and the key."""
+
+
+@dataclass
+class Variable:
+    name: str
+    vr: int
+    causality: str
+    type: str
+    description: str
+    variability: str
+    unit: str | None = None
+    display_unit: str | None = None
+    start: object = None
+    min: float | None = None
+    max: float | None = None
+
+    @property
+    def has_start(self) -> bool:
+        return self.start is not None
+
+
+@dataclass
+class Interface:
+    model_name: str
+    description: str
+    version: str
+    source: Path
+    token: str
+    variables: list[Variable] = field(default_factory=list)
+    default_step: float = 1e-3
+    default_stop: float = 10.0
+    sources: list[str] = field(default_factory=list)
+
+    def by_causality(self, *causalities: str) -> list[Variable]:
+        return [v for v in self.variables if v.causality in causalities]
+
+    def units(self) -> list[str]:
+        return sorted({v.unit for v in self.variables if v.unit})
+
+
+def load(path: str | Path) -> Interface:
+    """Read and check ``interface.toml``; raise InterfaceError naming file and key."""
+    path = Path(path)
+    raw = path.read_bytes()
+    try:
+        doc = tomllib.loads(raw.decode())
+    except tomllib.TOMLDecodeError as err:
+        raise InterfaceError(f"{path}: not valid TOML: {err}") from None
+    fmu = doc.get("fmu")
+    if not isinstance(fmu, dict) or "model_name" not in fmu:
+        raise InterfaceError(f"{path}: [fmu] model_name is missing")
+    token = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, hashlib.sha256(raw).hexdigest())) + "}"
+    iface = Interface(
+        model_name=fmu["model_name"],
+        description=fmu.get("description", ""),
+        version=fmu.get("version", "0.1.0"),
+        source=path,
+        token=token,
+        default_step=float(fmu.get("default_step", 1e-3)),
+        default_stop=float(fmu.get("default_stop", 10.0)),
+        sources=list(fmu.get("sources", [])),
+    )
+    seen = set()
+    for i, item in enumerate(doc.get("variable", [])):
+        where = f"{path}: variable[{i}]"
+        name = item.get("name")
+        if not isinstance(name, str) or not name.isidentifier():
+            raise InterfaceError(f"{where}.name: {name!r} is not a C identifier")
+        if name in seen:
+            raise InterfaceError(f"{where}.name: {name!r} is declared twice")
+        seen.add(name)
+        vtype = item.get("type", "Real")
+        if vtype not in TYPES:
+            raise InterfaceError(f"{where}.type: {vtype!r} is not one of {TYPES}")
+        causality = item.get("causality")
+        if causality not in CAUSALITIES:
+            raise InterfaceError(f"{where}.causality: {causality!r} is not one of {CAUSALITIES}")
+        if "description" not in item:
+            raise InterfaceError(f"{where}.description: every variable needs a description")
+        variability = item.get("variability")
+        if variability is None:
+            if causality in ("parameter", "calculatedParameter"):
+                variability = "fixed"
+            elif vtype == "Real":
+                variability = "continuous"
+            else:
+                variability = "discrete"
+        unit = item.get("unit")
+        if unit is not None and unit not in UNITS:
+            raise InterfaceError(f"{where}.unit: {unit!r} is not in the unit table of {GENERATOR}")
+        if vtype != "Real" and unit is not None:
+            raise InterfaceError(f"{where}.unit: only Real variables carry units")
+        display = item.get("display_unit")
+        if display is not None and (unit is None or display not in UNITS[unit]["display"]):
+            raise InterfaceError(f"{where}.display_unit: {display!r} is not a display unit of {unit!r}")
+        start = item.get("start")
+        if causality in ("parameter", "input") and start is None:
+            raise InterfaceError(f"{where}.start: parameters and inputs need a start value")
+        if causality in ("output", "calculatedParameter") and start is not None:
+            raise InterfaceError(f"{where}.start: outputs and calculated parameters are calculated, give no start")
+        if start is not None:
+            start = _check_start(where, vtype, start)
+        iface.variables.append(Variable(
+            name=name, vr=len(iface.variables) + 1, causality=causality, type=vtype,
+            description=item["description"], variability=variability, unit=unit,
+            display_unit=display, start=start, min=item.get("min"), max=item.get("max"),
+        ))
+        v = iface.variables[-1]
+        if v.start is not None and vtype in ("Real", "Integer"):
+            if (v.min is not None and v.start < v.min) or (v.max is not None and v.start > v.max):
+                raise InterfaceError(f"{where}.start: {v.start} lies outside [min, max]")
+    if not iface.variables:
+        raise InterfaceError(f"{path}: no [[variable]] declared")
+    return iface
+
+
+def _check_start(where: str, vtype: str, start):
+    if vtype == "Real" and isinstance(start, (int, float)) and not isinstance(start, bool):
+        return float(start)
+    if vtype == "Integer" and isinstance(start, int) and not isinstance(start, bool):
+        return start
+    if vtype == "Boolean" and isinstance(start, bool):
+        return start
+    if vtype == "String" and isinstance(start, str):
+        return start
+    raise InterfaceError(f"{where}.start: {start!r} is not a {vtype}")
+
+
+def _fmt(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def _unit_definitions(iface: Interface) -> list[str]:
+    lines = ["  <UnitDefinitions>"]
+    for name in iface.units():
+        spec = UNITS[name]
+        base = " ".join(f'{k}="{e}"' for k, e in spec["base"].items())
+        lines.append(f"    <Unit name={quoteattr(name)}>")
+        lines.append(f"      <BaseUnit {base}/>" if base else "      <BaseUnit/>")
+        for dname, factor in spec["display"].items():
+            lines.append(f"      <DisplayUnit name={quoteattr(dname)} factor=\"{factor!r}\"/>")
+        lines.append("    </Unit>")
+    lines.append("  </UnitDefinitions>")
+    return lines
+
+
+LOG_CATEGORIES = (
+    ("logStatusError", "Errors: calls out of order, invalid arguments, failed initialisation"),
+    ("logStatusWarning", "Warnings"),
+    ("logEvents", "Model events: faults detected, resources loaded"),
+)
+
+
+def _initial(v: Variable, fmi: int) -> str:
+    if v.causality in ("output", "calculatedParameter", "local") and v.start is None:
+        return ' initial="calculated"'
+    return ""
+
+
+def _common_attrs(v: Variable) -> str:
+    return (f'name={quoteattr(v.name)} valueReference="{v.vr}" causality="{v.causality}" '
+            f'variability="{v.variability}"')
+
+
+def fmi2_model_description(iface: Interface, source_files: list[str]) -> str:
+    """The FMI 2.0 co-simulation modelDescription.xml."""
+    out = [
+        '<?xml version="1.0" encoding="UTF-8"?>',
+        f'<fmiModelDescription fmiVersion="2.0" modelName={quoteattr(iface.model_name)} '
+        f'guid="{iface.token}" description={quoteattr(iface.description)} '
+        f'version="{iface.version}" generationTool="{GENERATOR}" '
+        'variableNamingConvention="flat" numberOfEventIndicators="0">',
+        f'  <CoSimulation modelIdentifier="{iface.model_name}" canHandleVariableCommunicationStepSize="true" '
+        'canInterpolateInputs="false" canBeInstantiatedOnlyOncePerProcess="false" '
+        'canNotUseMemoryManagementFunctions="true" canGetAndSetFMUstate="true" canSerializeFMUstate="true" '
+        'providesDirectionalDerivative="false">',
+        "    <SourceFiles>",
+        *[f"      <File name={quoteattr(f)}/>" for f in source_files],
+        "    </SourceFiles>",
+        "  </CoSimulation>",
+        *_unit_definitions(iface),
+        "  <LogCategories>",
+        *[f"    <Category name=\"{n}\" description={quoteattr(d)}/>" for n, d in LOG_CATEGORIES],
+        "  </LogCategories>",
+        f'  <DefaultExperiment startTime="0.0" stopTime="{iface.default_stop!r}" stepSize="{iface.default_step!r}"/>',
+        "  <ModelVariables>",
+    ]
+    for index, v in enumerate(iface.variables, start=1):
+        out.append(f"    <!-- index {index} -->")
+        out.append(f"    <ScalarVariable {_common_attrs(v)}{_initial(v, 2)} description={quoteattr(v.description)}>")
+        attrs = ""
+        if v.type == "Real":
+            if v.unit:
+                attrs += f" unit={quoteattr(v.unit)}"
+            if v.display_unit:
+                attrs += f" displayUnit={quoteattr(v.display_unit)}"
+        if v.type in ("Real", "Integer"):
+            if v.min is not None:
+                attrs += f' min="{_fmt(v.min)}"'
+            if v.max is not None:
+                attrs += f' max="{_fmt(v.max)}"'
+        if v.start is not None:
+            attrs += f" start={quoteattr(_fmt(v.start))}"
+        out.append(f"      <{v.type}{attrs}/>")
+        out.append("    </ScalarVariable>")
+    out.append("  </ModelVariables>")
+    out.append("  <ModelStructure>")
+    outputs = [i for i, v in enumerate(iface.variables, 1) if v.causality == "output"]
+    unknowns = [i for i, v in enumerate(iface.variables, 1) if v.causality in ("output", "calculatedParameter")]
+    out.append("    <Outputs>")
+    out += [f'      <Unknown index="{i}"/>' for i in outputs]
+    out.append("    </Outputs>")
+    out.append("    <InitialUnknowns>")
+    out += [f'      <Unknown index="{i}"/>' for i in unknowns]
+    out.append("    </InitialUnknowns>")
+    out.append("  </ModelStructure>")
+    out.append("</fmiModelDescription>")
+    return "\n".join(out) + "\n"
+
+
+def fmi3_model_description(iface: Interface) -> str:
+    """The FMI 3.0 co-simulation modelDescription.xml."""
+    out = [
+        '<?xml version="1.0" encoding="UTF-8"?>',
+        f'<fmiModelDescription fmiVersion="3.0" modelName={quoteattr(iface.model_name)} '
+        f'instantiationToken="{iface.token}" description={quoteattr(iface.description)} '
+        f'version="{iface.version}" generationTool="{GENERATOR}" variableNamingConvention="flat">',
+        f'  <CoSimulation modelIdentifier="{iface.model_name}" canHandleVariableCommunicationStepSize="true" '
+        'canGetAndSetFMUState="true" canSerializeFMUState="true" providesDirectionalDerivatives="false" '
+        'providesAdjointDerivatives="false" canBeInstantiatedOnlyOncePerProcess="false" '
+        'hasEventMode="false" providesIntermediateUpdate="false" canReturnEarlyAfterIntermediateUpdate="false"/>',
+        *_unit_definitions(iface),
+        "  <LogCategories>",
+        *[f"    <Category name=\"{n}\" description={quoteattr(d)}/>" for n, d in LOG_CATEGORIES],
+        "  </LogCategories>",
+        f'  <DefaultExperiment startTime="0.0" stopTime="{iface.default_stop!r}" stepSize="{iface.default_step!r}"/>',
+        "  <ModelVariables>",
+        '    <Float64 name="time" valueReference="0" causality="independent" variability="continuous" '
+        'description="Simulation time"/>',
+    ]
+    for v in iface.variables:
+        tag = FMI3_TYPE[v.type]
+        attrs = f"{_common_attrs(v)}{_initial(v, 3)} description={quoteattr(v.description)}"
+        if v.type == "Real":
+            if v.unit:
+                attrs += f" unit={quoteattr(v.unit)}"
+            if v.display_unit:
+                attrs += f" displayUnit={quoteattr(v.display_unit)}"
+        if v.type in ("Real", "Integer"):
+            if v.min is not None:
+                attrs += f' min="{_fmt(v.min)}"'
+            if v.max is not None:
+                attrs += f' max="{_fmt(v.max)}"'
+        if v.type == "String":
+            if v.start is not None:
+                out.append(f"    <String {attrs}><Start value={quoteattr(v.start)}/></String>")
+            else:
+                out.append(f"    <String {attrs}/>")
+            continue
+        if v.start is not None:
+            attrs += f" start={quoteattr(_fmt(v.start))}"
+        out.append(f"    <{tag} {attrs}/>")
+    out.append("  </ModelVariables>")
+    out.append("  <ModelStructure>")
+    out += [f'    <Output valueReference="{v.vr}"/>' for v in iface.by_causality("output")]
+    out += [f'    <InitialUnknown valueReference="{v.vr}"/>'
+            for v in iface.by_causality("output", "calculatedParameter")]
+    out.append("  </ModelStructure>")
+    out.append("</fmiModelDescription>")
+    return "\n".join(out) + "\n"
+
+
+def fmi3_build_description(iface: Interface, source_files: list[str]) -> str:
+    """The FMI 3.0 sources/buildDescription.xml (include directory: sources/)."""
+    out = [
+        '<?xml version="1.0" encoding="UTF-8"?>',
+        '<fmiBuildDescription fmiVersion="3.0">',
+        f'  <BuildConfiguration modelIdentifier="{iface.model_name}">',
+        '    <SourceFileSet language="C99">',
+        *[f"      <SourceFile name={quoteattr(f)}/>" for f in source_files],
+        "    </SourceFileSet>",
+        "  </BuildConfiguration>",
+        "</fmiBuildDescription>",
+    ]
+    return "\n".join(out) + "\n"
+
+
+def _c_literal(v: Variable) -> str:
+    if v.type == "Real":
+        return repr(float(v.start if v.start is not None else 0.0))
+    if v.type == "Integer":
+        return str(int(v.start or 0))
+    if v.type == "Boolean":
+        return "true" if v.start else "false"
+    return '"' + (v.start or "").replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def c_header(iface: Interface) -> str:
+    """variables.h: the Variables struct and the value-reference enum."""
+    lines = [
+        f"/* Generated by {GENERATOR} from {iface.source.name} of {iface.model_name}: do not edit. */",
+        "#ifndef MODEL_VARIABLES_H",
+        "#define MODEL_VARIABLES_H",
+        "",
+        "#include <stdbool.h>",
+        "#include <stdint.h>",
+        "",
+        f'#define MODEL_IDENTIFIER "{iface.model_name}"',
+        f'#define INSTANTIATION_TOKEN "{iface.token}"',
+        f"#define N_VARIABLES {len(iface.variables) + 1}  /* value reference 0 is time */",
+        "#define FMU_STRING_MAX 1024",
+        "",
+        "enum {",
+        "    VR_time = 0,",
+        *[f"    VR_{v.name} = {v.vr},{'' if not v.unit else '  /* [' + v.unit + '] */'}" for v in iface.variables],
+        "};",
+        "",
+        "/* Every variable of the interface, by name; units are SI as declared. */",
+        "typedef struct {",
+    ]
+    for v in iface.variables:
+        suffix = "[FMU_STRING_MAX]" if v.type == "String" else ""
+        unit = f" [{v.unit}]" if v.unit else ""
+        lines.append(f"    {C_TYPE[v.type]} {v.name}{suffix};  /* {v.causality}{unit} */")
+    lines += ["} Variables;", "", "#endif", ""]
+    return "\n".join(lines)
+
+
+def c_source(iface: Interface) -> str:
+    """variables.c: the value-reference table and the start values."""
+    def bound(x):
+        return repr(float(x)) if x is not None else "0.0"
+
+    lines = [
+        f"/* Generated by {GENERATOR} from {iface.source.name} of {iface.model_name}: do not edit. */",
+        '#include <stddef.h>',
+        '#include <string.h>',
+        '#include "fmi/fmu_glue.h"',
+        "",
+        "const VariableInfo VARIABLE_INFO[N_VARIABLES] = {",
+        '    {"time", TYPE_FLOAT64, CAUSALITY_INDEPENDENT, false, 0, false, 0.0, false, 0.0},',
+    ]
+    caus = {"parameter": "CAUSALITY_PARAMETER", "calculatedParameter": "CAUSALITY_CALCULATED_PARAMETER",
+            "input": "CAUSALITY_INPUT", "output": "CAUSALITY_OUTPUT", "local": "CAUSALITY_LOCAL"}
+    for v in iface.variables:
+        lines.append(
+            f'    {{"{v.name}", {C_ENUM[v.type]}, {caus[v.causality]}, {"true" if v.variability == "tunable" else "false"}, '
+            f"offsetof(Variables, {v.name}), {'true' if v.min is not None else 'false'}, {bound(v.min)}, "
+            f"{'true' if v.max is not None else 'false'}, {bound(v.max)}}},")
+    lines += ["};", "", "void variables_set_start(Variables *v)", "{"]
+    for v in iface.variables:
+        if v.type == "String":
+            lines.append(f"    strncpy(v->{v.name}, {_c_literal(v)}, FMU_STRING_MAX - 1);")
+        else:
+            lines.append(f"    v->{v.name} = {_c_literal(v)};")
+    lines += ["}", ""]
+    return "\n".join(lines)
+
+
+def markdown(iface: Interface) -> str:
+    """docs/interfaces/<Fmu>.md: one table of the variables."""
+    def start(v):
+        if v.start is None:
+            return ""
+        if v.type == "Real" and v.display_unit:
+            factor = UNITS[v.unit]["display"][v.display_unit]
+            return f"{_fmt(v.start)} ({v.start * factor:.6g} {v.display_unit})"
+        if v.type == "String":
+            return f'"{v.start}"'
+        return _fmt(v.start)
+
+    def unit(v):
+        if not v.unit:
+            return ""
+        return v.unit + (f" (display {v.display_unit})" if v.display_unit else "")
+
+    lines = [
+        f"# {iface.model_name}",
+        "",
+        f"<!-- Generated by {GENERATOR} from sources/{iface.model_name}/interface.toml: do not edit. -->",
+        "",
+        iface.description,
+        "",
+        f"FMI 2.0 and 3.0 co-simulation; model identifier `{iface.model_name}`; "
+        f"instantiation token `{iface.token}`. Value reference 0 is `time` (declared in FMI 3 only). "
+        "FMU state get/set and serialization are supported.",
+        "",
+        "| name | vr | causality | variability | type | unit | start | min | max | description |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for v in iface.variables:
+        lines.append(
+            f"| `{v.name}` | {v.vr} | {v.causality} | {v.variability} | {v.type} | {unit(v)} | {start(v)} | "
+            f"{'' if v.min is None else _fmt(v.min)} | {'' if v.max is None else _fmt(v.max)} | "
+            f"{escape(v.description).replace('|', '/')} |")
+    return "\n".join(lines) + "\n"
