@@ -1,0 +1,35 @@
+# Every target bootstraps .venv and builds what it needs.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: all fmus test run bench calibration clean
+
+all: fmus
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e .
+	touch $(STAMP)
+
+fmus: $(STAMP)
+	$(PY) -m shovelsim.build
+
+test: fmus
+	$(PY) -m pytest -q
+
+run: fmus
+	$(VENV)/bin/shovelsim loadpin-demo --out out/loadpin-chain
+
+bench: fmus
+	$(VENV)/bin/shovelsim bench
+
+# Regenerate the synthetic calibration table from the true pin (then rebuild the processor).
+calibration: fmus
+	$(VENV)/bin/shovelsim calibrate
+	$(PY) -m shovelsim.build LoadPinProcessor
+
+clean:
+	rm -rf build fmus out

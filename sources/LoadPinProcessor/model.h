@@ -1,0 +1,22 @@
+/* LoadPinProcessor: internal state (plain data, part of every FMU state snapshot). */
+#ifndef MODEL_H
+#define MODEL_H
+
+#include <stdbool.h>
+#include <stdint.h>
+
+#include "lib/bilinear.h"
+#include "lib/fir.h"
+
+typedef struct {
+    Grid2 table;        /* x: pin force P [N], y: load angle beta [rad], f: Vx, Vy [V/V] */
+    double gain[2];     /* least-squares Kx, Ky [N per V/V] */
+    Fir fir_tension, fir_angle;
+    bool have_good;     /* a good sample has been seen */
+    double good[4];     /* last good P [N], beta [rad], Tp [N], alpha [rad] */
+    double good_bridge[2];
+    double start_time;  /* [s] */
+    int64_t next_sample; /* index of the next sample instant start_time + k * sample_period */
+} ModelState;
+
+#endif

@@ -1,0 +1,52 @@
+"""Command line: ``shovelsim COMMAND`` (see ``shovelsim --help``)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="shovelsim", description="On-shovel payload estimation toolkit")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("loadpin-demo", help="run the load-pin chain over a scripted rope force (make run)")
+    p.add_argument("--out", type=Path, default=Path("out/loadpin-chain"), help="output folder")
+
+    p = sub.add_parser("calibrate", help="regenerate the synthetic calibration table from the true pin")
+    p.add_argument("--out", type=Path, default=None, help="CSV to write (default models/loadpin_calibration.csv)")
+
+    p = sub.add_parser("alignment", help="rope-force error against pin mounting error (cf. report Figure 2.11)")
+    p.add_argument("--out", type=Path, default=Path("out/alignment"), help="output folder")
+
+    sub.add_parser("bench", help="benchmarks (make bench)")
+
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "loadpin-demo":
+            from .loadpin_chain import demo
+            demo(args.out)
+        elif args.command == "calibrate":
+            from . import calibration
+            path = calibration.write_csv(calibration.rig_readings(), args.out or calibration.CALIBRATION_CSV)
+            kx, ky = calibration.least_squares_gains(path)
+            print(f"wrote {path} (synthetic); least-squares gains Kx = {kx:.6g}, Ky = {ky:.6g} N per V/V")
+            print("rebuild the processor to ship it: python -m shovelsim.build LoadPinProcessor")
+        elif args.command == "alignment":
+            from .alignment import main as alignment_main
+            alignment_main(args.out)
+        elif args.command == "bench":
+            from .bench import main as bench_main
+            bench_main()
+    except Exception as err:  # one clear line for the user; the traceback is not for them
+        from .fmu import FmuError
+        if isinstance(err, (FmuError, FileNotFoundError, ValueError)):
+            print(f"shovelsim {args.command}: error: {err}", file=sys.stderr)
+            return 1
+        raise
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

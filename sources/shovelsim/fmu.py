@@ -1,0 +1,175 @@
+"""Drive one FMU (FMI 2.0 or 3.0 co-simulation) by variable name, with fmpy.
+
+    with Fmu("fmus/fmi2/LoadPinSensor.fmu", parameters={"noise_rms": 0.0}) as sensor:
+        sensor.set(force_x=2e6, force_y=3e6)
+        sensor.step(1e-3)
+        vm_x, vm_y = sensor.get("Vm_x", "Vm_y")
+
+Values are SI, as the FMUs declare them. Errors name the FMU and the variable.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from pathlib import Path
+
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi3 import FMU3Slave
+
+
+class FmuError(RuntimeError):
+    pass
+
+
+def _fmi2_callbacks(record):
+    """FMI 2 callbacks whose logger records into this package (fmpy formats the varargs)."""
+    from ctypes import byref
+    from fmpy.fmi2 import (calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
+
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(record)
+    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    try:
+        from fmpy.logging import addLoggerProxy
+        addLoggerProxy(byref(callbacks))
+    except ImportError:
+        pass
+    return callbacks
+
+
+class Fmu:
+    """One instance of a co-simulation FMU, set up to the start of step mode."""
+
+    def __init__(self, path: str | Path, parameters: dict | None = None, start_time: float = 0.0,
+                 instance_name: str | None = None, logger=None, unzipdir: str | Path | None = None):
+        self.path = Path(path)
+        if not self.path.exists():
+            raise FmuError(f"{self.path}: no such FMU (run 'make fmus')")
+        self.model_description = read_model_description(str(self.path))
+        md = self.model_description
+        self.name = instance_name or md.coSimulation.modelIdentifier
+        self._owns_dir = unzipdir is None
+        self.unzipdir = str(unzipdir) if unzipdir else extract(str(self.path), tempfile.mkdtemp(prefix="shovelsim-"))
+        self.variables = {v.name: v for v in md.modelVariables}
+        self.fmi_version = int(md.fmiVersion[0])
+        self.log: list[str] = []
+        cls = FMU2Slave if self.fmi_version == 2 else FMU3Slave
+        self.slave = cls(guid=md.guid, unzipDirectory=self.unzipdir,
+                         modelIdentifier=md.coSimulation.modelIdentifier, instanceName=self.name)
+        self.time = start_time
+        self._logger = logger
+        try:
+            if self.fmi_version == 2:
+                self._callbacks = _fmi2_callbacks(self._record)
+                self.slave.instantiate(loggingOn=False, callbacks=self._callbacks)
+            else:
+                self.slave.instantiate(loggingOn=False, logMessage=self._record_fmi3)
+        except Exception as err:
+            raise FmuError(f"{self.path.name}: instantiation failed: {err}{self._log_tail()}") from None
+        try:
+            if self.fmi_version == 2:
+                self.slave.setupExperiment(startTime=start_time)
+                self.set(**(parameters or {}))
+                self.slave.enterInitializationMode()
+            else:
+                self.set(**(parameters or {}))
+                self.slave.enterInitializationMode(startTime=start_time)
+            self.slave.exitInitializationMode()
+        except Exception as err:
+            self.close()
+            raise FmuError(f"{self.path.name}: initialization failed: {err}{self._log_tail()}") from None
+
+    # -- the FMU's log -------------------------------------------------------------------------
+    _LABELS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
+
+    def _record(self, env, instance_name, status, category, message):
+        text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
+        self.log.append(f"[{self._LABELS[status] if 0 <= status < 6 else status}] {text}")
+        if self._logger:
+            self._logger(self.name, status, text)
+
+    def _record_fmi3(self, env, status, category, message):
+        self._record(env, None, status, category, message)
+
+    def _log_tail(self) -> str:
+        errors = [m for m in self.log if not m.startswith("[OK]")]
+        return (": " + " | ".join(errors[-3:])) if errors else ""
+
+    # -- access by name ----------------------------------------------------------------------
+    def variable(self, name: str):
+        try:
+            return self.variables[name]
+        except KeyError:
+            raise FmuError(f"{self.path.name} has no variable {name!r}") from None
+
+    def set(self, **values) -> None:
+        """Set variables by name; Real/Float64, Integer/Int32, Boolean and String are handled."""
+        for name, value in values.items():
+            var = self.variable(name)
+            vr = [var.valueReference]
+            t = var.type
+            try:
+                if t in ("Real", "Float64"):
+                    self.slave.setReal(vr, [float(value)]) if self.fmi_version == 2 else self.slave.setFloat64(vr, [float(value)])
+                elif t in ("Integer", "Int32"):
+                    self.slave.setInteger(vr, [int(value)]) if self.fmi_version == 2 else self.slave.setInt32(vr, [int(value)])
+                elif t == "Boolean":
+                    self.slave.setBoolean(vr, [bool(value)])
+                elif t == "String":
+                    self.slave.setString(vr, [str(value)])
+                else:
+                    raise FmuError(f"{self.path.name}: {name} has type {t}, which shovelsim does not set")
+            except FmuError:
+                raise
+            except Exception as err:
+                raise FmuError(f"{self.path.name}: setting {name} = {value!r} failed{self._log_tail()}") from None
+
+    def get(self, *names: str):
+        """Values by name: one value for one name, a tuple for several."""
+        out = []
+        for name in names:
+            var = self.variable(name)
+            vr = [var.valueReference]
+            t = var.type
+            if t in ("Real", "Float64"):
+                out.append(self.slave.getReal(vr)[0] if self.fmi_version == 2 else self.slave.getFloat64(vr)[0])
+            elif t in ("Integer", "Int32"):
+                out.append(self.slave.getInteger(vr)[0] if self.fmi_version == 2 else self.slave.getInt32(vr)[0])
+            elif t == "Boolean":
+                out.append(bool(self.slave.getBoolean(vr)[0]))
+            else:
+                out.append(self.slave.getString(vr)[0])
+        return out[0] if len(out) == 1 else tuple(out)
+
+    def step(self, h: float) -> None:
+        """Advance from the current time by h [s]."""
+        try:
+            self.slave.doStep(currentCommunicationPoint=self.time, communicationStepSize=h)
+        except Exception as err:
+            raise FmuError(f"{self.path.name}: doStep at t = {self.time} s failed{self._log_tail()}") from None
+        self.time += h
+
+    # -- lifecycle -----------------------------------------------------------------------------
+    def close(self) -> None:
+        if self.slave is not None:
+            try:
+                self.slave.terminate()
+            except Exception:
+                pass
+            try:
+                self.slave.freeInstance()
+            except Exception:
+                pass
+            self.slave = None
+        if self._owns_dir:
+            shutil.rmtree(self.unzipdir, ignore_errors=True)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
