@@ -10,11 +10,16 @@
 
 /* Only the FMI functions are exported; everything else is marked hidden explicitly, so the
  * binary exports nothing else even when built without -fvisibility=hidden. */
+#ifndef FMU_INTERNAL /* a unit test may define it empty to reach the internals */
 #if defined(__GNUC__)
 #define FMU_INTERNAL __attribute__((visibility("hidden")))
-#define FMU_PRINTF(a, b) __attribute__((format(printf, a, b)))
 #else
 #define FMU_INTERNAL
+#endif
+#endif
+#if defined(__GNUC__)
+#define FMU_PRINTF(a, b) __attribute__((format(printf, a, b)))
+#else
 #define FMU_PRINTF(a, b)
 #endif
 

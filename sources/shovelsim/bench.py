@@ -1,0 +1,60 @@
+"""Benchmarks (``make bench``): ratios and costs, never pass/fail.
+
+LoadPinProcessor: cost per sample [us] for both solvers, Newton iterations (median, max) over
+random points of the working range, and the cost as a fraction of the 10 ms profibus period.
+Each doStep spans 100 sample periods with the input held, so the C work dominates the fmpy
+call overhead; the figure still includes that overhead, so it is an upper bound.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from .build import fmu_path
+from .fmu import Fmu
+from .loadpin_chain import PSI1, pin_force
+
+SAMPLES_PER_STEP = 100
+POINTS = 300
+
+
+def _points(seed: int = 1):
+    rng = np.random.default_rng(seed)
+    tension = rng.uniform(0.5e6, 5.0e6, POINTS)
+    alpha = np.radians(rng.uniform(45.0, 90.0, POINTS))
+    return pin_force(tension, alpha)
+
+
+def processor_cost(solver: int) -> dict:
+    fx, fy = _points()
+    with Fmu(fmu_path("LoadPinSensor", 2), parameters={"noise_rms": 0.0}) as sensor, \
+            Fmu(fmu_path("LoadPinProcessor", 2), parameters={"solver": solver}) as proc:
+        ts = proc.get("sample_period")
+        vms = []
+        for x, y in zip(fx, fy):
+            sensor.set(force_x=float(x), force_y=float(y))
+            sensor.step(1e-3)
+            vms.append(sensor.get("Vm_x", "Vm_y"))
+        iterations, elapsed = [], 0.0
+        for vx, vy in vms:
+            proc.set(Vm_x=vx, Vm_y=vy)
+            t0 = time.perf_counter()
+            proc.step(SAMPLES_PER_STEP * ts)
+            elapsed += time.perf_counter() - t0
+            iterations.append(proc.get("iterations"))
+    per_sample = elapsed / (len(vms) * SAMPLES_PER_STEP)
+    return {"solver": solver, "us_per_sample": per_sample * 1e6, "fraction_of_period": per_sample / 0.01,
+            "iterations_median": float(np.median(iterations)), "iterations_max": int(np.max(iterations))}
+
+
+def main() -> None:
+    print("LoadPinProcessor (C, FMI 2 via fmpy), random points 0.5..5 MN rope tension, alpha 45..90 deg")
+    print(f"{'solver':<28} {'us/sample':>10} {'of 10 ms':>10} {'iter median':>12} {'iter max':>9}")
+    names = {1: "1 Algorithm 1 (report)", 2: "2 projected Newton"}
+    for solver in (1, 2):
+        r = processor_cost(solver)
+        print(f"{names[solver]:<28} {r['us_per_sample']:10.2f} {r['fraction_of_period']:10.2e} "
+              f"{r['iterations_median']:12.1f} {r['iterations_max']:9d}")

@@ -1,0 +1,285 @@
+"""The shared FMI glue, on both load-pin FMUs and both FMI versions: exports, validation,
+state machine, NULL pointers, FMU state, independence of instances, sources that rebuild."""
+
+from __future__ import annotations
+
+import ctypes
+import re
+import shutil
+import subprocess
+import zipfile
+from pathlib import Path
+
+import fmpy
+import numpy as np
+import pytest
+from fmpy import simulate_fmu
+from fmpy.validation import validate_fmu
+
+from shovelsim import build, fmi_interface
+from shovelsim.fmu import Fmu, FmuError
+
+from conftest import fmu
+
+ALL = [(n, v) for n in build.C_FMUS for v in (2, 3)]
+HEADERS = Path(fmpy.__file__).parent / "c-code"
+
+
+def api_functions(version: int) -> set[str]:
+    text = (HEADERS / f"fmi{version}Functions.h").read_text()
+    return set(re.findall(rf"FMI{version}_Export\s+fmi{version}\w+TYPE\s+(fmi{version}\w+);", text))
+
+
+def exported(so: Path) -> set[str]:
+    out = subprocess.run(["nm", "-D", "--defined-only", str(so)], capture_output=True, text=True, check=True).stdout
+    return {line.split()[-1] for line in out.splitlines() if line.strip()}
+
+
+@pytest.mark.parametrize("name,version", ALL)
+def test_exports_every_fmi_function_and_nothing_else(name, version):
+    so = build.BUILD / name / f"fmi{version}" / "binaries" / build.PLATFORM[version] / f"{name}.so"
+    expected = api_functions(version)
+    assert len(expected) == (44 if version == 2 else 75)
+    assert exported(so) == expected
+
+
+@pytest.mark.parametrize("name,version", ALL)
+def test_fmpy_validate_finds_no_problem(name, version):
+    assert validate_fmu(str(build.fmu_path(name, version))) == []
+
+
+def test_generated_docs_are_current():
+    for name in build.C_FMUS:
+        iface = fmi_interface.load(build.SOURCES / name / "interface.toml")
+        committed = (build.DOCS / f"{name}.md").read_text()
+        assert committed == fmi_interface.markdown(iface), f"docs/interfaces/{name}.md is stale: run make fmus"
+
+
+def test_model_description_carries_units_and_display_units():
+    md = fmpy.read_model_description(str(build.fmu_path("LoadPinSensor", 3)))
+    units = {u.name: {d.name: d.factor for d in u.displayUnits} for u in md.unitDefinitions}
+    assert units["rad"]["deg"] == pytest.approx(57.29577951308232)
+    assert units["A"]["mA"] == 1e3 and units["V/V"]["mV/V"] == 1e3
+    var = {v.name: v for v in md.modelVariables}
+    assert var["mount_angle"].unit == "rad" and var["mount_angle"].displayUnit == "deg"
+
+
+@pytest.mark.parametrize("bad, key", [
+    ('[fmu]\nmodel_name = "X"\n[[variable]]\nname = "a b"\ncausality = "input"\nstart = 0.0\ndescription = "d"\n',
+     "variable[0].name"),
+    ('[fmu]\nmodel_name = "X"\n[[variable]]\nname = "a"\ncausality = "input"\ndescription = "d"\n', "variable[0].start"),
+    ('[fmu]\nmodel_name = "X"\n[[variable]]\nname = "a"\ncausality = "sideways"\nstart = 0.0\ndescription = "d"\n',
+     "variable[0].causality"),
+    ('[fmu]\nmodel_name = "X"\n[[variable]]\nname = "a"\ncausality = "input"\nunit = "furlong"\nstart = 0.0\n'
+     'description = "d"\n', "variable[0].unit"),
+    ('[fmu\n', "not valid TOML"),
+])
+def test_broken_interface_declaration_names_file_and_key(tmp_path, bad, key):
+    path = tmp_path / "interface.toml"
+    path.write_text(bad)
+    with pytest.raises(fmi_interface.InterfaceError, match=re.escape(key)) as err:
+        fmi_interface.load(path)
+    assert str(path) in str(err.value)
+
+
+# ---- state machine and bad calls ---------------------------------------------------------------
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_calls_out_of_order_are_errors_with_a_log(version):
+    with fmu("LoadPinSensor", version) as s:
+        with pytest.raises(FmuError, match="cannot be set in state StepMode"):
+            s.set(mount_angle=0.3)  # a fixed parameter after initialization
+        with pytest.raises(FmuError, match="cannot be set"):
+            s.set(Vm_x=1.0)  # an output
+        s.step(1e-3)
+        with pytest.raises(Exception):
+            s.slave.doStep(currentCommunicationPoint=5.0, communicationStepSize=1e-3)
+        assert "differs from the FMU's time" in s.log[-1]
+        with pytest.raises(Exception):
+            s.slave.exitInitializationMode()
+        assert "must not be called in state StepMode" in s.log[-1]
+        s.step(1e-3)  # still usable after refused calls
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_parameter_out_of_range_is_refused(version):
+    with pytest.raises(FmuError, match="noise_rms = 2 is outside its range"):
+        fmu("LoadPinSensor", version, noise_rms=2.0)
+
+
+def _raw(s: Fmu, name: str, restype, *argtypes):
+    """A private ctypes binding of an exported function (fmpy's own binding is left alone)."""
+    address = ctypes.cast(getattr(s.slave.dll, name), ctypes.c_void_p).value
+    return ctypes.CFUNCTYPE(restype, *argtypes)(address)
+
+
+def test_null_pointers_do_not_crash_fmi2():
+    with fmu("LoadPinProcessor", 2) as s:
+        c = s.slave.component
+        vp = ctypes.c_void_p
+        assert _raw(s, "fmi2DoStep", ctypes.c_int, vp, ctypes.c_double, ctypes.c_double, ctypes.c_int)(None, 0.0, 0.01, 1) == 3
+        get = _raw(s, "fmi2GetReal", ctypes.c_int, vp, vp, ctypes.c_size_t, vp)
+        assert get(c, None, 2, None) == 3
+        assert get(None, None, 0, None) == 3
+        assert _raw(s, "fmi2GetFMUstate", ctypes.c_int, vp, vp)(c, None) == 3
+        assert _raw(s, "fmi2SetString", ctypes.c_int, vp, vp, ctypes.c_size_t, vp)(c, None, 1, None) == 3
+        assert _raw(s, "fmi2DoStep", ctypes.c_int, vp, ctypes.c_double, ctypes.c_double, ctypes.c_int)(c, 0.0, float("nan"), 1) == 3
+        assert _raw(s, "fmi2DoStep", ctypes.c_int, vp, ctypes.c_double, ctypes.c_double, ctypes.c_int)(c, 0.0, -1.0, 1) == 3
+        _raw(s, "fmi2FreeInstance", None, vp)(None)
+        assert any("is NULL" in m for m in s.log)
+        s.step(0.01)
+
+
+def test_null_pointers_do_not_crash_fmi3():
+    with fmu("LoadPinProcessor", 3) as s:
+        c = s.slave.component
+        vp = ctypes.c_void_p
+        get = _raw(s, "fmi3GetFloat64", ctypes.c_int, vp, vp, ctypes.c_size_t, vp, ctypes.c_size_t)
+        assert get(c, None, 1, None, 1) == 3
+        do = _raw(s, "fmi3DoStep", ctypes.c_int, vp, ctypes.c_double, ctypes.c_double, ctypes.c_int, vp, vp, vp, vp)
+        assert do(c, 0.0, 0.01, 1, None, None, None, None) == 3
+        assert do(None, 0.0, 0.01, 1, None, None, None, None) == 3
+        assert _raw(s, "fmi3EnterEventMode", ctypes.c_int, vp)(c) == 3
+        s.step(0.01)
+
+
+def test_wrong_token_and_model_exchange_are_refused():
+    from fmpy.fmi2 import FMU2Slave
+    md = fmpy.read_model_description(str(build.fmu_path("LoadPinSensor", 2)))
+    unzip = fmpy.extract(str(build.fmu_path("LoadPinSensor", 2)))
+    try:
+        slave = FMU2Slave(guid="{00000000-0000-0000-0000-000000000000}", unzipDirectory=unzip,
+                          modelIdentifier=md.coSimulation.modelIdentifier)
+        with pytest.raises(Exception, match="Failed to instantiate"):
+            slave.instantiate()
+    finally:
+        shutil.rmtree(unzip, ignore_errors=True)
+
+
+# ---- FMU state and instances ---------------------------------------------------------------------
+
+def _noisy_run(s: Fmu, steps: int):
+    out = []
+    for k in range(steps):
+        s.set(force_x=2e6 + 1e4 * k, force_y=3e6)
+        s.step(1e-3)
+        out.append(s.get("Vm_x", "Vm_y", "bridge_x"))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("name,version", ALL)
+def test_state_save_restore_and_serialize_continue_bit_identically(name, version):
+    with fmu(name, version) as s:
+        if name == "LoadPinSensor":
+            run = lambda n: _noisy_run(s, n)
+        else:
+            def run(n):
+                out = []
+                for k in range(n):
+                    s.set(Vm_x=2.2 + 0.01 * np.sin(k), Vm_y=3.0 + 0.01 * np.cos(3 * k))
+                    s.step(0.01)
+                    out.append(s.get("rope_tension", "rope_tension_filtered", "rope_angle_filtered", "status"))
+                return np.array(out)
+        run(5)
+        state = s.slave.getFMUState() if version == 3 else s.slave.getFMUstate()
+        t_saved = s.time
+        first = run(20)
+        blob = (s.slave.serializeFMUState(state) if version == 3 else s.slave.serializeFMUstate(state))
+        (s.slave.setFMUState if version == 3 else s.slave.setFMUstate)(state)
+        s.time = t_saved
+        again = run(20)
+        assert np.array_equal(first, again)
+        restored = (s.slave.deserializeFMUState(blob) if version == 3 else s.slave.deSerializeFMUstate(blob))
+        (s.slave.setFMUState if version == 3 else s.slave.setFMUstate)(restored)
+        s.time = t_saved
+        assert np.array_equal(first, run(20))
+        with pytest.raises(Exception):
+            (s.slave.deserializeFMUState if version == 3 else s.slave.deSerializeFMUstate)(bytes(blob[:-1]))
+        (s.slave.freeFMUState if version == 3 else s.slave.freeFMUstate)(state)
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_two_instances_in_one_process_do_not_interfere(version):
+    with fmu("LoadPinSensor", version) as a:
+        alone = _noisy_run(a, 50)
+    with fmu("LoadPinSensor", version) as a, fmu("LoadPinSensor", version, seed=7, mount_angle=0.3) as b:
+        together = []
+        for k in range(50):
+            a.set(force_x=2e6 + 1e4 * k, force_y=3e6)
+            b.set(force_x=-1e6, force_y=5e6)
+            a.step(1e-3)
+            b.step(1e-3)
+            together.append(a.get("Vm_x", "Vm_y", "bridge_x"))
+        assert np.array_equal(alone, np.array(together))
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_reset_returns_to_start_values(version):
+    with fmu("LoadPinSensor", version) as s:
+        first = _noisy_run(s, 10)
+        s.slave.reset()
+        if version == 2:
+            s.slave.setupExperiment(startTime=0.0)
+            s.slave.enterInitializationMode()
+        else:
+            s.slave.enterInitializationMode(startTime=0.0)
+        s.slave.exitInitializationMode()
+        s.time = 0.0
+        assert np.array_equal(first, _noisy_run(s, 10))
+
+
+# ---- sources shipped in the FMU -------------------------------------------------------------------
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_fmu_rebuilds_from_its_own_sources_with_identical_outputs(tmp_path, version):
+    from fmpy.build import build_platform_binary
+    name = "LoadPinProcessor"
+    unzip = tmp_path / "fmu"
+    with zipfile.ZipFile(build.fmu_path(name, version)) as zf:
+        zf.extractall(unzip)
+    shutil.rmtree(unzip / "binaries")
+    build_dir = tmp_path / "cmake"
+    build_dir.mkdir()
+    build_platform_binary(unzip, build_dir=build_dir)
+    rebuilt = tmp_path / f"{name}.fmu"
+    with zipfile.ZipFile(rebuilt, "w") as zf:
+        for p in sorted(unzip.rglob("*")):
+            if p.is_file():
+                zf.write(p, p.relative_to(unzip).as_posix())
+    inputs = np.array([(t, 2.0 + 0.5 * np.sin(t), 3.0 + 0.4 * np.cos(2 * t)) for t in np.arange(0, 2.0, 0.01)],
+                      dtype=[("time", float), ("Vm_x", float), ("Vm_y", float)])
+    outs = ["rope_tension", "rope_angle", "rope_tension_filtered", "status", "iterations"]
+    a = simulate_fmu(str(build.fmu_path(name, version)), stop_time=2.0, step_size=0.01, input=inputs, output=outs)
+    b = simulate_fmu(str(rebuilt), stop_time=2.0, step_size=0.01, input=inputs, output=outs)
+    for col in outs:
+        assert np.array_equal(a[col], b[col]), col
+    assert np.count_nonzero(a["status"] == 0) > 100
+
+
+def test_fmi2_fmus_run_in_libcosimpy():
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    log_output_level(CosimLogLevel.ERROR)
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimSlave import CosimLocalSlave
+    from libcosimpy.CosimManipulator import CosimManipulator
+    from libcosimpy.CosimObserver import CosimObserver
+
+    execution = CosimExecution.from_step_size(step_size=int(1e7))  # 10 ms in ns
+    sensor = execution.add_local_slave(CosimLocalSlave(fmu_path=str(build.fmu_path("LoadPinSensor", 2)), instance_name="pin"))
+    proc = execution.add_local_slave(CosimLocalSlave(fmu_path=str(build.fmu_path("LoadPinProcessor", 2)), instance_name="proc"))
+    def names(slave):
+        return {(v.name.decode() if isinstance(v.name, bytes) else v.name): v.reference
+                for v in execution.slave_variables(slave)}
+    refs, prefs = names(sensor), names(proc)
+    manipulator = CosimManipulator.create_override()
+    execution.add_manipulator(manipulator)
+    observer = CosimObserver.create_last_value()
+    execution.add_observer(observer)
+    execution.connect_real_variables(sensor, refs["Vm_x"], proc, prefs["Vm_x"])
+    execution.connect_real_variables(sensor, refs["Vm_y"], proc, prefs["Vm_y"])
+    for name, value in (("force_x", 2.0e6), ("force_y", 3.0e6), ("noise_rms", 0.0)):
+        execution.real_initial_value(sensor, refs[name], value)
+    assert execution.simulate_until(target_time=int(1e9))
+    tension, status = observer.last_real_values(proc, [prefs["rope_tension"]]), observer.last_integer_values(proc, [prefs["status"]])
+    assert status == [0]
+    assert tension[0] > 1e6
