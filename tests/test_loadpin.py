@@ -1,0 +1,314 @@
+"""LoadPinSensor and LoadPinProcessor against independent oracles: hand-computed stage I,
+force-balance formulas, scipy.optimize.root on the same bilinear table, scipy.signal.firwin /
+lfilter, the analytic alignment error, and the report's noise levels."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import root
+from scipy.signal import firwin, lfilter
+
+from shovelsim import calibration
+from shovelsim.alignment import tension_ratio
+from shovelsim.loadpin_chain import pin_force, run_chain, steady_statistics
+
+from conftest import PHI, PSI1, PSI2, fmu, vm_from_bridge
+
+GRID = calibration.grid()
+LOADS, BETAS, VX, VY = GRID
+
+
+def bilinear(P, beta):
+    """Independent bilinear interpolation of the calibration grid (oracle)."""
+    i = min(max(np.searchsorted(LOADS, P, side="right") - 1, 0), len(LOADS) - 2)
+    j = min(max(np.searchsorted(BETAS, beta, side="right") - 1, 0), len(BETAS) - 2)
+    t = (P - LOADS[i]) / (LOADS[i + 1] - LOADS[i])
+    u = (beta - BETAS[j]) / (BETAS[j + 1] - BETAS[j])
+    out = []
+    for V in (VX, VY):
+        out.append((1 - t) * (1 - u) * V[j, i] + t * (1 - u) * V[j, i + 1] + (1 - t) * u * V[j + 1, i] + t * u * V[j + 1, i + 1])
+    return np.array(out)
+
+
+def process(proc, vm_x, vm_y):
+    proc.set(Vm_x=vm_x, Vm_y=vm_y)
+    proc.step(proc.get("sample_period"))
+    return dict(zip(["P", "beta", "T", "alpha", "wrap", "it", "status", "lx", "ly", "bx", "by"],
+                    proc.get("pin_force", "load_angle", "rope_tension", "rope_angle", "wrap_angle", "iterations",
+                             "status", "loop_state_x", "loop_state_y", "bridge_x", "bridge_y")))
+
+
+# ---- calibration ---------------------------------------------------------------------------------
+
+def test_committed_calibration_table_regenerates_identically(tmp_path):
+    path = calibration.write_csv(calibration.rig_readings(), tmp_path / "cal.csv")
+    assert path.read_text() == calibration.CALIBRATION_CSV.read_text()
+
+
+def test_calibration_surfaces_are_curved_and_gains_match_the_fmu():
+    kx, ky = calibration.least_squares_gains()
+    with fmu("LoadPinProcessor") as p:
+        assert p.get("gain_x") == pytest.approx(kx, rel=1e-12)
+        assert p.get("gain_y") == pytest.approx(ky, rel=1e-12)
+        assert (p.get("grid_loads"), p.get("grid_angles")) == (11, 14)
+    P, B = np.meshgrid(LOADS, BETAS)
+    linear_error = np.abs(kx * VX - P * np.cos(B)).max() / LOADS[-1]
+    assert linear_error > 0.01  # no constant gain fits: the surfaces are curved and cross-sensitive
+    assert 1.3e-3 < VY.max() < 1.7e-3  # about 1.5 mV/V near 1e7 N
+
+
+def test_broken_calibration_file_is_a_clear_error(tmp_path):
+    from shovelsim.fmu import FmuError
+    bad = tmp_path / "bad.csv"
+    text = calibration.CALIBRATION_CSV.read_text().splitlines()
+    bad.write_text("\n".join(l for l in text if not l.startswith("48,3000000.0")) + "\n")
+    with pytest.raises(FmuError, match=r"no reading at beta 48 deg, load 3e\+06 N"):
+        fmu("LoadPinProcessor", calibration_file=str(bad))
+    bad.write_text("beta,load\n1,2\n")
+    with pytest.raises(FmuError, match="expected the header"):
+        fmu("LoadPinProcessor", calibration_file=str(bad))
+    with pytest.raises(FmuError, match="cannot be opened"):
+        fmu("LoadPinProcessor", calibration_file=str(tmp_path / "missing.csv"))
+
+
+# ---- sensor -------------------------------------------------------------------------------------
+
+def true_pin(px, py, v):
+    u, w = px / 1e7, py / 1e7
+    bx = v["sx"] * (u - 0.05 * u * abs(u) + 0.02 * u ** 3 + 0.08 * w - 0.03 * u * w)
+    by = v["sy"] * (w - 0.04 * w * abs(w) + 0.015 * w ** 3 + 0.06 * u + 0.025 * u * w)
+    return bx, by
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_sensor_true_pin_and_conditioner_by_hand(version):
+    with fmu("LoadPinSensor", version, noise_rms=0.0, conditioner_accuracy=0.0) as s:
+        for P, theta in ((3e6, 1.2), (8e6, 0.7), (0.5e6, 1.4)):
+            s.set(force_x=P * math.cos(theta), force_y=P * math.sin(theta))
+            s.step(1e-3)
+            beta = theta - PSI2
+            bx, by = true_pin(P * math.cos(beta), P * math.sin(beta), {"sx": 1.6e-3, "sy": 1.55e-3})
+            assert s.get("bridge_x") == pytest.approx(bx, rel=1e-12)
+            assert s.get("bridge_y") == pytest.approx(by, rel=1e-12)
+            assert s.get("current_x") == pytest.approx(4e-3 + 16e-3 * bx * 10 / 0.02, rel=1e-12)
+            assert s.get("Vm_y") == pytest.approx((4e-3 + 16e-3 * by * 10 / 0.02) * 250, rel=1e-12)
+            assert s.get("load_angle_true") == pytest.approx(beta, abs=1e-12)
+
+
+def test_sensor_noise_is_reproducible_per_seed_and_at_its_level():
+    def run(seed):
+        with fmu("LoadPinSensor", seed=seed, force_x=1e6, force_y=3e6) as s:
+            out = []
+            for _ in range(4000):
+                s.step(1e-3)
+                out.append(s.get("bridge_x", "bridge_y"))
+        return np.array(out)
+    a, b, c = run(1), run(1), run(2)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+    rel = a.std(axis=0) / a.mean(axis=0)
+    assert np.all((rel > 0.085) & (rel < 0.095))  # the report's 8.5-10 % bridge noise, default 9 %
+    rho = np.corrcoef(a[:, 0], a[:, 1])[0, 1]
+    assert rho == pytest.approx(-0.3, abs=0.05)
+
+
+def test_sensor_faults_wire_break_drift_saturation():
+    with fmu("LoadPinSensor", noise_rms=0.0, wire_break_time_y=0.005, offset_drift_x=1e-4,
+             bridge_limit=1.0e-3, force_x=1e6, force_y=9e6) as s:
+        for _ in range(10):
+            s.step(1e-3)
+        assert s.get("current_y") == 0.0 and s.get("Vm_y") == 0.0  # broken wire from 5 ms on
+        clean_x = true_pin(*(lambda P, b: (P * math.cos(b), P * math.sin(b)))(math.hypot(1e6, 9e6),
+                                                                             math.atan2(9e6, 1e6) - PSI2),
+                           {"sx": 1.6e-3, "sy": 1.55e-3})[0]
+        assert s.get("bridge_x") == pytest.approx(min(clean_x + 1e-4 * 0.01, 1e-3), rel=1e-9)
+    with fmu("LoadPinSensor", noise_rms=0.0, bridge_limit=0.5e-3, force_x=0.0, force_y=9e6) as s:
+        s.step(1e-3)
+        assert s.get("bridge_y") == 0.5e-3  # the amplifier saturates
+    with fmu("LoadPinSensor", noise_rms=0.0, force_x=0.0, force_y=-5e6) as s:
+        s.step(1e-3)
+        assert s.get("current_y") == pytest.approx(3.8e-3)  # the conditioner saturates at the NE 43 edge
+
+
+# ---- processor: stage I ----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("current_mA, state", [
+    (0.0, 3), (3.6 - 1e-6, 3), (3.6, 1), (3.7, 1), (3.8 - 1e-6, 1), (3.8, 0), (4.0, 0), (12.0, 0),
+    (20.5, 0), (20.5 + 1e-6, 2), (21.0, 2), (21.0 + 1e-6, 4), (25.0, 4)])
+def test_stage_one_namur_ne43_band_edges(current_mA, state):
+    with fmu("LoadPinProcessor") as p:
+        r = process(p, current_mA * 1e-3 * 250.0, 12e-3 * 250.0)
+        assert r["lx"] == state and r["ly"] == 0
+        expected_status = {0: None, 1: 1, 2: 1, 3: 2, 4: 2}[state]
+        if expected_status is not None:
+            assert r["status"] == expected_status
+
+
+def test_stage_one_bridge_voltage_by_hand():
+    with fmu("LoadPinProcessor") as p:
+        r = process(p, 2.2, 3.4)  # 8.8 mA and 13.6 mA
+        assert r["bx"] == pytest.approx((8.8e-3 - 4e-3) * 0.02 / 16e-3 / 10.0, rel=1e-12)  # 0.6 mV/V
+        assert r["by"] == pytest.approx((13.6e-3 - 4e-3) * 0.02 / 16e-3 / 10.0, rel=1e-12)  # 1.2 mV/V
+
+
+# ---- processor: stage II and III ---------------------------------------------------------------------
+
+def scipy_solution(V, seed):
+    sol = root(lambda x: (bilinear(x[0] * 1e7, x[1]) - V) * 1e3, [seed[0] / 1e7, seed[1]], method="hybr", tol=1e-12)
+    # the table is only piecewise smooth, so judge scipy by its residual rather than its success flag
+    residual = np.hypot(*(bilinear(sol.x[0] * 1e7, sol.x[1]) - V))
+    return sol.x[0] * 1e7, sol.x[1], residual < 1e-10
+
+
+def test_newton_raphson_on_grid_points_and_random_points_against_scipy_root():
+    rng = np.random.default_rng(42)
+    points = [(P, b) for P in LOADS if P >= 1e6 for b in BETAS]  # every grid point with an observable angle
+    points += list(zip(rng.uniform(0.5e6, LOADS[-1], 1000), rng.uniform(BETAS[0], BETAS[-1], 1000)))
+    results = {}
+    for solver in (1, 2):
+        with fmu("LoadPinProcessor", solver=solver) as p:
+            its, failures, worst = [], 0, (0.0, 0.0)
+            for P, b in points:
+                V = bilinear(P, b)
+                r = process(p, vm_from_bridge(V[0]), vm_from_bridge(V[1]))
+                if r["status"] != 0:
+                    failures += 1
+                    continue
+                its.append(r["it"])
+                worst = (max(worst[0], abs(r["P"] / P - 1)), max(worst[1], abs(math.degrees(r["beta"] - b))))
+            results[solver] = (np.array(its), failures, worst)
+    its2, failures2, worst2 = results[2]
+    assert failures2 == 0
+    assert worst2[0] < 1e-3 and worst2[1] < 0.05  # 0.1 % and 0.05 deg
+    its1, failures1, worst1 = results[1]
+    assert worst1[0] < 1e-3 and worst1[1] < 0.05
+    assert its2.mean() <= its1.mean()  # the improved solver converges where Algorithm 1 does, in no more steps
+    print(f"\nAlgorithm 1: {failures1} failures, iterations mean {its1.mean():.2f} max {its1.max()}; "
+          f"projected Newton: {failures2} failures, mean {its2.mean():.2f} max {its2.max()} ({len(points)} points)")
+    # scipy on the same table, from the same least-squares seed, agrees with the FMU
+    with fmu("LoadPinProcessor") as p:
+        kx, ky = p.get("gain_x"), p.get("gain_y")
+        for P, b in points[::25]:
+            V = bilinear(P, b)
+            r = process(p, vm_from_bridge(V[0]), vm_from_bridge(V[1]))
+            Ps, bs, ok = scipy_solution(V, (math.hypot(kx * V[0], ky * V[1]), math.atan2(ky * V[1], kx * V[0])))
+            assert ok
+            assert r["P"] == pytest.approx(Ps, rel=1e-5) and r["beta"] == pytest.approx(bs, abs=2e-5)  # 0.001 deg: the FMU stops at 1e-9 V/V
+
+
+def test_stage_three_force_balance():
+    with fmu("LoadPinProcessor") as p:
+        for P, b in ((3e6, math.radians(55)), (6e6, math.radians(45)), (1e6, math.radians(30))):
+            V = bilinear(P, b)
+            r = process(p, vm_from_bridge(V[0]), vm_from_bridge(V[1]))
+            alpha = 2 * (r["beta"] - PHI)
+            assert r["alpha"] == pytest.approx(alpha, abs=1e-12)
+            assert r["wrap"] == pytest.approx(math.pi - alpha, abs=1e-12)
+            assert r["T"] == pytest.approx(r["P"] / (2 * math.cos(alpha / 2)), rel=1e-12)
+            # the report's form: Tp = (Px^2 + Py^2) / (2 Px) (cos phi + cos(phi + alpha)) / (1 + cos alpha),
+            # with Px, Py in the frame whose x is the cabin-side leg's direction turned back by phi
+            px, py = r["P"] * math.cos(r["beta"]), r["P"] * math.sin(r["beta"])
+            T_report = (px ** 2 + py ** 2) / (2 * px) * (math.cos(PHI) + math.cos(PHI + alpha)) / (1 + math.cos(alpha))
+            assert r["T"] == pytest.approx(T_report, rel=1e-9)
+            # the resultant of two rope-tension vectors along the legs gives back P and its direction
+            legs = r["T"] * (np.array([math.cos(PSI1), math.sin(PSI1)]) + np.array([math.cos(PSI1 + alpha), math.sin(PSI1 + alpha)]))
+            assert np.hypot(*legs) == pytest.approx(r["P"], rel=1e-12)
+            assert math.atan2(legs[1], legs[0]) - PSI2 == pytest.approx(r["beta"], abs=1e-12)
+
+
+# ---- filter --------------------------------------------------------------------------------------
+
+def test_fir_taps_and_output_equal_scipy():
+    rng = np.random.default_rng(3)
+    with fmu("LoadPinProcessor") as p:
+        T, Tf, A, Af = [], [], [], []
+        for k in range(200):
+            tension, alpha = rng.uniform(1e6, 3e6), math.radians(rng.uniform(55, 80))
+            fx, fy = pin_force(tension, alpha)
+            with fmu("LoadPinSensor", noise_rms=0.0, force_x=float(fx), force_y=float(fy)) as s:
+                vm = s.get("Vm_x", "Vm_y")
+            p.set(Vm_x=vm[0], Vm_y=vm[1])
+            p.step(0.01)
+            t, tf, a, af = p.get("rope_tension", "rope_tension_filtered", "rope_angle", "rope_angle_filtered")
+            T.append(t), Tf.append(tf), A.append(a), Af.append(af)
+        taps = firwin(9, 18.0, window=("kaiser", 5.0), fs=100.0)
+        # the first output (at t = 0) saw the start input (no load, held zero), so compare from sample 1 on
+        T, Tf, A, Af = (np.array(x) for x in (T, Tf, A, Af))
+        assert np.allclose(lfilter(taps, 1.0, T), Tf, rtol=1e-12, atol=1e-6)
+        assert np.allclose(lfilter(taps, 1.0, A), Af, rtol=1e-12, atol=1e-15)
+        # recover the taps from the response (Toeplitz least squares) and compare with firwin
+        X = np.array([[T[k - m] if k - m >= 0 else 0.0 for m in range(9)] for k in range(len(T))])
+        recovered = np.linalg.lstsq(X, Tf, rcond=None)[0]
+        assert np.max(np.abs(recovered - taps)) < 1e-12
+
+
+# ---- sensor to processor --------------------------------------------------------------------------
+
+def test_round_trip_over_the_working_range_noise_off():
+    rng = np.random.default_rng(5)
+    worst = 0.0
+    with fmu("LoadPinProcessor") as p:
+        for P, beta in zip(rng.uniform(0.5e6, 9e6, 300), np.radians(rng.uniform(24.5, 65.5, 300))):
+            theta = beta + PSI2
+            with fmu("LoadPinSensor", noise_rms=0.0, force_x=P * math.cos(theta), force_y=P * math.sin(theta)) as s:
+                vm = s.get("Vm_x", "Vm_y")
+            r = process(p, *vm)
+            assert r["status"] == 0
+            alpha = 2 * (beta - PHI)
+            worst = max(worst, abs(r["T"] / (P / (2 * math.cos(alpha / 2))) - 1))
+    assert worst < 0.005
+
+
+def test_noise_levels_after_processing():
+    stats = steady_statistics(run_chain(stop_time=20.0, progress=False), windows=((14.0, 20.0),))[0]
+    assert 5.0 < stats["pin_force_noise_percent"] < 6.5       # report: 5-6 % on force
+    assert 7.0 < stats["load_angle_noise_percent"] < 9.0      # report: 8 % on angle
+    ratio = stats["tension_noise_filtered_percent"] / stats["tension_noise_raw_percent"]
+    assert 0.45 < ratio < 0.65                                # report: 5-6 % -> 3 % through the FIR
+    assert abs(stats["tension_error_filtered_percent"]) < 1.5
+
+
+def test_alignment_sensitivity_follows_the_analytic_error():
+    dphi = np.arange(-5.0, 5.01, 1.0)
+    worst = 0.0
+    for alpha_deg in (56.5, 73.0, 85.0):
+        ratio = tension_ratio(dphi, alpha_deg)
+        half = math.radians(alpha_deg) / 2
+        analytic = np.cos(half) / np.cos(half - np.radians(dphi))
+        assert np.allclose(ratio, analytic, rtol=3e-3)
+        slope = abs(ratio[-1] - ratio[0]) / 10 * 100  # % per deg
+        assert 0.4 < slope < 2.0
+        worst = max(worst, ratio[0] - 1)
+    assert worst > 0.085  # about 9 % at -5 deg in the worst calibrated case (report: over 10 %)
+
+
+# ---- bad input ------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_bad_input_holds_the_last_good_value(version):
+    with fmu("LoadPinProcessor", version) as p:
+        V = bilinear(3e6, math.radians(55))
+        good = process(p, vm_from_bridge(V[0]), vm_from_bridge(V[1]))
+        assert good["status"] == 0
+        cases = [((math.nan, 3.0), 4), ((math.inf, 3.0), 4), ((2.0, -math.inf), 4), ((0.0, 3.0), 2),
+                 ((25e-3 * 250, 3.0), 2), ((vm_from_bridge(V[0]), 20.7e-3 * 250), 1)]
+        # just outside the grid: beta 67 deg and P 10.3 MN
+        for P, b in ((3e6, math.radians(67.5)), (10.3e6, math.radians(50))):
+            W = bilinear(P, b)
+            cases.append(((vm_from_bridge(W[0]), vm_from_bridge(W[1])), 1))
+        for (vx, vy), status in cases:
+            r = process(p, vx, vy)
+            assert r["status"] == status, (vx, vy)
+            for key in ("P", "beta", "T", "alpha", "wrap"):
+                assert r[key] == good[key] and math.isfinite(r[key])
+            filtered = p.get("rope_tension_filtered", "rope_angle_filtered", "bridge_x", "bridge_y")
+            assert all(math.isfinite(x) for x in filtered)
+        again = process(p, vm_from_bridge(V[0]), vm_from_bridge(V[1]))
+        assert again["status"] == 0 and again["T"] == good["T"]
+
+
+def test_status_before_any_good_sample_is_zero_output():
+    with fmu("LoadPinProcessor", Vm_x=0.0, Vm_y=0.0) as p:
+        assert p.get("status") == 2 and p.get("rope_tension") == 0.0 and p.get("wrap_angle") == 0.0
