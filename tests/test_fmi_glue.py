@@ -17,7 +17,7 @@ from fmpy import simulate_fmu
 from fmpy.validation import validate_fmu
 
 from shovelsim import build, fmi_interface
-from shovelsim.fmu import Fmu, FmuError
+from shovelsim.fmu import Fmu, FmuError, _fmi2_callbacks
 
 from conftest import fmu
 
@@ -150,8 +150,11 @@ def test_wrong_token_and_model_exchange_are_refused():
     try:
         slave = FMU2Slave(guid="{00000000-0000-0000-0000-000000000000}", unzipDirectory=unzip,
                           modelIdentifier=md.coSimulation.modelIdentifier)
+        log = []
+        callbacks = _fmi2_callbacks(lambda env, name, status, cat, msg: log.append(msg.decode()))
         with pytest.raises(Exception, match="Failed to instantiate"):
-            slave.instantiate()
+            slave.instantiate(callbacks=callbacks)
+        assert "does not match this FMU's" in log[-1]
     finally:
         shutil.rmtree(unzip, ignore_errors=True)
 
