@@ -212,8 +212,8 @@ FmuStatus fmu_set_int32(Instance *inst, const char *fn, uint32_t vr, int32_t val
     if (!target) return FMU_ERROR;
     const VariableInfo *info = &VARIABLE_INFO[vr];
     if ((info->has_min && value < info->min) || (info->has_max && value > info->max)) {
-        fmu_error(inst, "%s: %s = %d is outside its range [%g, %g].", fn, info->name, (int)value, info->min,
-                  info->max);
+        fmu_error(inst, "%s: %s = %d is outside its range [%g, %g].", fn, info->name, (int)value,
+                  info->has_min ? info->min : -INFINITY, info->has_max ? info->max : INFINITY);
         return FMU_ERROR;
     }
     *target = value;

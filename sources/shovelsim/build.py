@@ -54,7 +54,7 @@ def fmu_path(name: str, fmi_version: int = 2) -> Path:
 
 def _source_files(iface: fmi_interface.Interface, model_dir: Path, fmi_version: int) -> list[str]:
     model_c = sorted(p.name for p in model_dir.glob("*.c"))
-    return ([f"fmi/fmu_common.c", f"fmi/fmi{fmi_version}_api.c", "model/variables.c"]
+    return (["fmi/fmu_common.c", f"fmi/fmi{fmi_version}_api.c", "model/variables.c"]
             + [f"model/{c}" for c in model_c] + list(iface.sources))
 
 

@@ -209,7 +209,7 @@ LOG_CATEGORIES = (
 )
 
 
-def _initial(v: Variable, fmi: int) -> str:
+def _initial(v: Variable) -> str:
     if v.causality in ("output", "calculatedParameter", "local") and v.start is None:
         return ' initial="calculated"'
     return ""
@@ -218,6 +218,22 @@ def _initial(v: Variable, fmi: int) -> str:
 def _common_attrs(v: Variable) -> str:
     return (f'name={quoteattr(v.name)} valueReference="{v.vr}" causality="{v.causality}" '
             f'variability="{v.variability}"')
+
+
+def _value_attrs(v: Variable) -> str:
+    """unit, displayUnit, min, max: the same attributes in FMI 2 and FMI 3."""
+    attrs = ""
+    if v.type == "Real":
+        if v.unit:
+            attrs += f" unit={quoteattr(v.unit)}"
+        if v.display_unit:
+            attrs += f" displayUnit={quoteattr(v.display_unit)}"
+    if v.type in ("Real", "Integer"):
+        if v.min is not None:
+            attrs += f' min="{_fmt(v.min)}"'
+        if v.max is not None:
+            attrs += f' max="{_fmt(v.max)}"'
+    return attrs
 
 
 def fmi2_model_description(iface: Interface, source_files: list[str]) -> str:
@@ -245,18 +261,8 @@ def fmi2_model_description(iface: Interface, source_files: list[str]) -> str:
     ]
     for index, v in enumerate(iface.variables, start=1):
         out.append(f"    <!-- index {index} -->")
-        out.append(f"    <ScalarVariable {_common_attrs(v)}{_initial(v, 2)} description={quoteattr(v.description)}>")
-        attrs = ""
-        if v.type == "Real":
-            if v.unit:
-                attrs += f" unit={quoteattr(v.unit)}"
-            if v.display_unit:
-                attrs += f" displayUnit={quoteattr(v.display_unit)}"
-        if v.type in ("Real", "Integer"):
-            if v.min is not None:
-                attrs += f' min="{_fmt(v.min)}"'
-            if v.max is not None:
-                attrs += f' max="{_fmt(v.max)}"'
+        out.append(f"    <ScalarVariable {_common_attrs(v)}{_initial(v)} description={quoteattr(v.description)}>")
+        attrs = _value_attrs(v)
         if v.start is not None:
             attrs += f" start={quoteattr(_fmt(v.start))}"
         out.append(f"      <{v.type}{attrs}/>")
@@ -298,17 +304,7 @@ def fmi3_model_description(iface: Interface) -> str:
     ]
     for v in iface.variables:
         tag = FMI3_TYPE[v.type]
-        attrs = f"{_common_attrs(v)}{_initial(v, 3)} description={quoteattr(v.description)}"
-        if v.type == "Real":
-            if v.unit:
-                attrs += f" unit={quoteattr(v.unit)}"
-            if v.display_unit:
-                attrs += f" displayUnit={quoteattr(v.display_unit)}"
-        if v.type in ("Real", "Integer"):
-            if v.min is not None:
-                attrs += f' min="{_fmt(v.min)}"'
-            if v.max is not None:
-                attrs += f' max="{_fmt(v.max)}"'
+        attrs = f"{_common_attrs(v)}{_initial(v)} description={quoteattr(v.description)}{_value_attrs(v)}"
         if v.type == "String":
             if v.start is not None:
                 out.append(f"    <String {attrs}><Start value={quoteattr(v.start)}/></String>")
