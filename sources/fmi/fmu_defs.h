@@ -7,6 +7,9 @@
 #ifndef M_PI
 #define M_PI 3.14159265358979323846
 #endif
+#ifndef M_PI_2
+#define M_PI_2 1.57079632679489661923
+#endif
 
 /* Only the FMI functions are exported; everything else is marked hidden explicitly, so the
  * binary exports nothing else even when built without -fvisibility=hidden. */

@@ -1,0 +1,211 @@
+"""The planar rope-shovel model, derived once symbolically and generated into C and Python.
+
+Coordinates ``q = (theta1, theta2, d3)``: swing angle of the house about the vertical axis,
+handle angle at the saddle (from the machine x axis towards z, in the boom plane) and crowd
+extension (saddle to bail pin along the handle). Payload mass ``M`` is an argument.
+
+Bodies: house and boom (inertia about the swing axis), handle (slender, centre L/2 behind the
+bail pin), dipper and payload (centres offset from the bail pin in the handle frame), and the
+swing and crowd motors reflected through their ratios. The bodies' own inertia about the
+vertical axis is neglected against the house's (they contribute m x^2 through their position).
+
+Lagrange's equations give ``A(q, M) q'' + h(q, q', M) = tau`` with ``h`` the Coriolis/centripetal
+and gravity terms. The hoist rope runs from the drum over the sheave (radius r, over the top)
+and leaves it tangentially towards the bail pin; its variable length is
+``l(q) = r (pi - alpha) + sqrt(|B - S|^2 - r^2)`` and a rope tension ``Tp`` acts on the
+coordinates as ``-Tp grad l``. ``alpha`` is the included rope angle (SPEC.md section 2), and the
+pin force per unit tension, in the boom-plane frame (x to the cabin, y down), is
+``(cos psi1 + cos(psi1 + alpha), sin psi1 + sin(psi1 + alpha))``.
+
+``python -m shovelsim.shovel_model`` writes ``sources/lib/shovel_model.[ch]`` and
+``sources/shovelsim/shovel_model_generated.py``; a test regenerates them and fails on drift.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import sympy as sp
+
+ROOT = Path(__file__).resolve().parents[2]
+C_HEADER = ROOT / "sources" / "lib" / "shovel_model.h"
+C_SOURCE = ROOT / "sources" / "lib" / "shovel_model.c"
+PY_MODULE = ROOT / "sources" / "shovelsim" / "shovel_model_generated.py"
+
+# Model parameters, in the order of the generated ShovelParams struct (all SI).
+PARAMETERS = {
+    "sheave_x": "sheave centre x [m]",
+    "sheave_z": "sheave centre z [m]",
+    "saddle_x": "saddle (shipper shaft) x [m]",
+    "saddle_z": "saddle (shipper shaft) z [m]",
+    "sheave_radius": "sheave pitch radius [m]",
+    "psi1": "cabin-side rope leg angle below the horizontal [rad]",
+    "handle_length": "handle length [m]",
+    "handle_mass": "handle mass [kg]",
+    "handle_inertia": "handle inertia about its centre [kg m^2]",
+    "dipper_mass": "dipper mass [kg]",
+    "dipper_inertia": "dipper inertia about its centre [kg m^2]",
+    "dipper_com_along": "dipper centre ahead of the bail pin along the handle [m]",
+    "dipper_com_normal": "dipper centre off the handle axis (+ up) [m]",
+    "payload_com_along": "payload centre ahead of the bail pin along the handle [m]",
+    "payload_com_normal": "payload centre off the handle axis (+ up) [m]",
+    "house_inertia": "house and boom inertia about the swing axis [kg m^2]",
+    "swing_ratio": "swing motor rad per swing rad",
+    "swing_inertia": "swing motors' inertia at the motor shaft, all motors [kg m^2]",
+    "crowd_ratio": "crowd motor rad per m of crowd extension",
+    "crowd_inertia": "crowd motors' inertia at the motor shaft [kg m^2]",
+    "gravity": "gravitational acceleration [m/s^2]",
+}
+ROPE_OUTPUTS = ("length", "grad_theta1", "grad_theta2", "grad_d3", "curvature", "alpha",
+                "pin_x", "pin_y")
+POINT_OUTPUTS = ("bail_x", "bail_z", "dipper_x", "dipper_z", "payload_x", "payload_z")
+
+
+def derive():
+    """Symbolic A, h, rope quantities and points; returns dicts of sympy expressions."""
+    P = {name: sp.Symbol(name, real=True) for name in PARAMETERS}
+    th1, th2, d3 = sp.symbols("q0 q1 q2", real=True)
+    w1, w2, v3 = sp.symbols("qd0 qd1 qd2", real=True)
+    M = sp.Symbol("payload", real=True)
+    q, qd = [th1, th2, d3], [w1, w2, v3]
+
+    e = sp.Matrix([sp.cos(th2), sp.sin(th2)])
+    n = sp.Matrix([-sp.sin(th2), sp.cos(th2)])
+    saddle = sp.Matrix([P["saddle_x"], P["saddle_z"]])
+    bail = saddle + d3 * e
+    handle = saddle + (d3 - P["handle_length"] / 2) * e
+    dipper = bail + P["dipper_com_along"] * e + P["dipper_com_normal"] * n
+    payload = bail + P["payload_com_along"] * e + P["payload_com_normal"] * n
+
+    bodies = [(P["handle_mass"], handle), (P["dipper_mass"], dipper), (M, payload)]
+
+    def planar_velocity(point):
+        return point.jacobian(q) * sp.Matrix(qd)
+
+    kinetic = sp.Rational(1, 2) * w1 ** 2 * (P["house_inertia"] + P["swing_inertia"] * P["swing_ratio"] ** 2
+                                             + sum(m * r[0] ** 2 for m, r in bodies))
+    kinetic += sum(sp.Rational(1, 2) * m * (planar_velocity(r).T * planar_velocity(r))[0] for m, r in bodies)
+    kinetic += sp.Rational(1, 2) * (P["handle_inertia"] + P["dipper_inertia"]) * w2 ** 2
+    kinetic += sp.Rational(1, 2) * P["crowd_inertia"] * P["crowd_ratio"] ** 2 * v3 ** 2
+    potential = P["gravity"] * sum(m * r[1] for m, r in bodies)
+
+    A = sp.Matrix(3, 3, lambda i, j: sp.expand(sp.diff(kinetic, qd[i], qd[j])))
+    h = []
+    for i in range(3):
+        term = sp.diff(potential, q[i])
+        for j in range(3):
+            for k in range(3):
+                christoffel = sp.diff(A[i, j], q[k]) - sp.Rational(1, 2) * sp.diff(A[j, k], q[i])
+                if christoffel != 0:
+                    term += christoffel * qd[j] * qd[k]
+        h.append(term)
+
+    sheave = sp.Matrix([P["sheave_x"], P["sheave_z"]])
+    r = P["sheave_radius"]
+    d = bail - sheave
+    dist2 = d[0] ** 2 + d[1] ** 2
+    tangent_angle = sp.atan2(d[1], d[0]) + sp.acos(r / sp.sqrt(dist2))  # front tangent point on the sheave
+    leg_angle = tangent_angle + sp.pi / 2  # dipper-side leg, boom-plane frame (x to the cabin, y down)
+    alpha = leg_angle - P["psi1"]
+    length = r * (sp.pi - alpha) + sp.sqrt(dist2 - r ** 2)
+    grad = [sp.diff(length, x) for x in q]
+    curvature = sum(sp.diff(grad[i], q[j]) * qd[i] * qd[j] for i in range(3) for j in range(3))
+    rope = {"length": length, "grad_theta1": grad[0], "grad_theta2": grad[1], "grad_d3": grad[2],
+            "curvature": curvature, "alpha": alpha,
+            "pin_x": sp.cos(P["psi1"]) + sp.cos(leg_angle), "pin_y": sp.sin(P["psi1"]) + sp.sin(leg_angle)}
+    points = {"bail_x": bail[0], "bail_z": bail[1], "dipper_x": dipper[0], "dipper_z": dipper[1],
+              "payload_x": payload[0], "payload_z": payload[1]}
+    energy = {"kinetic": kinetic, "potential": potential}
+    return {"A": [A[i, j] for i in range(3) for j in range(3)], "h": h, "rope": [rope[k] for k in ROPE_OUTPUTS],
+            "points": [points[k] for k in POINT_OUTPUTS], "energy": [energy["kinetic"], energy["potential"]]}
+
+
+# Which arguments each generated function takes, and what it returns.
+FUNCTIONS = (
+    ("mass_matrix", "A", ("q", "payload"), 9, "A(q, M), row-major 3x3 [kg, kg m, kg m^2]"),
+    ("bias", "h", ("q", "qd", "payload"), 3, "h(q, q', M): Coriolis/centripetal and gravity, A q'' + h = tau"),
+    ("rope", "rope", ("q", "qd"), len(ROPE_OUTPUTS), "hoist rope: " + ", ".join(ROPE_OUTPUTS)),
+    ("points", "points", ("q",), len(POINT_OUTPUTS), "positions [m]: " + ", ".join(POINT_OUTPUTS)),
+    ("energy", "energy", ("q", "qd", "payload"), 2, "kinetic and potential energy of the links [J]"),
+)
+
+
+def _uses(expressions, name):
+    return any(s.name.startswith(name) for e in expressions for s in e.free_symbols)
+
+
+def generate() -> dict[Path, str]:
+    """The generated files' texts."""
+    exprs = derive()
+    header = [
+        "/* Generated by shovelsim.shovel_model (sympy): do not edit. The planar rope-shovel model;",
+        " * q = (swing angle, handle angle, crowd extension), SI units. See shovel_model.py. */",
+        "#ifndef LIB_SHOVEL_MODEL_H", "#define LIB_SHOVEL_MODEL_H", "", '#include "fmi/fmu_defs.h"', "",
+        "typedef struct {",
+        *[f"    double {name}; /* {doc} */" for name, doc in PARAMETERS.items()],
+        "} ShovelParams;", "",
+        *[f"#define SHOVEL_ROPE_{k.upper()} {i}" for i, k in enumerate(ROPE_OUTPUTS)],
+        *[f"#define SHOVEL_POINT_{k.upper()} {i}" for i, k in enumerate(POINT_OUTPUTS)], "",
+    ]
+    source = ["/* Generated by shovelsim.shovel_model (sympy): do not edit. */", "#include <math.h>", "",
+              '#include "lib/shovel_model.h"', ""]
+    py = ['"""Generated by shovelsim.shovel_model (sympy): do not edit. The planar rope-shovel model;',
+          'q = (swing angle, handle angle, crowd extension), SI units; p maps parameter names to values."""',
+          "", "from math import acos, atan2, cos, pi, sin, sqrt", "",
+          f"PARAMETERS = {tuple(PARAMETERS)!r}", f"ROPE_OUTPUTS = {ROPE_OUTPUTS!r}",
+          f"POINT_OUTPUTS = {POINT_OUTPUTS!r}", ""]
+    for fname, key, args, n_out, doc in FUNCTIONS:
+        expressions = exprs[key]
+        subs, reduced = sp.cse(expressions, symbols=sp.numbered_symbols("t"), optimizations="basic")
+        c_args = ["const ShovelParams *p"] + [
+            {"q": "const double q[3]", "qd": "const double qd[3]", "payload": "double payload"}[a] for a in args]
+        c_args.append(f"double out[{n_out}]")
+        sig = f"void shovel_{fname}({', '.join(c_args)})"
+        header.append(f"/* {doc} */")
+        header.append(f"FMU_INTERNAL {sig};")
+        source.append(f"{sig}")
+        source.append("{")
+        used = set().union(*(e.free_symbols for e in reduced), *(e.free_symbols for _, e in subs))
+        used = {sym.name for sym in used}
+        for name in PARAMETERS:
+            if name in used:
+                source.append(f"    const double {name} = p->{name};")
+        for a in ("q", "qd"):
+            if a in args:
+                for i in range(3):
+                    if f"{a}{i}" in used:
+                        source.append(f"    const double {a}{i} = {a}[{i}];")
+        for sym, expr in subs:
+            source.append(f"    const double {sym} = {sp.ccode(expr)};")
+        for i, expr in enumerate(reduced):
+            source.append(f"    out[{i}] = {sp.ccode(expr)};")
+        source.append("}")
+        source.append("")
+        py_args = ["p"] + list(args)
+        py.append(f"def {fname}({', '.join(py_args)}):")
+        py.append(f'    """{doc}"""')
+        for name in PARAMETERS:
+            py.append(f"    {name} = p[{name!r}]")
+        if "q" in args:
+            py.append("    q0, q1, q2 = q")
+        if "qd" in args:
+            py.append("    qd0, qd1, qd2 = qd")
+        for sym, expr in subs:
+            py.append(f"    {sym} = {sp.pycode(expr, fully_qualified_modules=False)}")
+        py.append("    return [" + ", ".join(sp.pycode(e, fully_qualified_modules=False) for e in reduced) + "]")
+        py.append("")
+        py.append("")
+    header += ["", "#endif", ""]
+    return {C_HEADER: "\n".join(header), C_SOURCE: "\n".join(source), PY_MODULE: "\n".join(py).rstrip() + "\n"}
+
+
+def main() -> int:
+    for path, text in generate().items():
+        path.write_text(text)
+        print(f"wrote {path.relative_to(ROOT)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
