@@ -175,6 +175,16 @@ def test_state_save_restore_and_serialize_continue_bit_identically(name, version
     with fmu(name, version) as s:
         if name == "LoadPinSensor":
             run = lambda n: _noisy_run(s, n)
+        elif name != "LoadPinProcessor":
+            outputs = [v.name for v in s.model_description.modelVariables
+                       if v.causality == "output" and v.type in ("Real", "Float64")]
+
+            def run(n):
+                out = []
+                for k in range(n):
+                    s.step(1e-3)
+                    out.append(s.get(*outputs))
+                return np.array(out)
         else:
             def run(n):
                 out = []

@@ -103,6 +103,11 @@ def load(path: str | Path) -> Interface:
     fmu = doc.get("fmu")
     if not isinstance(fmu, dict) or "model_name" not in fmu:
         raise InterfaceError(f"{path}: [fmu] model_name is missing")
+    machine_defaults = None
+    if b"machine =" in raw:  # start values from models/ph4100.toml: they are part of the declaration
+        from . import machine
+        machine_defaults = machine.fmu_defaults()
+        raw += machine.MACHINE_FILE.read_bytes()
     token = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, hashlib.sha256(raw).hexdigest())) + "}"
     iface = Interface(
         model_name=fmu["model_name"],
@@ -148,6 +153,14 @@ def load(path: str | Path) -> Interface:
         if display is not None and (unit is None or display not in UNITS[unit]["display"]):
             raise InterfaceError(f"{where}.display_unit: {display!r} is not a display unit of {unit!r}")
         start = item.get("start")
+        if isinstance(start, dict):
+            key = start.get("machine")
+            if machine_defaults is None or key not in machine_defaults:
+                raise InterfaceError(f"{where}.start: machine value {key!r} is not in models/ph4100.toml "
+                                     "nor derived from it (shovelsim.machine.fmu_defaults)")
+            start = machine_defaults[key]
+            if vtype == "Real":
+                start = float(start)
         if causality in ("parameter", "input") and start is None:
             raise InterfaceError(f"{where}.start: parameters and inputs need a start value")
         if causality in ("output", "calculatedParameter") and start is not None:

@@ -79,3 +79,26 @@ def model_parameters(v: dict[str, float] | None = None) -> dict[str, float]:
         "crowd_inertia": v["crowd.motors"] * v["crowd.motor_inertia"],
         "gravity": GRAVITY,
     }
+
+
+def fmu_defaults(v: dict[str, float] | None = None) -> dict[str, float]:
+    """Every name an FMU interface may take its start value from (``start = { machine = "name" }``):
+    the machine file's ``section.key`` entries, the generated model's parameters and the plant's."""
+    v = load() if v is None else v
+    out = dict(v)
+    out.update(model_parameters(v))
+    out.update({
+        "hoist_ratio": v["hoist.rope_force_per_torque"],
+        "hoist_inertia": v["hoist.motors"] * v["hoist.motor_inertia"],
+        "swing_coulomb": v["swing.motors"] * v["swing.coulomb_friction"],
+        "swing_viscous": v["swing.motors"] * v["swing.viscous_friction"],
+        "crowd_coulomb": v["crowd.motors"] * v["crowd.coulomb_friction"],
+        "crowd_viscous": v["crowd.motors"] * v["crowd.viscous_friction"],
+        "hoist_coulomb": v["hoist.motors"] * v["hoist.coulomb_friction"],
+        "hoist_viscous": v["hoist.motors"] * v["hoist.viscous_friction"],
+        "brake_torque": v["hoist.brake_torque"],
+        "crowd_min": v["geometry.crowd_min"],
+        "crowd_max": v["geometry.crowd_max"],
+        "pin_mount_angle": v["geometry.pin_mount_angle"],
+    })
+    return out

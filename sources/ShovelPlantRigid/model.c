@@ -1,0 +1,259 @@
+/* ShovelPlantRigid: the generated planar shovel model with drives' inertia, friction and brake.
+ *
+ * Coordinates q = (theta1, theta2, d3). The rope is rigid: the hoist motor angle is
+ * theta_h = k (l_ref - l(q)), so the drum's inertia J_h adds J_h k^2 grad l grad l^T to the mass
+ * matrix and J_h k^2 grad l (q'^T H_l q') to the bias. Generalized forces:
+ *   swing  N_s (T_s - f_s(w_s)),   crowd  N_c (T_c - f_c(w_c)) - dig + end stops,
+ *   hoist  -k grad l (T_h - f_h(w_h) + T_brake),
+ * f(w) = F_c tanh(w / w_f) + b w at each motor shaft. While the brake holds, T_brake is whatever
+ * keeps the drum still (bounded by brake_torque, beyond which it slips). Rope tension from the
+ * drum: Tp = k (T_h - f_h + T_brake - J_h theta_h''). RK4 with a fixed step inside doStep.
+ */
+#include <math.h>
+#include <string.h>
+
+#include "fmi/fmu_glue.h"
+
+#define LOCK_SPEED 1e-3 /* [rad/s] drum speed below which a set brake takes hold */
+
+typedef struct {
+    double qdd[3];
+    double tension;      /* [N] */
+    double brake;        /* [N m] brake torque on the hoist motor shaft */
+    double drum_speed;   /* [rad/s] */
+    double rope[8];
+} Evaluation;
+
+static double friction(double speed, double coulomb, double viscous, double smoothing)
+{
+    return coulomb * tanh(speed / smoothing) + viscous * speed;
+}
+
+static bool solve3(const double A[9], const double b[3], double x[3])
+{
+    /* Cramer's rule on the (symmetric positive definite) 3x3 mass matrix. */
+    double c00 = A[4] * A[8] - A[5] * A[7], c01 = A[5] * A[6] - A[3] * A[8], c02 = A[3] * A[7] - A[4] * A[6];
+    double det = A[0] * c00 + A[1] * c01 + A[2] * c02;
+    if (!(fabs(det) > 0.0)) return false;
+    double inv[9] = {c00, A[2] * A[7] - A[1] * A[8], A[1] * A[5] - A[2] * A[4],
+                     c01, A[0] * A[8] - A[2] * A[6], A[2] * A[3] - A[0] * A[5],
+                     c02, A[1] * A[6] - A[0] * A[7], A[0] * A[4] - A[1] * A[3]};
+    for (int i = 0; i < 3; i++) x[i] = (inv[3 * i] * b[0] + inv[3 * i + 1] * b[1] + inv[3 * i + 2] * b[2]) / det;
+    return true;
+}
+
+static double dot3(const double a[3], const double b[3]) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+
+/* Accelerations at (q, qd) with the inputs held; false if the mass matrix is singular. */
+static bool evaluate(const Instance *inst, const double q[3], const double qd[3], bool locked, Evaluation *e)
+{
+    const Variables *v = &inst->d.v;
+    const ShovelParams *p = &inst->d.s.p;
+    double payload = fmax(0.0, isfinite(v->payload_mass) ? v->payload_mass : 0.0);
+    double A[9], h[3];
+    shovel_mass_matrix(p, q, payload, A);
+    shovel_bias(p, q, qd, payload, h);
+    shovel_rope(p, q, qd, e->rope);
+    const double grad[3] = {e->rope[SHOVEL_ROPE_GRAD_THETA1], e->rope[SHOVEL_ROPE_GRAD_THETA2],
+                            e->rope[SHOVEL_ROPE_GRAD_D3]};
+    const double curvature = e->rope[SHOVEL_ROPE_CURVATURE];
+    const double k = v->hoist_ratio, jh = v->hoist_inertia;
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) A[3 * i + j] += jh * k * k * grad[i] * grad[j];
+
+    double w_s = v->swing_ratio * qd[0], w_c = v->crowd_ratio * qd[2];
+    double w_h = -k * dot3(grad, qd);
+    e->drum_speed = w_h;
+    double ts = isfinite(v->swing_torque) ? v->swing_torque : 0.0;
+    double tc = isfinite(v->crowd_torque) ? v->crowd_torque : 0.0;
+    double th = isfinite(v->hoist_torque) ? v->hoist_torque : 0.0;
+    double fh = locked ? 0.0 : friction(w_h, v->hoist_coulomb, v->hoist_viscous, v->friction_speed);
+    double rhs[3];
+    rhs[0] = v->swing_ratio * (ts - friction(w_s, v->swing_coulomb, v->swing_viscous, v->friction_speed)) - h[0];
+    rhs[1] = -h[1];
+    rhs[2] = v->crowd_ratio * (tc - friction(w_c, v->crowd_coulomb, v->crowd_viscous, v->friction_speed)) - h[2];
+    /* Dig resistance at the bail pin, opposing crowd and handle motion. */
+    double dig = isfinite(v->dig_resistance) ? fmax(0.0, v->dig_resistance) : 0.0;
+    rhs[1] -= dig * q[2] * tanh(q[2] * qd[1] / 0.05);
+    rhs[2] -= dig * tanh(qd[2] / 0.05);
+    /* Crowd end stops. */
+    if (q[2] < v->crowd_min) rhs[2] += v->stop_stiffness * (v->crowd_min - q[2]) - v->stop_damping * fmin(qd[2], 0.0);
+    if (q[2] > v->crowd_max) rhs[2] -= v->stop_stiffness * (q[2] - v->crowd_max) + v->stop_damping * fmax(qd[2], 0.0);
+    for (int i = 0; i < 3; i++) rhs[i] += -k * grad[i] * (th - fh) - jh * k * k * grad[i] * curvature;
+
+    double brake = 0.0;
+    if (v->hoist_brake) {
+        if (locked) {
+            /* The torque that keeps theta_h'' = -k (grad . qdd + curvature) = 0. */
+            double a0[3], a1[3], unit[3] = {-k * grad[0], -k * grad[1], -k * grad[2]};
+            if (!solve3(A, rhs, a0) || !solve3(A, unit, a1)) return false;
+            brake = -(dot3(grad, a0) + curvature) / dot3(grad, a1);
+            if (fabs(brake) > v->brake_torque) brake = copysign(v->brake_torque, brake); /* slips */
+        } else {
+            brake = -v->brake_torque * tanh(w_h / v->friction_speed);
+        }
+        for (int i = 0; i < 3; i++) rhs[i] += -k * grad[i] * brake;
+    }
+    if (!solve3(A, rhs, e->qdd)) return false;
+    double drum_acceleration = -k * (dot3(grad, e->qdd) + curvature);
+    e->brake = brake;
+    e->tension = k * (th - fh + brake - jh * drum_acceleration);
+    return true;
+}
+
+static void update_outputs(Instance *inst, const Evaluation *e)
+{
+    Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
+    const double *q = s->q, *qd = s->qd;
+    double points[6];
+    shovel_points(&s->p, q, points);
+    v->theta1 = q[0];
+    v->theta2 = q[1];
+    v->d3 = q[2];
+    v->theta1_dot = qd[0];
+    v->theta2_dot = qd[1];
+    v->d3_dot = qd[2];
+    v->swing_motor_angle = v->swing_ratio * q[0];
+    v->crowd_motor_angle = v->crowd_ratio * q[2];
+    v->hoist_motor_angle = v->hoist_ratio * (s->rope_reference - e->rope[SHOVEL_ROPE_LENGTH]);
+    v->swing_motor_speed = v->swing_ratio * qd[0];
+    v->crowd_motor_speed = v->crowd_ratio * qd[2];
+    v->hoist_motor_speed = e->drum_speed;
+    v->dipper_x = points[SHOVEL_POINT_DIPPER_X];
+    v->dipper_z = points[SHOVEL_POINT_DIPPER_Z];
+    v->rope_tension = e->tension;
+    v->rope_angle = e->rope[SHOVEL_ROPE_ALPHA];
+    v->pin_force_x = e->tension * e->rope[SHOVEL_ROPE_PIN_X];
+    v->pin_force_y = e->tension * e->rope[SHOVEL_ROPE_PIN_Y];
+    v->payload_true = isfinite(v->payload_mass) ? fmax(0.0, v->payload_mass) : 0.0;
+    v->brake_holding = s->locked;
+}
+
+void model_reset(Instance *inst)
+{
+    memset(&inst->d.s, 0, sizeof inst->d.s);
+}
+
+static void copy_parameters(const Variables *v, ShovelParams *p)
+{
+    p->sheave_x = v->sheave_x;
+    p->sheave_z = v->sheave_z;
+    p->saddle_x = v->saddle_x;
+    p->saddle_z = v->saddle_z;
+    p->sheave_radius = v->sheave_radius;
+    p->psi1 = v->psi1;
+    p->handle_length = v->handle_length;
+    p->handle_mass = v->handle_mass;
+    p->handle_inertia = v->handle_inertia;
+    p->dipper_mass = v->dipper_mass;
+    p->dipper_inertia = v->dipper_inertia;
+    p->dipper_com_along = v->dipper_com_along;
+    p->dipper_com_normal = v->dipper_com_normal;
+    p->payload_com_along = v->payload_com_along;
+    p->payload_com_normal = v->payload_com_normal;
+    p->house_inertia = v->house_inertia;
+    p->swing_ratio = v->swing_ratio;
+    p->swing_inertia = v->swing_inertia;
+    p->crowd_ratio = v->crowd_ratio;
+    p->crowd_inertia = v->crowd_inertia;
+    p->gravity = v->gravity;
+}
+
+FmuStatus model_initialize(Instance *inst)
+{
+    Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
+    copy_parameters(v, &s->p);
+    if (!(v->crowd_max > v->crowd_min) || !(v->sheave_radius > 0.0)) {
+        fmu_error(inst, "ShovelPlantRigid: need crowd_max > crowd_min and a positive sheave_radius.");
+        return FMU_ERROR;
+    }
+    double right_angled[3] = {0.0, 0.0, v->sheave_x + v->sheave_radius - v->saddle_x};
+    double zero[3] = {0.0, 0.0, 0.0}, rope[8];
+    shovel_rope(&s->p, right_angled, zero, rope);
+    s->rope_reference = rope[SHOVEL_ROPE_LENGTH];
+    s->q[0] = v->theta1_start;
+    s->q[1] = v->theta2_start;
+    s->q[2] = v->d3_start;
+    memset(s->qd, 0, sizeof s->qd);
+    double bail[6];
+    shovel_points(&s->p, s->q, bail);
+    double dx = bail[SHOVEL_POINT_BAIL_X] - v->sheave_x, dz = bail[SHOVEL_POINT_BAIL_Z] - v->sheave_z;
+    if (hypot(dx, dz) <= v->sheave_radius * 1.01) {
+        fmu_error(inst, "ShovelPlantRigid: the start configuration puts the bail pin inside the sheave.");
+        return FMU_ERROR;
+    }
+    s->locked = v->hoist_brake;
+    Evaluation e;
+    if (!evaluate(inst, s->q, s->qd, s->locked, &e)) {
+        fmu_error(inst, "ShovelPlantRigid: singular mass matrix at the start configuration.");
+        return FMU_ERROR;
+    }
+    update_outputs(inst, &e);
+    return FMU_OK;
+}
+
+FmuStatus model_step(Instance *inst, double t, double h)
+{
+    Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
+    int n = (int)ceil(h / v->internal_step - 1e-9);
+    if (n < 1) n = 1;
+    double dt = h / n;
+    if (!v->hoist_brake) s->locked = false;
+    Evaluation e;
+    for (int step = 0; step < n; step++) {
+        double q0[3], qd0[3], k[4][6];
+        memcpy(q0, s->q, sizeof q0);
+        memcpy(qd0, s->qd, sizeof qd0);
+        double speed_before = 0.0;
+        for (int stage = 0; stage < 4; stage++) {
+            static const double c[4] = {0.0, 0.5, 0.5, 1.0};
+            double q[3], qd[3];
+            for (int i = 0; i < 3; i++) {
+                q[i] = q0[i] + (stage ? c[stage] * dt * k[stage - 1][i] : 0.0);
+                qd[i] = qd0[i] + (stage ? c[stage] * dt * k[stage - 1][3 + i] : 0.0);
+            }
+            if (!evaluate(inst, q, qd, s->locked, &e)) {
+                fmu_error(inst, "ShovelPlantRigid: singular mass matrix at t = %g s.", t);
+                return FMU_ERROR;
+            }
+            if (stage == 0) speed_before = e.drum_speed;
+            for (int i = 0; i < 3; i++) {
+                k[stage][i] = qd[i];
+                k[stage][3 + i] = e.qdd[i];
+            }
+        }
+        for (int i = 0; i < 3; i++) {
+            s->q[i] = q0[i] + dt / 6.0 * (k[0][i] + 2 * k[1][i] + 2 * k[2][i] + k[3][i]);
+            s->qd[i] = qd0[i] + dt / 6.0 * (k[0][3 + i] + 2 * k[1][3 + i] + 2 * k[2][3 + i] + k[3][3 + i]);
+        }
+        if (!(isfinite(s->q[0]) && isfinite(s->q[1]) && isfinite(s->q[2]))) {
+            fmu_error(inst, "ShovelPlantRigid: the state diverged at t = %g s.", t);
+            return FMU_ERROR;
+        }
+        if (v->hoist_brake && !s->locked) {
+            double rope[8];
+            shovel_rope(&s->p, s->q, s->qd, rope);
+            double speed_after = -v->hoist_ratio * (rope[1] * s->qd[0] + rope[2] * s->qd[1] + rope[3] * s->qd[2]);
+            if (fabs(speed_after) < LOCK_SPEED || speed_after * speed_before < 0.0) {
+                /* The drum has stopped: lock it and take out the drum's residual speed (mass-weighted projection). */
+                double payload = fmax(0.0, isfinite(v->payload_mass) ? v->payload_mass : 0.0), A[9], x[3];
+                const double grad[3] = {rope[1], rope[2], rope[3]};
+                shovel_mass_matrix(&s->p, s->q, payload, A);
+                if (solve3(A, grad, x)) {
+                    double lambda = dot3(grad, s->qd) / dot3(grad, x);
+                    for (int i = 0; i < 3; i++) s->qd[i] -= lambda * x[i];
+                }
+                s->locked = true;
+            }
+        }
+    }
+    if (!evaluate(inst, s->q, s->qd, s->locked, &e)) {
+        fmu_error(inst, "ShovelPlantRigid: singular mass matrix at t = %g s.", t + h);
+        return FMU_ERROR;
+    }
+    update_outputs(inst, &e);
+    return FMU_OK;
+}

@@ -1,0 +1,92 @@
+"""ShovelPlantRigid against the generated Python model integrated by scipy, a moment balance,
+the brake, and the machine file."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from shovelsim import fmi_interface, machine
+from shovelsim import shovel_model_generated as model
+from shovelsim.build import SOURCES
+
+from conftest import fmu
+from test_shovel_model import HOIST_INERTIA, HOIST_RATIO, P, dynamics
+
+FRICTION_OFF = {"swing_coulomb": 0.0, "swing_viscous": 0.0, "crowd_coulomb": 0.0, "crowd_viscous": 0.0,
+                "hoist_coulomb": 0.0, "hoist_viscous": 0.0}
+
+
+def test_defaults_equal_the_machine_file():
+    defaults = machine.fmu_defaults()
+    iface = fmi_interface.load(SOURCES / "ShovelPlantRigid" / "interface.toml")
+    with fmu("ShovelPlantRigid") as plant:
+        checked = 0
+        for v in iface.variables:
+            if v.causality == "parameter" and v.name in defaults:
+                assert plant.get(v.name) == pytest.approx(defaults[v.name], rel=1e-15), v.name
+                checked += 1
+        assert checked >= 30
+
+
+def test_free_motion_matches_scipy_on_the_generated_model():
+    """Brake off, no torque, friction off: the FMU's RK4 and scipy's DOP853 on the Python model agree."""
+    start = {"theta2_start": 0.05, "d3_start": 8.0, "payload_mass": 90000.0, "hoist_brake": False}
+    with fmu("ShovelPlantRigid", **start, **FRICTION_OFF) as plant:
+        out = [plant.get("theta1", "theta2", "d3")]
+        for _ in range(2000):
+            plant.step(1e-3)
+            out.append(plant.get("theta1", "theta2", "d3"))
+    x0 = np.array([0.0, 0.05, 8.0, 0.0, 0.0, 0.0])
+    sol = solve_ivp(dynamics, (0.0, 2.0), x0, args=(90000.0,), method="DOP853", rtol=1e-11, atol=1e-11,
+                    t_eval=np.linspace(0, 2.0, 2001))
+    fmu_q = np.array(out)
+    assert np.ptp(fmu_q[:, 1]) > 0.05  # the dipper falls and swings on its rope
+    assert np.max(np.abs(fmu_q - sol.y[:3].T)) < 1e-7
+
+
+@pytest.mark.parametrize("theta2,d3,payload", [(0.0, 8.77462120245875, 100000.0), (0.2, 10.0, 50000.0)])
+def test_brake_holds_and_the_rope_carries_the_load(theta2, d3, payload):
+    q = (0.0, theta2, d3)
+    G = model.bias(P, q, (0, 0, 0), payload)
+    grad = model.rope(P, q, (0, 0, 0))[1:4]
+    tension = -G[1] / grad[1]
+    crowd_force = G[2] + tension * grad[2]  # the crowd holds the handle where gravity pulls it along
+    with fmu("ShovelPlantRigid", theta2_start=theta2, d3_start=d3, payload_mass=payload,
+             crowd_torque=crowd_force / P["crowd_ratio"], **FRICTION_OFF) as plant:
+        for _ in range(1000):
+            plant.step(1e-3)
+        assert plant.get("brake_holding")
+        assert plant.get("theta2") == pytest.approx(theta2, abs=1e-9)
+        assert plant.get("d3") == pytest.approx(d3, abs=1e-9)
+        assert plant.get("rope_tension") == pytest.approx(tension, rel=1e-9)
+        alpha = plant.get("rope_angle")
+        pin = math.hypot(*plant.get("pin_force_x", "pin_force_y"))
+        assert pin == pytest.approx(2 * plant.get("rope_tension") * math.cos(alpha / 2), rel=1e-12)
+
+
+def test_hoist_torque_balancing_the_rope_holds_the_dipper_without_brake():
+    with fmu("ShovelPlantRigid", payload_mass=100000.0, **FRICTION_OFF) as plant:
+        tension = plant.get("rope_tension")
+        plant.set(hoist_brake=False, hoist_torque=tension / HOIST_RATIO)
+        for _ in range(500):
+            plant.step(1e-3)
+        assert abs(plant.get("hoist_motor_speed")) < 1e-6
+        assert plant.get("rope_tension") == pytest.approx(tension, rel=1e-9)
+
+
+def test_brake_set_while_hoisting_stops_the_drum():
+    with fmu("ShovelPlantRigid", payload_mass=80000.0) as plant:
+        tension = plant.get("rope_tension")
+        plant.set(hoist_brake=False, hoist_torque=1.3 * tension / HOIST_RATIO)
+        for _ in range(1500):
+            plant.step(1e-3)
+        assert plant.get("hoist_motor_speed") > 10.0
+        plant.set(hoist_brake=True, hoist_torque=0.0)
+        for _ in range(1500):
+            plant.step(1e-3)
+        assert plant.get("brake_holding") and abs(plant.get("hoist_motor_speed")) < 1e-9
+        assert plant.get("rope_tension") > 0.5e6  # the rope carries the load on the brake
