@@ -36,7 +36,7 @@ FMUS = ROOT / "fmus"
 DOCS = ROOT / "docs" / "interfaces"
 
 # Every C FMU of the project, in build order.
-C_FMUS = ["LoadPinSensor", "LoadPinProcessor", "ShovelPlantRigid"]
+C_FMUS = ["LoadPinSensor", "LoadPinProcessor", "ShovelPlantRigid", "ShovelDrives"]
 
 FMI_HEADERS = Path(fmpy.__file__).parent / "c-code"
 CFLAGS = ["-std=c99", "-O2", "-fPIC", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror"]
@@ -55,7 +55,7 @@ def fmu_path(name: str, fmi_version: int = 2) -> Path:
 def _source_files(iface: fmi_interface.Interface, model_dir: Path, fmi_version: int) -> list[str]:
     model_c = sorted(p.name for p in model_dir.glob("*.c"))
     return (["fmi/fmu_common.c", f"fmi/fmi{fmi_version}_api.c", "model/variables.c"]
-            + [f"model/{c}" for c in model_c] + list(iface.sources))
+            + [f"model/{c}" for c in model_c] + [f for f in iface.sources if f.endswith(".c")])
 
 
 def stage(name: str, fmi_version: int) -> Path:
@@ -78,10 +78,11 @@ def stage(name: str, fmi_version: int) -> Path:
     for rel in iface.sources:
         if not rel.startswith("lib/"):
             raise BuildError(f"{model_dir / 'interface.toml'}: [fmu] sources entry {rel!r} must lie in lib/")
-        lib_c = SOURCES / rel
+        lib_file = SOURCES / rel
         (src / "lib").mkdir(exist_ok=True)
-        shutil.copy2(lib_c, src / rel)
-        shutil.copy2(lib_c.with_suffix(".h"), src / Path(rel).with_suffix(".h"))
+        shutil.copy2(lib_file, src / rel)
+        if lib_file.suffix == ".c":  # a .c comes with its header; a header may come alone (tables)
+            shutil.copy2(lib_file.with_suffix(".h"), src / Path(rel).with_suffix(".h"))
     (src / "model" / "variables.h").write_text(fmi_interface.c_header(iface))
     (src / "model" / "variables.c").write_text(fmi_interface.c_source(iface))
     files = _source_files(iface, model_dir, fmi_version)
