@@ -7,9 +7,30 @@ import sys
 from pathlib import Path
 
 
+def _overrides(items: list[str]) -> dict:
+    """--set fmu.var=value: numbers, true/false and strings."""
+    import tomllib
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise ValueError(f"--set {item!r}: expected FMU.VARIABLE=VALUE")
+        key, text = item.split("=", 1)
+        try:
+            out[key] = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key] = text
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="shovelsim", description="On-shovel payload estimation toolkit")
     sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("run", help="run a scenario: results.csv, summary.json and plots (make run)")
+    p.add_argument("scenario", type=Path, help="scenario TOML, e.g. scenarios/truck-loading.toml")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default out/<scenario name>/)")
+    p.add_argument("--set", action="append", default=[], metavar="FMU.VAR=VALUE",
+                   help="override a parameter, e.g. --set loadpin.noise_rms=0 (repeatable)")
 
     p = sub.add_parser("loadpin-demo", help="run the load-pin chain over a scripted rope force (make run)")
     p.add_argument("--out", type=Path, default=Path("out/loadpin-chain"), help="output folder")
@@ -24,7 +45,10 @@ def main(argv: list[str] | None = None) -> int:
 
     args = parser.parse_args(argv)
     try:
-        if args.command == "loadpin-demo":
+        if args.command == "run":
+            from .report_run import run
+            run(args.scenario, args.out, _overrides(args.set))
+        elif args.command == "loadpin-demo":
             from .loadpin_chain import demo
             demo(args.out)
         elif args.command == "calibrate":
@@ -41,7 +65,8 @@ def main(argv: list[str] | None = None) -> int:
             bench_main()
     except Exception as err:  # one clear line for the user; the traceback is not for them
         from .fmu import FmuError
-        if isinstance(err, (FmuError, FileNotFoundError, ValueError)):
+        from .scenario import ScenarioError
+        if isinstance(err, (FmuError, ScenarioError, FileNotFoundError, ValueError)):
             print(f"shovelsim {args.command}: error: {err}", file=sys.stderr)
             return 1
         raise

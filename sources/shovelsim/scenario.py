@@ -1,0 +1,204 @@
+"""Scenario files: which FMUs, their parameters, connections, rates, stop time, what to record.
+
+    [scenario]
+    name = "truck-loading"
+    stop_time = 120.0        # [s]
+    base_step = 0.001        # [s]; every FMU's step is an integer multiple of it
+    record_interval = 0.01   # [s]
+
+    [fmus.plant]
+    fmu = "ShovelPlantRigid"  # a built FMU (fmus/fmi<N>/<name>.fmu) or a path relative to the scenario
+    fmi_version = 2           # optional, default 2
+    step = 0.001
+    parameters = { payload_mass = 0.0 }
+
+    [wiring]
+    connections = ["drives.hoist_torque -> plant.hoist_torque", ...]   # output -> input
+
+    [record]
+    variables = ["plant.theta1", "loadpin.rope_tension", ...]
+
+Every problem is one line naming the file and the key (:class:`ScenarioError`).
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from fmpy import read_model_description
+
+from .build import ROOT, fmu_path
+
+
+class ScenarioError(ValueError):
+    """A broken scenario: the message is one line that names the file and the key."""
+
+
+@dataclass
+class FmuSpec:
+    name: str
+    path: Path
+    step: float
+    ratio: int                      # step / base_step
+    parameters: dict = field(default_factory=dict)
+    variables: dict = field(default_factory=dict)  # name -> fmpy ScalarVariable
+
+
+@dataclass
+class Connection:
+    source: str
+    output: str
+    target: str
+    input: str
+    kind: str  # Real, Integer, Boolean, String
+
+
+@dataclass
+class Scenario:
+    path: Path
+    name: str
+    description: str
+    stop_time: float
+    base_step: float
+    record_interval: float
+    fmus: dict[str, FmuSpec]
+    connections: list[Connection]
+    record: list[tuple[str, str]]
+    raw: dict
+
+
+def _kind(var) -> str:
+    return {"Float64": "Real", "Int32": "Integer"}.get(var.type, var.type)
+
+
+def _require(doc: dict, key: str, types, where: str, path: Path):
+    if key not in doc:
+        raise ScenarioError(f"{path}: {where}{key} is missing")
+    value = doc[key]
+    if not isinstance(value, types) or isinstance(value, bool) and bool not in (types if isinstance(types, tuple) else (types,)):
+        kind = types.__name__ if isinstance(types, type) else " or ".join(t.__name__ for t in types)
+        raise ScenarioError(f"{path}: {where}{key} must be a {kind}, not {value!r}")
+    return value
+
+
+def _known_keys(doc: dict, known: set, where: str, path: Path) -> None:
+    unknown = sorted(set(doc) - known)
+    if unknown:
+        raise ScenarioError(f"{path}: {where}{unknown[0]}: unknown key (expected one of {', '.join(sorted(known))})")
+
+
+def _multiple(step: float, base: float) -> int | None:
+    ratio = round(step / base)
+    return ratio if ratio >= 1 and abs(ratio * base - step) <= 1e-9 * step else None
+
+
+def _split(ref, path: Path, where: str, fmus: dict) -> tuple[str, str]:
+    if not isinstance(ref, str) or "." not in ref:
+        raise ScenarioError(f"{path}: {where}: {ref!r} is not 'fmu.variable'")
+    instance, variable = ref.split(".", 1)
+    if instance not in fmus:
+        raise ScenarioError(f"{path}: {where}: unknown FMU {instance!r} (known: {', '.join(fmus)})")
+    if variable not in fmus[instance].variables:
+        raise ScenarioError(f"{path}: {where}: {instance} has no variable {variable!r}")
+    return instance, variable
+
+
+def load(path: str | Path, overrides: dict | None = None) -> Scenario:
+    """Read and check a scenario; ``overrides`` maps ``fmu.parameter`` to a value."""
+    path = Path(path)
+    try:
+        doc = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such scenario file") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ScenarioError(f"{path}: not valid TOML: {err}") from None
+    _known_keys(doc, {"scenario", "fmus", "wiring", "record"}, "", path)
+    head = _require(doc, "scenario", dict, "", path)
+    name = _require(head, "name", str, "scenario.", path)
+    _known_keys(head, {"name", "description", "stop_time", "base_step", "record_interval", "truck_target"}, "scenario.", path)
+    stop_time = float(_require(head, "stop_time", (int, float), "scenario.", path))
+    base = float(_require(head, "base_step", (int, float), "scenario.", path))
+    record_interval = float(head.get("record_interval", base))
+    if not (stop_time > 0 and base > 0):
+        raise ScenarioError(f"{path}: scenario.stop_time and scenario.base_step must be positive")
+    if _multiple(record_interval, base) is None:
+        raise ScenarioError(f"{path}: scenario.record_interval {record_interval} is not a multiple of base_step {base}")
+
+    fmus = {}
+    for instance, spec in _require(doc, "fmus", dict, "", path).items():
+        where = f"fmus.{instance}."
+        if not isinstance(spec, dict):
+            raise ScenarioError(f"{path}: fmus.{instance} must be a table")
+        _known_keys(spec, {"fmu", "fmi_version", "step", "parameters"}, where, path)
+        ref = _require(spec, "fmu", str, where, path)
+        version = spec.get("fmi_version", 2)
+        if version not in (2, 3):
+            raise ScenarioError(f"{path}: {where}fmi_version must be 2 or 3, not {version!r}")
+        fmu_file = (path.parent / ref) if ref.endswith(".fmu") else fmu_path(ref, version)
+        if not fmu_file.exists():
+            raise ScenarioError(f"{path}: {where}fmu: no FMU {ref!r} ({fmu_file}; run 'make fmus')")
+        step = float(_require(spec, "step", (int, float), where, path))
+        ratio = _multiple(step, base)
+        if ratio is None:
+            raise ScenarioError(f"{path}: {where}step {step} s is not an integer multiple of scenario.base_step {base} s")
+        params = dict(spec.get("parameters", {}))
+        md = read_model_description(str(fmu_file))
+        variables = {v.name: v for v in md.modelVariables}
+        for pname, value in params.items():
+            var = variables.get(pname)
+            if var is None:
+                raise ScenarioError(f"{path}: {where}parameters.{pname}: {instance} has no variable {pname!r}")
+            if var.causality not in ("parameter", "input"):
+                raise ScenarioError(f"{path}: {where}parameters.{pname}: is a {var.causality}, not a parameter or input")
+            expected = {"Real": (int, float), "Integer": int, "Boolean": bool, "String": str}[_kind(var)]
+            if not isinstance(value, expected) or (isinstance(value, bool) and _kind(var) != "Boolean"):
+                raise ScenarioError(f"{path}: {where}parameters.{pname}: {value!r} is not a {_kind(var)}")
+        fmus[instance] = FmuSpec(instance, fmu_file, step, ratio, params, variables)
+
+    for ref, value in (overrides or {}).items():
+        instance, variable = _split(ref, path, f"override {ref}", fmus)
+        fmus[instance].parameters[variable] = value
+
+    connections = []
+    wiring = doc.get("wiring", {})
+    _known_keys(wiring, {"connections"}, "wiring.", path)
+    for i, text in enumerate(wiring.get("connections", [])):
+        where = f"wiring.connections[{i}]"
+        if not isinstance(text, str) or "->" not in text:
+            raise ScenarioError(f"{path}: {where}: {text!r} is not 'fmu.output -> fmu.input'")
+        left, right = (part.strip() for part in text.split("->", 1))
+        src, out = _split(left, path, where, fmus)
+        dst, inp = _split(right, path, where, fmus)
+        vo, vi = fmus[src].variables[out], fmus[dst].variables[inp]
+        if vo.causality != "output":
+            raise ScenarioError(f"{path}: {where}: {left} is a {vo.causality}, not an output")
+        if vi.causality != "input":
+            raise ScenarioError(f"{path}: {where}: {right} is a {vi.causality}, not an input")
+        if _kind(vo) != _kind(vi):
+            raise ScenarioError(f"{path}: {where}: type mismatch, {left} is {_kind(vo)} but {right} is {_kind(vi)}")
+        if (vo.unit or vi.unit) and vo.unit != vi.unit and _kind(vo) == "Real":
+            raise ScenarioError(f"{path}: {where}: unit mismatch, {left} is [{vo.unit or '-'}] but {right} is "
+                                f"[{vi.unit or '-'}]")
+        if any(c.target == dst and c.input == inp for c in connections):
+            raise ScenarioError(f"{path}: {where}: {right} is already connected")
+        connections.append(Connection(src, out, dst, inp, _kind(vo)))
+
+    for instance, spec in fmus.items():
+        connected = {c.input for c in connections if c.target == instance}
+        for var in spec.variables.values():
+            if var.causality == "input" and var.name not in connected and var.name not in spec.parameters \
+                    and var.start is None:
+                raise ScenarioError(f"{path}: fmus.{instance}: input {var.name} is neither connected nor given "
+                                    "a start value")
+
+    record_doc = doc.get("record", {})
+    _known_keys(record_doc, {"variables"}, "record.", path)
+    record = [_split(ref, path, f"record.variables[{i}]", fmus) for i, ref in enumerate(record_doc.get("variables", []))]
+    return Scenario(path, name, head.get("description", ""), stop_time, base, record_interval, fmus, connections,
+                    record, doc)
+
+
+def default_scenario() -> Path:
+    return ROOT / "scenarios" / "truck-loading.toml"
