@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: all fmus test run bench calibration clean
+.PHONY: all fmus test run loadpin-demo bench calibration generate clean
 
 all: fmus
 
@@ -21,6 +21,9 @@ test: fmus
 	$(PY) -m pytest -q
 
 run: fmus
+	$(VENV)/bin/shovelsim run scenarios/truck-loading.toml
+
+loadpin-demo: fmus
 	$(VENV)/bin/shovelsim loadpin-demo --out out/loadpin-chain
 
 bench: fmus
@@ -30,6 +33,11 @@ bench: fmus
 calibration: fmus
 	$(VENV)/bin/shovelsim calibrate
 	$(PY) -m shovelsim.build LoadPinProcessor
+
+# Regenerate the code derived from the machine file (shovel model, hoist torque table).
+generate: $(STAMP)
+	$(PY) -m shovelsim.shovel_model
+	$(PY) -m shovelsim.drive_tables
 
 clean:
 	rm -rf build fmus out

@@ -144,7 +144,11 @@ def load(path: str | Path, overrides: dict | None = None) -> Scenario:
         if ratio is None:
             raise ScenarioError(f"{path}: {where}step {step} s is not an integer multiple of scenario.base_step {base} s")
         params = dict(spec.get("parameters", {}))
-        md = read_model_description(str(fmu_file))
+        try:  # validated here with the project's own checks, so that a problem names the scenario key
+            md = read_model_description(str(fmu_file), validate=False)
+        except Exception as err:
+            raise ScenarioError(f"{path}: {where}fmu: {fmu_file} has no readable modelDescription.xml: "
+                                f"{str(err).splitlines()[0]}") from None
         variables = {v.name: v for v in md.modelVariables}
         for pname, value in params.items():
             var = variables.get(pname)

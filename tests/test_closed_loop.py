@@ -1,0 +1,68 @@
+"""The truck-loading scenario end to end: phases in order, swings on target, load-pin rope tension
+against the plant's, the hoist brake in the swing, determinism."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from shovelsim import master, report_run, scenario
+
+SCENARIO = scenario.default_scenario()
+
+
+@pytest.fixture(scope="module")
+def noise_off():
+    sc = scenario.load(SCENARIO, {"loadpin.noise_rms": 0.0})
+    return master.run(sc, progress=False)
+
+
+def test_phases_come_in_order(noise_off):
+    phase = noise_off["operator.phase"].astype(int)
+    changes = [int(p) for k, p in enumerate(phase) if k == 0 or p != phase[k - 1]]
+    assert changes == [1] + [2, 3, 4, 1] * 3 + [2, 3, 4, 5]
+
+
+def test_swings_stop_within_two_degrees_of_target(noise_off):
+    t, phase = noise_off.time, noise_off["operator.phase"]
+    for value in (2, 4):
+        for start, end in report_run._windows(t, phase == value):
+            error = np.degrees(noise_off["plant.theta1"][end - 1] - noise_off["operator.swing_target"][end - 1])
+            assert abs(error) < 2.0
+
+
+def test_loaded_swings_take_six_to_nine_seconds(noise_off):
+    for row in report_run.passes(noise_off):
+        assert 6.0 < row["swing_end_s"] - row["swing_start_s"] < 9.0
+
+
+def test_load_pin_tension_within_one_percent_with_noise_off(noise_off):
+    rows = report_run.passes(noise_off)
+    assert len(rows) == 4
+    for row in rows:
+        assert abs(row["rope_tension_error_percent"]) < 1.0
+    # the swing carries the pass's payload
+    assert [r["payload_true"] for r in rows] == [98000.0, 92000.0, 101000.0, 72000.0]
+
+
+def test_brake_in_the_swing_zeroes_the_hoist_current_while_the_rope_carries_the_load(noise_off):
+    rows = {r["pass"]: r for r in report_run.passes(noise_off)}
+    assert rows[2]["hoist_brake_in_swing"] and rows[4]["hoist_brake_in_swing"]
+    assert not rows[1]["hoist_brake_in_swing"]
+    t, phase, number = noise_off.time, noise_off["operator.phase"], noise_off["operator.pass_number"]
+    for k in (2, 4):
+        sel = (phase == 2) & (number == k)
+        held = t[sel][0] + 1.0  # the armature current has decayed by a second into the swing
+        late = sel & (t > held)
+        assert np.max(np.abs(noise_off["drives.hoist_current"][late])) < 5.0  # A, against ~1800 A without brake
+        assert np.min(noise_off["plant.rope_tension"][late]) > 1.0e6
+    assert rows[1]["hoist_current_in_swing_A"] > 1000.0
+
+
+def test_two_runs_are_bit_identical():
+    sc = scenario.load(SCENARIO)
+    sc.stop_time = 12.0
+    a, b = master.run(sc, progress=False), master.run(sc, progress=False)
+    for name in a.columns:
+        assert np.array_equal(a[name], b[name]), name
+    assert np.ptp(a["processor.rope_tension"]) > 0  # noise on: something to compare
