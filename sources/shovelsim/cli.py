@@ -32,6 +32,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--set", action="append", default=[], metavar="FMU.VAR=VALUE",
                    help="override a parameter, e.g. --set loadpin.noise_rms=0 (repeatable)")
 
+    p = sub.add_parser("export-ssp", help="write a scenario as SSP (SystemStructure.ssd, FMUs, parameter bindings)")
+    p.add_argument("scenario", type=Path)
+    p.add_argument("out", type=Path, help="the .ssp file to write")
+
     p = sub.add_parser("loadpin-demo", help="run the load-pin chain over a scripted rope force (make run)")
     p.add_argument("--out", type=Path, default=Path("out/loadpin-chain"), help="output folder")
 
@@ -48,6 +52,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "run":
             from .report_run import run
             run(args.scenario, args.out, _overrides(args.set))
+        elif args.command == "export-ssp":
+            from . import scenario, ssp
+            path = ssp.export(scenario.load(args.scenario), args.out)
+            print(f"wrote {path}")
         elif args.command == "loadpin-demo":
             from .loadpin_chain import demo
             demo(args.out)
