@@ -1,5 +1,7 @@
 """Benchmarks (``make bench``): ratios and costs, never pass/fail.
 
+Closed loop: the truck-loading scenario's real-time factor (simulated over wall-clock seconds).
+
 LoadPinProcessor: cost per sample [us] for both solvers, Newton iterations (median, max) over
 random points of the working range, and the cost as a fraction of the 10 ms profibus period.
 Each doStep spans 100 sample periods with the input held, so the C work dominates the fmpy
@@ -50,6 +52,16 @@ def processor_cost(solver: int) -> dict:
             "iterations_median": float(np.median(iterations)), "iterations_max": int(np.max(iterations))}
 
 
+def closed_loop_real_time_factor(stop_time: float = 30.0) -> dict:
+    """The truck-loading scenario (rigid plant) for stop_time: simulated seconds per wall second."""
+    from . import master, scenario
+    sc = scenario.load(scenario.default_scenario())
+    sc.stop_time = stop_time
+    result = master.run(sc, progress=False)
+    return {"plant": "ShovelPlantRigid", "stop_time": stop_time, "wall_time": result.wall_time,
+            "real_time_factor": stop_time / result.wall_time}
+
+
 def main() -> None:
     print("LoadPinProcessor (C, FMI 2 via fmpy), random points 0.5..5 MN rope tension, alpha 45..90 deg")
     print(f"{'solver':<28} {'us/sample':>10} {'of 10 ms':>10} {'iter median':>12} {'iter max':>9}")
@@ -58,3 +70,6 @@ def main() -> None:
         r = processor_cost(solver)
         print(f"{names[solver]:<28} {r['us_per_sample']:10.2f} {r['fraction_of_period']:10.2e} "
               f"{r['iterations_median']:12.1f} {r['iterations_max']:9d}")
+    r = closed_loop_real_time_factor()
+    print(f"\nclosed loop, scenarios/truck-loading.toml ({r['plant']}, 5 FMUs, fmpy master, 1 ms base step): "
+          f"{r['stop_time']:.0f} s simulated in {r['wall_time']:.2f} s, real-time factor {r['real_time_factor']:.1f}")
