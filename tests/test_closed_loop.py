@@ -20,7 +20,7 @@ def noise_off():
 def test_phases_come_in_order(noise_off):
     phase = noise_off["operator.phase"].astype(int)
     changes = [int(p) for k, p in enumerate(phase) if k == 0 or p != phase[k - 1]]
-    assert changes == [1] + [2, 3, 4, 1] * 3 + [2, 3, 4, 5]
+    assert changes == [0, 1] + [2, 3, 4, 1] * 3 + [2, 3, 4, 5]
 
 
 def test_swings_stop_within_two_degrees_of_target(noise_off):
@@ -33,7 +33,7 @@ def test_swings_stop_within_two_degrees_of_target(noise_off):
 
 def test_loaded_swings_take_six_to_nine_seconds(noise_off):
     for row in report_run.passes(noise_off):
-        assert 6.0 < row["swing_end_s"] - row["swing_start_s"] < 9.0
+        assert 6.0 < row["swing_end_s"] - row["swing_start_s"] < 8.5  # SPEC: 6-8 s for 90 deg
 
 
 def test_load_pin_tension_within_one_percent_with_noise_off(noise_off):

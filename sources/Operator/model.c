@@ -110,9 +110,21 @@ static void start_phase(ModelState *s, int phase, double settle)
     s->phase = phase;
     s->phase_time = 0.0;
     s->settle = settle;
+    s->pending = -1;
     s->swing_mode = SWING_ACCELERATE;
     s->torque_scale = 1.0;
     s->last_braking = false;
+}
+
+/* A pause that belongs to the phase before (the truth phase changes when the motion starts). */
+static void start_phase_after_pause(ModelState *s, int phase, double settle)
+{
+    if (settle <= 0.0) {
+        start_phase(s, phase, 0.0);
+        return;
+    }
+    s->settle = settle;
+    s->pending = phase;
 }
 
 static bool pose_reached(const Variables *v, double angle, double crowd)
@@ -133,6 +145,7 @@ static void act(Instance *inst, double dt)
     v->swing_target = s->phase == PHASE_RETURN ? 0.0 : p->swing_angle;
     if (s->settle > 0.0) {
         s->settle -= dt;
+        if (s->settle <= 1e-9 && s->pending >= 0) start_phase(s, s->pending, 0.0);
     } else {
         s->phase_time += dt;
         switch (s->phase) {
@@ -140,10 +153,9 @@ static void act(Instance *inst, double dt)
             s->fill = fmin(p->payload, p->payload * s->phase_time / p->dig_time);
             v->dig_resistance = s->phase_time < p->dig_time ? p->dig_resistance : 0.0;
             if (s->phase_time >= p->dig_time && pose_reached(v, angle_target, crowd_target))
-                start_phase(s, PHASE_LOADED_SWING, v->settle_time);
+                start_phase_after_pause(s, PHASE_LOADED_SWING, v->settle_time);
             break;
         case PHASE_LOADED_SWING:
-            brake = p->brake_in_swing;
             torque = swing_control(inst, p->swing_angle, dt);
             if (s->swing_mode == SWING_STOPPED) start_phase(s, PHASE_DUMP, v->settle_time);
             break;
@@ -159,7 +171,7 @@ static void act(Instance *inst, double dt)
             if (s->swing_mode == SWING_STOPPED && pose_reached(v, angle_target, crowd_target)) {
                 if (s->current + 1 < s->n_passes) {
                     s->current++;
-                    start_phase(s, PHASE_DIG, v->settle_time);
+                    start_phase_after_pause(s, PHASE_DIG, v->settle_time);
                 } else {
                     start_phase(s, PHASE_DONE, 0.0);
                 }
@@ -172,6 +184,7 @@ static void act(Instance *inst, double dt)
         angle_target = v->bank_handle_angle;
         crowd_target = v->bank_crowd;
     }
+    brake = s->phase == PHASE_LOADED_SWING && p->brake_in_swing;
     bool hold_still = s->phase == PHASE_DONE || s->phase == PHASE_START;
     v->hoist_brake = brake || hold_still;
     v->hoist_speed_ref = v->hoist_brake ? 0.0 : clamp(v->hoist_gain * (angle_target - seen(v->handle_angle)), v->hoist_speed_limit);
@@ -210,7 +223,8 @@ FmuStatus model_initialize(Instance *inst)
     if (!load_cycle(inst, path)) return FMU_ERROR;
     v->passes = s->n_passes;
     s->decel[0] = s->decel[1] = v->swing_decel_guess;
-    start_phase(s, PHASE_DIG, v->settle_time);
+    start_phase(s, PHASE_START, 0.0);
+    start_phase_after_pause(s, PHASE_DIG, v->settle_time);
     act(inst, 0.0);
     return FMU_OK;
 }

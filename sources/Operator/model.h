@@ -20,7 +20,8 @@ typedef struct {
     int current;          /* index of the pass being played */
     int phase;
     double phase_time;    /* time in the phase [s] */
-    double settle;        /* remaining pause before the phase acts [s] */
+    double settle;        /* remaining pause [s] */
+    int pending;          /* phase that starts when a pause before it ends, or -1 */
     double fill;          /* [kg] */
     int swing_mode;
     double torque_scale;  /* 1 for the swing, smaller for a correction */

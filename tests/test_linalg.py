@@ -1,0 +1,63 @@
+"""The estimator's C numerics (sources/lib/linalg.c) against numpy and scipy, through ctypes."""
+
+from __future__ import annotations
+
+import ctypes
+import subprocess
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from shovelsim.build import SOURCES
+
+
+@pytest.fixture(scope="module")
+def lib(tmp_path_factory):
+    so = tmp_path_factory.mktemp("linalg") / "liblinalg.so"
+    subprocess.run(["gcc", "-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror", "-DFMU_INTERNAL=",
+                    "-I", str(SOURCES), str(SOURCES / "lib" / "linalg.c"), "-o", str(so), "-lm"], check=True)
+    dll = ctypes.CDLL(str(so))
+    dp = ctypes.POINTER(ctypes.c_double)
+    dll.mat_expm.argtypes = [ctypes.c_int, dp, dp]
+    dll.mat_expm.restype = ctypes.c_bool
+    dll.mat_solve.argtypes = [ctypes.c_int, ctypes.c_int, dp, dp, dp, dp]
+    dll.mat_solve.restype = ctypes.c_bool
+    return dll
+
+
+def ptr(a):
+    return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+
+
+@pytest.mark.parametrize("scale", [1e-3, 0.1, 1.0, 10.0, 300.0])
+def test_expm_matches_scipy(lib, scale):
+    rng = np.random.default_rng(int(scale * 1000))
+    for n in (1, 2, 6):
+        a = np.ascontiguousarray(rng.normal(size=(n, n)) * scale / n)
+        e = np.zeros((n, n))
+        assert lib.mat_expm(n, ptr(a), ptr(e))
+        ref = expm(a)
+        assert np.allclose(e, ref, rtol=1e-11, atol=1e-13 * np.abs(ref).max())
+
+
+def test_expm_of_a_shovel_like_jacobian(lib):
+    # F dt of the CDEKF: [[0, I], [K, D]] dt with stiff and slow parts
+    F = np.zeros((6, 6))
+    F[:3, 3:] = np.eye(3)
+    F[3:, :3] = [[0, 0, 0], [0, -40.0, 3.0], [0, 2.0, -900.0]]
+    F[3:, 3:] = [[-0.05, 0, 0], [0, -2.0, 0.1], [0, 0.3, -60.0]]
+    a = np.ascontiguousarray(F * 0.01)
+    e = np.zeros((6, 6))
+    assert lib.mat_expm(6, ptr(a), ptr(e))
+    assert np.allclose(e, expm(a), rtol=1e-12, atol=1e-14)
+
+
+def test_solve_and_log_determinant(lib):
+    rng = np.random.default_rng(2)
+    a = rng.normal(size=(6, 6)) + 6 * np.eye(6)
+    b = rng.normal(size=(6, 2))
+    x, logdet = np.zeros((6, 2)), ctypes.c_double()
+    assert lib.mat_solve(6, 2, ptr(np.ascontiguousarray(a)), ptr(np.ascontiguousarray(b)), ptr(x), ctypes.byref(logdet))
+    assert np.allclose(x, np.linalg.solve(a, b), rtol=1e-12)
+    assert logdet.value == pytest.approx(np.linalg.slogdet(a)[1], rel=1e-12)
