@@ -163,15 +163,31 @@ fmi3Status fmi3Reset(fmi3Instance instance)
 
 /* ---- get / set: Float64, Int32, Boolean, String are declared ----------------------------- */
 
+/* Float64 variables may be arrays: each value reference stands for VARIABLE_INFO[vr].count values. */
+static bool float64_counts(Instance *inst, const char *fn, const fmi3ValueReference vrs[], size_t n, size_t n_values)
+{
+    size_t total = 0;
+    for (size_t i = 0; i < n; i++) total += vrs[i] < N_VARIABLES ? (size_t)VARIABLE_INFO[vrs[i]].count : 1;
+    if (total != n_values) {
+        fmu_error(inst, "%s: nValues %zu differs from the %zu values the value references hold.", fn, n_values, total);
+        return false;
+    }
+    return true;
+}
+
 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, fmi3Float64 values[], size_t nValues)
 {
     INSTANCE("fmi3GetFloat64", STATES_GET);
-    CHECK_SCALARS("fmi3GetFloat64");
+    CHECK_ARRAY("fmi3GetFloat64", valueReferences, nValueReferences);
+    CHECK_ARRAY("fmi3GetFloat64", values, nValues);
+    if (!float64_counts(inst, "fmi3GetFloat64", valueReferences, nValueReferences, nValues)) return fmi3Error;
+    size_t k = 0;
     for (size_t i = 0; i < nValueReferences; i++) {
         const double *v = fmu_variable(inst, "fmi3GetFloat64", valueReferences[i], TYPE_FLOAT64, false);
         if (!v) return fmi3Error;
-        values[i] = *v;
+        int count = VARIABLE_INFO[valueReferences[i]].count;
+        for (int e = 0; e < count; e++) values[k++] = v[e];
     }
     return fmi3OK;
 }
@@ -219,7 +235,7 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
                           size_t nValueReferences, const fmi3Float64 values[], size_t nValues)
 {
     INSTANCE("fmi3SetFloat64", STATES_SET);
-    CHECK_SCALARS("fmi3SetFloat64");
+    CHECK_SCALARS("fmi3SetFloat64"); /* arrays are outputs only, so every settable Float64 is a scalar */
     for (size_t i = 0; i < nValueReferences; i++)
         if (fmu_set_float64(inst, "fmi3SetFloat64", valueReferences[i], values[i]) != FMU_OK) return fmi3Error;
     return fmi3OK;

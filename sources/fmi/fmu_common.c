@@ -157,6 +157,10 @@ void *fmu_variable(Instance *inst, const char *fn, uint32_t vr, VarType type, bo
         return NULL;
     }
     const VariableInfo *info = &VARIABLE_INFO[vr];
+    if (!info->name) {
+        fmu_error(inst, "%s: unknown value reference %u.", fn, (unsigned)vr);
+        return NULL;
+    }
     if (info->type != type) {
         fmu_error(inst, "%s: variable %s (vr %u) is %s, not %s.", fn, info->name, (unsigned)vr,
                   type_name(info->type), type_name(type));

@@ -40,6 +40,7 @@ typedef struct {
     Causality causality;
     bool tunable;
     size_t offset; /* into Variables */
+    int count;     /* elements behind the value reference (FMI 3 arrays); 0: not used in this FMI version */
     bool has_min;
     double min;
     bool has_max;

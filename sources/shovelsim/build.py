@@ -84,7 +84,7 @@ def stage(name: str, fmi_version: int) -> Path:
         if lib_file.suffix == ".c":  # a .c comes with its header; a header may come alone (tables)
             shutil.copy2(lib_file.with_suffix(".h"), src / Path(rel).with_suffix(".h"))
     (src / "model" / "variables.h").write_text(fmi_interface.c_header(iface))
-    (src / "model" / "variables.c").write_text(fmi_interface.c_source(iface))
+    (src / "model" / "variables.c").write_text(fmi_interface.c_source(iface, fmi_version))
     files = _source_files(iface, model_dir, fmi_version)
     if fmi_version == 2:
         (tree / "modelDescription.xml").write_text(fmi_interface.fmi2_model_description(iface, files))

@@ -67,6 +67,13 @@ class Variable:
     start: object = None
     min: float | None = None
     max: float | None = None
+    dimension: int = 1  # > 1: an array (Real outputs only); FMI 3 declares it as one, FMI 2 flattens it
+
+    def elements(self) -> list[tuple[str, int, int]]:
+        """(FMI 2 name, value reference, element index) of each element."""
+        if self.dimension == 1:
+            return [(self.name, self.vr, 0)]
+        return [(f"{self.name}[{i + 1}]", self.vr + i, i) for i in range(self.dimension)]
 
     @property
     def has_start(self) -> bool:
@@ -167,10 +174,14 @@ def load(path: str | Path) -> Interface:
             raise InterfaceError(f"{where}.start: outputs and calculated parameters are calculated, give no start")
         if start is not None:
             start = _check_start(where, vtype, start)
+        dimension = item.get("dimension", 1)
+        if not isinstance(dimension, int) or dimension < 1 or (dimension > 1 and (vtype != "Real" or causality != "output")):
+            raise InterfaceError(f"{where}.dimension: arrays must be Real outputs with a positive integer dimension")
+        next_vr = iface.variables[-1].vr + iface.variables[-1].dimension if iface.variables else 1
         iface.variables.append(Variable(
-            name=name, vr=len(iface.variables) + 1, causality=causality, type=vtype,
+            name=name, vr=next_vr, causality=causality, type=vtype,
             description=item["description"], variability=variability, unit=unit,
-            display_unit=display, start=start, min=item.get("min"), max=item.get("max"),
+            display_unit=display, start=start, min=item.get("min"), max=item.get("max"), dimension=dimension,
         ))
         v = iface.variables[-1]
         if v.start is not None and vtype in ("Real", "Integer"):
@@ -272,18 +283,25 @@ def fmi2_model_description(iface: Interface, source_files: list[str]) -> str:
         f'  <DefaultExperiment startTime="0.0" stopTime="{iface.default_stop!r}" stepSize="{iface.default_step!r}"/>',
         "  <ModelVariables>",
     ]
-    for index, v in enumerate(iface.variables, start=1):
-        out.append(f"    <!-- index {index} -->")
-        out.append(f"    <ScalarVariable {_common_attrs(v)}{_initial(v)} description={quoteattr(v.description)}>")
-        attrs = _value_attrs(v)
-        if v.start is not None:
-            attrs += f" start={quoteattr(_fmt(v.start))}"
-        out.append(f"      <{v.type}{attrs}/>")
-        out.append("    </ScalarVariable>")
+    index, outputs, unknowns = 0, [], []
+    for v in iface.variables:
+        for element_name, vr, _ in v.elements():
+            index += 1
+            if v.causality == "output":
+                outputs.append(index)
+            if v.causality in ("output", "calculatedParameter"):
+                unknowns.append(index)
+            out.append(f"    <!-- index {index} -->")
+            attrs = (f'name={quoteattr(element_name)} valueReference="{vr}" causality="{v.causality}" '
+                     f'variability="{v.variability}"')
+            out.append(f"    <ScalarVariable {attrs}{_initial(v)} description={quoteattr(v.description)}>")
+            value_attrs = _value_attrs(v)
+            if v.start is not None:
+                value_attrs += f" start={quoteattr(_fmt(v.start))}"
+            out.append(f"      <{v.type}{value_attrs}/>")
+            out.append("    </ScalarVariable>")
     out.append("  </ModelVariables>")
     out.append("  <ModelStructure>")
-    outputs = [i for i, v in enumerate(iface.variables, 1) if v.causality == "output"]
-    unknowns = [i for i, v in enumerate(iface.variables, 1) if v.causality in ("output", "calculatedParameter")]
     out.append("    <Outputs>")
     out += [f'      <Unknown index="{i}"/>' for i in outputs]
     out.append("    </Outputs>")
@@ -326,7 +344,10 @@ def fmi3_model_description(iface: Interface) -> str:
             continue
         if v.start is not None:
             attrs += f" start={quoteattr(_fmt(v.start))}"
-        out.append(f"    <{tag} {attrs}/>")
+        if v.dimension > 1:
+            out.append(f'    <{tag} {attrs}><Dimension start="{v.dimension}"/></{tag}>')
+        else:
+            out.append(f"    <{tag} {attrs}/>")
     out.append("  </ModelVariables>")
     out.append("  <ModelStructure>")
     out += [f'    <Output valueReference="{v.vr}"/>' for v in iface.by_causality("output")]
@@ -374,7 +395,7 @@ def c_header(iface: Interface) -> str:
         "",
         f'#define MODEL_IDENTIFIER "{iface.model_name}"',
         f'#define INSTANTIATION_TOKEN "{iface.token}"',
-        f"#define N_VARIABLES {len(iface.variables) + 1}  /* value reference 0 is time */",
+        f"#define N_VARIABLES {iface.variables[-1].vr + iface.variables[-1].dimension}  /* value references 0 (time) .. */",
         "#define FMU_STRING_MAX 1024",
         "",
         "enum {",
@@ -386,38 +407,51 @@ def c_header(iface: Interface) -> str:
         "typedef struct {",
     ]
     for v in iface.variables:
-        suffix = "[FMU_STRING_MAX]" if v.type == "String" else ""
+        suffix = "[FMU_STRING_MAX]" if v.type == "String" else (f"[{v.dimension}]" if v.dimension > 1 else "")
         unit = f" [{v.unit}]" if v.unit else ""
         lines.append(f"    {C_TYPE[v.type]} {v.name}{suffix};  /* {v.causality}{unit} */")
     lines += ["} Variables;", "", "#endif", ""]
     return "\n".join(lines)
 
 
-def c_source(iface: Interface) -> str:
-    """variables.c: the value-reference table and the start values."""
+def c_source(iface: Interface, fmi_version: int) -> str:
+    """variables.c: the value-reference table (per FMI version: FMI 2 flattens arrays) and start values."""
     def bound(x):
         return repr(float(x)) if x is not None else "0.0"
 
     lines = [
-        f"/* Generated by {GENERATOR} from {iface.source.name} of {iface.model_name}: do not edit. */",
+        f"/* Generated by {GENERATOR} from {iface.source.name} of {iface.model_name} for FMI {fmi_version}: "
+        "do not edit. */",
         '#include <stddef.h>',
         '#include <string.h>',
         '#include "fmi/fmu_glue.h"',
         "",
+        "/* name, type, causality, tunable, offset, count (array elements behind the value reference),",
+        " * has_min, min, has_max, max; a NULL name is a value reference this FMI version does not use. */",
         "const VariableInfo VARIABLE_INFO[N_VARIABLES] = {",
-        '    {"time", TYPE_FLOAT64, CAUSALITY_INDEPENDENT, false, 0, false, 0.0, false, 0.0},',
+        '    {"time", TYPE_FLOAT64, CAUSALITY_INDEPENDENT, false, 0, 1, false, 0.0, false, 0.0},',
     ]
     caus = {"parameter": "CAUSALITY_PARAMETER", "calculatedParameter": "CAUSALITY_CALCULATED_PARAMETER",
             "input": "CAUSALITY_INPUT", "output": "CAUSALITY_OUTPUT", "local": "CAUSALITY_LOCAL"}
     for v in iface.variables:
-        lines.append(
-            f'    {{"{v.name}", {C_ENUM[v.type]}, {caus[v.causality]}, {"true" if v.variability == "tunable" else "false"}, '
-            f"offsetof(Variables, {v.name}), {'true' if v.min is not None else 'false'}, {bound(v.min)}, "
-            f"{'true' if v.max is not None else 'false'}, {bound(v.max)}}},")
+        tunable = "true" if v.variability == "tunable" else "false"
+        limits = (f"{'true' if v.min is not None else 'false'}, {bound(v.min)}, "
+                  f"{'true' if v.max is not None else 'false'}, {bound(v.max)}")
+        for element_name, vr, i in v.elements():
+            if fmi_version == 3 and i > 0:
+                lines.append(f"    {{NULL, {C_ENUM[v.type]}, {caus[v.causality]}, false, 0, 0, false, 0.0, false, 0.0}},"
+                             f"  /* vr {vr}: part of {v.name} in FMI 3 */")
+                continue
+            count = v.dimension if fmi_version == 3 else 1
+            offset = f"offsetof(Variables, {v.name})" + (f" + {i} * sizeof(double)" if i else "")
+            lines.append(f'    {{"{element_name}", {C_ENUM[v.type]}, {caus[v.causality]}, {tunable}, {offset}, {count}, '
+                         f"{limits}}},")
     lines += ["};", "", "void variables_set_start(Variables *v)", "{"]
     for v in iface.variables:
         if v.type == "String":
             lines.append(f"    strncpy(v->{v.name}, {_c_literal(v)}, FMU_STRING_MAX - 1);")
+        elif v.dimension > 1:
+            lines.append(f"    for (int i = 0; i < {v.dimension}; i++) v->{v.name}[i] = {_c_literal(v)};")
         else:
             lines.append(f"    v->{v.name} = {_c_literal(v)};")
     lines += ["}", ""]
@@ -456,8 +490,9 @@ def markdown(iface: Interface) -> str:
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for v in iface.variables:
+        name = v.name if v.dimension == 1 else f"{v.name}[{v.dimension}]"
         lines.append(
-            f"| `{v.name}` | {v.vr} | {v.causality} | {v.variability} | {v.type} | {unit(v)} | {start(v)} | "
+            f"| `{name}` | {v.vr} | {v.causality} | {v.variability} | {v.type} | {unit(v)} | {start(v)} | "
             f"{'' if v.min is None else _fmt(v.min)} | {'' if v.max is None else _fmt(v.max)} | "
             f"{escape(v.description).replace('|', '/')} |")
     return "\n".join(lines) + "\n"
