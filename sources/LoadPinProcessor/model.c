@@ -5,7 +5,8 @@
  * Stage II   solve Phi(P, beta) = V on the bilinear calibration table, seeded by the
  *            least-squares gains (P0 = |(Kx Vx, Ky Vy)|, beta0 = atan2(Ky Vy, Kx Vx)).
  * Stage III  alpha = 2 (beta - phi), phi = psi1 - psi2; wrap = pi - alpha; Tp = P / (2 cos(alpha/2)).
- * Filter     Kaiser-window FIR on Tp and alpha, one sample per sample_period.
+ * Filter     Kaiser-window FIR, one sample per sample_period: on Tp and alpha (filter_position 1, the
+ *            report), or on the two bridge outputs before stages II and III (filter_position 2).
  *
  * The solvers work in scaled units: p = P / P_max and the residual in mV/V, so the Jacobian
  * entries are of order one and the report's singularity test |det J| < 1e-8 is meaningful.
@@ -148,6 +149,40 @@ static int solve_projected_newton(const Problem *pb, double x[2], double tol, in
     return on_boundary(pb, x) ? STATUS_OUT_OF_RANGE : STATUS_NOT_CONVERGED;
 }
 
+/* Stages II and III: bridge outputs [V/V] to P, beta, Tp, alpha; returns the status. */
+static int solve_force(Instance *inst, const double bridge[2], double result[4], int *iterations)
+{
+    const Variables *v = &inst->d.v;
+    const ModelState *s = &inst->d.s;
+    const Grid2 *g = &s->table;
+    double px0 = s->gain[0] * bridge[0], py0 = s->gain[1] * bridge[1];
+    double p0 = hypot(px0, py0), beta0 = atan2(py0, px0);
+    if (p0 < v->min_pin_force || p0 > 1.2 * v->max_pin_force) return STATUS_OUT_OF_RANGE;
+    Problem pb = {g, g->x[g->nx - 1], {g->x[0] / g->x[g->nx - 1], g->y[0]}, {1.0, g->y[g->ny - 1]},
+                  {bridge[0] * RESIDUAL_SCALE, bridge[1] * RESIDUAL_SCALE}};
+    /* The seed, pushed inside the grid by 2 % of its extent. */
+    double x[2] = {p0 / pb.p_scale, beta0};
+    for (int k = 0; k < 2; k++) {
+        double margin = 0.02 * (pb.hi[k] - pb.lo[k]);
+        x[k] = fmin(pb.hi[k] - margin, fmax(pb.lo[k] + margin, x[k]));
+    }
+    double tol = v->tolerance * RESIDUAL_SCALE;
+    int status = v->solver == SOLVER_ALGORITHM_1 ? solve_algorithm_1(&pb, x, tol, v->max_iterations, iterations)
+                                                 : solve_projected_newton(&pb, x, tol, v->max_iterations, iterations);
+    double phi = v->psi1 - v->psi2;
+    double p = x[0] * pb.p_scale, beta = x[1];
+    double alpha = 2.0 * (beta - phi);
+    double half_cos = cos(0.5 * alpha);
+    if (status == STATUS_OK && !(half_cos > 0.05)) status = STATUS_OUT_OF_RANGE; /* alpha near 180 deg */
+    if (status == STATUS_OK) {
+        result[0] = p;
+        result[1] = beta;
+        result[2] = p / (2.0 * half_cos);
+        result[3] = alpha;
+    }
+    return status;
+}
+
 /* One sample: stage I to III, then the filters. */
 static void process_sample(Instance *inst)
 {
@@ -182,37 +217,7 @@ static void process_sample(Instance *inst)
 
     int iterations = 0;
     double result[4] = {0};
-    if (status == STATUS_OK) {
-        const Grid2 *g = &s->table;
-        double px0 = s->gain[0] * bridge[0], py0 = s->gain[1] * bridge[1];
-        double p0 = hypot(px0, py0), beta0 = atan2(py0, px0);
-        if (p0 < v->min_pin_force || p0 > 1.2 * v->max_pin_force) status = STATUS_OUT_OF_RANGE;
-        if (status == STATUS_OK) {
-            Problem pb = {g, g->x[g->nx - 1], {g->x[0] / g->x[g->nx - 1], g->y[0]}, {1.0, g->y[g->ny - 1]},
-                          {bridge[0] * RESIDUAL_SCALE, bridge[1] * RESIDUAL_SCALE}};
-            /* The seed, pushed inside the grid by 2 % of its extent. */
-            double x[2] = {p0 / pb.p_scale, beta0};
-            for (int k = 0; k < 2; k++) {
-                double margin = 0.02 * (pb.hi[k] - pb.lo[k]);
-                x[k] = fmin(pb.hi[k] - margin, fmax(pb.lo[k] + margin, x[k]));
-            }
-            double tol = v->tolerance * RESIDUAL_SCALE;
-            status = v->solver == SOLVER_ALGORITHM_1
-                         ? solve_algorithm_1(&pb, x, tol, v->max_iterations, &iterations)
-                         : solve_projected_newton(&pb, x, tol, v->max_iterations, &iterations);
-            double phi = v->psi1 - v->psi2;
-            double p = x[0] * pb.p_scale, beta = x[1];
-            double alpha = 2.0 * (beta - phi);
-            double half_cos = cos(0.5 * alpha);
-            if (status == STATUS_OK && !(half_cos > 0.05)) status = STATUS_OUT_OF_RANGE; /* alpha near 180 deg */
-            if (status == STATUS_OK) {
-                result[0] = p;
-                result[1] = beta;
-                result[2] = p / (2.0 * half_cos);
-                result[3] = alpha;
-            }
-        }
-    }
+    if (status == STATUS_OK) status = solve_force(inst, bridge, result, &iterations);
     v->iterations = iterations;
     v->status = status;
     if (status == STATUS_OK) {
@@ -225,8 +230,22 @@ static void process_sample(Instance *inst)
     v->rope_tension = s->good[2];
     v->rope_angle = s->good[3];
     v->wrap_angle = s->have_good ? M_PI - s->good[3] : 0.0;
-    v->rope_tension_filtered = fir_filter(&s->fir_tension, s->good[2]);
-    v->rope_angle_filtered = fir_filter(&s->fir_angle, s->good[3]);
+    if (v->filter_position == 1) {
+        v->rope_tension_filtered = fir_filter(&s->fir_tension, s->good[2]);
+        v->rope_angle_filtered = fir_filter(&s->fir_angle, s->good[3]);
+    } else {
+        /* The last good bridge outputs are filtered, then solved again. */
+        double filtered[2] = {fir_filter(&s->fir_bridge[0], s->good_bridge[0]),
+                              fir_filter(&s->fir_bridge[1], s->good_bridge[1])};
+        double again[4];
+        int unused;
+        if (solve_force(inst, filtered, again, &unused) == STATUS_OK) {
+            s->good_filtered[0] = again[2];
+            s->good_filtered[1] = again[3];
+        }
+        v->rope_tension_filtered = s->good_filtered[0];
+        v->rope_angle_filtered = s->good_filtered[1];
+    }
 }
 
 void model_reset(Instance *inst)
@@ -281,6 +300,7 @@ FmuStatus model_initialize(Instance *inst)
         return FMU_ERROR;
     }
     s->fir_angle = s->fir_tension;
+    s->fir_bridge[0] = s->fir_bridge[1] = s->fir_tension;
     fmu_event(inst, "calibration table %s: %d loads x %d angles, Kx = %g N, Ky = %g N per V/V.", path, g->nx, g->ny,
               s->gain[0], s->gain[1]);
     s->start_time = inst->d.time;

@@ -11,7 +11,9 @@
 typedef struct {
     Grid2 table;        /* x: pin force P [N], y: load angle beta [rad], f: Vx, Vy [V/V] */
     double gain[2];     /* least-squares Kx, Ky [N per V/V] */
-    Fir fir_tension, fir_angle;
+    Fir fir_tension, fir_angle;     /* filter_position 1 */
+    Fir fir_bridge[2];             /* filter_position 2 */
+    double good_filtered[2];        /* last good filtered Tp [N], alpha [rad] (filter_position 2) */
     bool have_good;     /* a good sample has been seen */
     double good[4];     /* last good P [N], beta [rad], Tp [N], alpha [rad] */
     double good_bridge[2];

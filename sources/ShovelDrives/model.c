@@ -7,7 +7,7 @@
  *   torque reference, all clamped to +-current_limit; with the hoist brake set the hoist current
  *   reference is zero and its speed integrator is reset, so the armature current falls to zero.
  *   Torque to the plant: motors * K(i_f) i for swing and crowd, motors * Th(i, i_f) for the hoist
- *   (the generated table lib/hoist_torque_table.h, bilinear).
+ *   (the generated table lib/hoist_torque_table.h, bilinear; lib/drive_model.c).
  * The electrics use explicit Euler at internal_step (well below L/R and 1/wc). The measured
  * signals are sampled at each communication point with Gaussian noise; resolver counts quantise
  * the motor angle.
@@ -16,7 +16,7 @@
 #include <string.h>
 
 #include "fmi/fmu_glue.h"
-#include "lib/hoist_torque_table.h"
+#include "lib/drive_model.h"
 
 typedef struct {
     int motors;
@@ -49,30 +49,15 @@ static Axis axis_parameters(const Variables *v, int a)
     return x;
 }
 
-static double flux_constant(const Axis *x)
+static double axis_flux(const Axis *x)
 {
-    return x->torque_constant * tanh(x->field / x->knee) / tanh(x->rated_field / x->knee);
-}
-
-/* Bilinear interpolation of the hoist torque table, clamped to its range. */
-static double hoist_table_torque(double armature, double field)
-{
-    const double *ia = HOIST_TABLE_ARMATURE, *f = HOIST_TABLE_FIELD;
-    int na = HOIST_TABLE_N_ARMATURE, nf = HOIST_TABLE_N_FIELD;
-    armature = fmin(fmax(armature, ia[0]), ia[na - 1]);
-    field = fmin(fmax(field, f[0]), f[nf - 1]);
-    int i = 0, j = 0;
-    while (i < na - 2 && armature > ia[i + 1]) i++;
-    while (j < nf - 2 && field > f[j + 1]) j++;
-    double t = (armature - ia[i]) / (ia[i + 1] - ia[i]), u = (field - f[j]) / (f[j + 1] - f[j]);
-    return (1 - t) * (1 - u) * HOIST_TABLE_TORQUE[j][i] + t * (1 - u) * HOIST_TABLE_TORQUE[j][i + 1] +
-           (1 - t) * u * HOIST_TABLE_TORQUE[j + 1][i] + t * u * HOIST_TABLE_TORQUE[j + 1][i + 1];
+    return flux_constant(x->torque_constant, x->field, x->knee, x->rated_field);
 }
 
 static double motor_torque(const Axis *x, int a, double current)
 {
     if (a == AXIS_HOIST) return x->motors * hoist_table_torque(current, x->field);
-    return x->motors * flux_constant(x) * current;
+    return x->motors * axis_flux(x) * current;
 }
 
 static double finite_or_zero(double x) { return isfinite(x) ? x : 0.0; }
@@ -80,7 +65,7 @@ static double finite_or_zero(double x) { return isfinite(x) ? x : 0.0; }
 /* One internal step of one axis at motor speed w [rad/s]. */
 static void axis_step(const Variables *v, const Axis *x, AxisState *s, double current_ref, double w, double dt)
 {
-    double k = flux_constant(x);
+    double k = axis_flux(x);
     double wc = v->current_bandwidth;
     double error = current_ref - s->current;
     double voltage = x->inductance * wc * error + s->current_integral + x->resistance * current_ref + k * w;
@@ -162,7 +147,7 @@ FmuStatus model_step(Instance *inst, double t, double h)
                             finite_or_zero(v->hoist_motor_speed)};
     Axis x[N_AXES];
     for (int a = 0; a < N_AXES; a++) x[a] = axis_parameters(v, a);
-    double swing_ref = clamp(finite_or_zero(v->swing_torque_ref) / (x[AXIS_SWING].motors * flux_constant(&x[AXIS_SWING])),
+    double swing_ref = clamp(finite_or_zero(v->swing_torque_ref) / (x[AXIS_SWING].motors * axis_flux(&x[AXIS_SWING])),
                              x[AXIS_SWING].current_limit);
     if (v->hoist_brake) s->axis[AXIS_HOIST].speed_integral = 0.0;
     for (int k = 0; k < n; k++) {

@@ -88,9 +88,10 @@ bool mat_expm(int n, const double *a, double *e)
     const double theta13 = 5.371920351148152;
     int squarings = norm > theta13 ? (int)ceil(log2(norm / theta13)) : 0;
     double scale = ldexp(1.0, -squarings);
-    double A[LINALG_MAX * LINALG_MAX] = {0}, A2[LINALG_MAX * LINALG_MAX], A4[LINALG_MAX * LINALG_MAX],
-        A6[LINALG_MAX * LINALG_MAX], U[LINALG_MAX * LINALG_MAX], V[LINALG_MAX * LINALG_MAX],
-        T[LINALG_MAX * LINALG_MAX], P[LINALG_MAX * LINALG_MAX], Q[LINALG_MAX * LINALG_MAX];
+    /* zero-initialised: GCC cannot see that only the n x n corner is read */
+    double A[LINALG_MAX * LINALG_MAX] = {0}, A2[LINALG_MAX * LINALG_MAX] = {0}, A4[LINALG_MAX * LINALG_MAX] = {0},
+           A6[LINALG_MAX * LINALG_MAX] = {0}, U[LINALG_MAX * LINALG_MAX] = {0}, V[LINALG_MAX * LINALG_MAX] = {0},
+           T[LINALG_MAX * LINALG_MAX] = {0}, P[LINALG_MAX * LINALG_MAX] = {0}, Q[LINALG_MAX * LINALG_MAX] = {0};
     int nn = n * n;
     for (int i = 0; i < nn; i++) A[i] = a[i] * scale;
     mat_mul(n, n, n, A, A, A2);

@@ -36,7 +36,7 @@ FMUS = ROOT / "fmus"
 DOCS = ROOT / "docs" / "interfaces"
 
 # Every C FMU of the project, in build order.
-C_FMUS = ["LoadPinSensor", "LoadPinProcessor", "ShovelPlantRigid", "ShovelDrives", "Operator"]
+C_FMUS = ["LoadPinSensor", "LoadPinProcessor", "ShovelPlantRigid", "ShovelDrives", "Operator", "PayloadEstimator"]
 
 FMI_HEADERS = Path(fmpy.__file__).parent / "c-code"
 CFLAGS = ["-std=c99", "-O2", "-fPIC", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror"]

@@ -1,0 +1,509 @@
+/* PayloadEstimator: a bank of continuous-discrete EKFs, one per payload hypothesis (SPEC.md section 4).
+ *
+ * Measurements: q = (theta1, theta2, d3) from the resolvers through the kinematics (theta2 from the
+ * rope length), q' from the measured motor speeds. Inputs: swing and crowd torque from the measured
+ * armature currents and the saturating torque constant; the hoist either through the drive table
+ * Th(i_a, i_f) with the drum's inertia and friction (motor current, Method III) or as the measured rope
+ * tension acting directly on the links (Method II). Method III adds the rope tension as a measurement
+ * of k (T_h - f_h - J_h theta_h'').
+ *
+ * Per filter and sample: x- = RK4 of the non-linear dynamics over the sample; P- = Phi P Phi^T + Qd with
+ * Phi = expm(F dt), F = df/dx by finite differences, Qd the exact white-noise-acceleration covariance
+ * (plus, for Method II, the rope-tension noise mapped to accelerations); update with the Joseph form.
+ * Probabilities in the log domain: log mu_j += log p(r_j), normalised, floored, renormalised.
+ * The estimate: sum M_j mu_j (payload_mean), refined by the vertex of the parabola through the
+ * accumulated log-likelihoods around their maximum (payload), whose curvature gives payload_sigma.
+ * The bank runs during the detected loaded swing and is reset at its start.
+ */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi/fmu_glue.h"
+#include "lib/drive_model.h"
+#include "lib/linalg.h"
+
+enum { METHOD_MOTOR_CURRENT = 1, METHOD_II = 2, METHOD_III = 3 };
+enum { STATUS_OK = 0, STATUS_FALLBACK = 1, STATUS_BRAKE = 2, STATUS_INVALID = 3, STATUS_NUMERIC = 4 };
+
+typedef struct {
+    double swing, crowd, hoist; /* motor torques [N m] (hoist: both motors) */
+    double tension;             /* measured rope tension [N] */
+    int method;
+} Inputs;
+
+static double friction(double speed, double coulomb, double viscous, double smoothing)
+{
+    return coulomb * tanh(speed / smoothing) + viscous * speed;
+}
+
+static double dot3(const double *a, const double *b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+
+/* xdot = f(x, u) for payload M; *tension: the model's rope tension (for Method III). */
+static bool dynamics(const Instance *inst, const double x[NX], const Inputs *u, double payload, double xdot[NX],
+                     double *tension)
+{
+    const Variables *v = &inst->d.v;
+    const ShovelParams *p = &inst->d.s.p;
+    const double *q = x, *qd = x + 3;
+    double A[9], h[3], rope[8];
+    shovel_mass_matrix(p, q, payload, A);
+    shovel_bias(p, q, qd, payload, h);
+    shovel_rope(p, q, qd, rope);
+    const double grad[3] = {rope[SHOVEL_ROPE_GRAD_THETA1], rope[SHOVEL_ROPE_GRAD_THETA2], rope[SHOVEL_ROPE_GRAD_D3]};
+    const double k = v->hoist_ratio, jh = v->hoist_inertia, curvature = rope[SHOVEL_ROPE_CURVATURE];
+    double rhs[3];
+    rhs[0] = v->swing_ratio * (u->swing - friction(v->swing_ratio * qd[0], v->swing_coulomb, v->swing_viscous,
+                                                   v->friction_speed)) - h[0];
+    rhs[1] = -h[1];
+    rhs[2] = v->crowd_ratio * (u->crowd - friction(v->crowd_ratio * qd[2], v->crowd_coulomb, v->crowd_viscous,
+                                                   v->friction_speed)) - h[2];
+    double fh = 0.0;
+    if (u->method == METHOD_II) {
+        for (int i = 0; i < 3; i++) rhs[i] -= u->tension * grad[i];
+    } else {
+        fh = friction(-k * dot3(grad, qd), v->hoist_coulomb, v->hoist_viscous, v->friction_speed);
+        for (int i = 0; i < 3; i++) {
+            for (int j = 0; j < 3; j++) A[3 * i + j] += jh * k * k * grad[i] * grad[j];
+            rhs[i] += -k * grad[i] * (u->hoist - fh) - jh * k * k * grad[i] * curvature;
+        }
+    }
+    double qdd[3];
+    if (!mat_solve(3, 1, A, rhs, qdd, NULL)) return false;
+    for (int i = 0; i < 3; i++) {
+        xdot[i] = qd[i];
+        xdot[3 + i] = qdd[i];
+    }
+    if (tension) *tension = k * (u->hoist - fh + jh * k * (dot3(grad, qdd) + curvature));
+    return isfinite(qdd[0]) && isfinite(qdd[1]) && isfinite(qdd[2]);
+}
+
+static bool rk4(const Instance *inst, const double x[NX], const Inputs *u, double payload, double dt, double out[NX])
+{
+    double k1[NX], k2[NX], k3[NX], k4[NX], y[NX];
+    if (!dynamics(inst, x, u, payload, k1, NULL)) return false;
+    for (int i = 0; i < NX; i++) y[i] = x[i] + 0.5 * dt * k1[i];
+    if (!dynamics(inst, y, u, payload, k2, NULL)) return false;
+    for (int i = 0; i < NX; i++) y[i] = x[i] + 0.5 * dt * k2[i];
+    if (!dynamics(inst, y, u, payload, k3, NULL)) return false;
+    for (int i = 0; i < NX; i++) y[i] = x[i] + dt * k3[i];
+    if (!dynamics(inst, y, u, payload, k4, NULL)) return false;
+    for (int i = 0; i < NX; i++) out[i] = x[i] + dt / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
+    return true;
+}
+
+/* Measurement vector z and its noise variances from the resolvers and speeds; false if inconsistent. */
+static bool measure(Instance *inst, double z[7], double r_diag[7])
+{
+    Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
+    const double to_rad = 2.0 * M_PI / v->resolver_counts_per_rev, k = v->hoist_ratio;
+    double theta1 = v->swing_resolver * to_rad / v->swing_ratio, d3 = v->crowd_resolver * to_rad / v->crowd_ratio;
+    double target = s->rope_reference - v->hoist_resolver * to_rad / k;
+    double q[3] = {theta1, s->theta2_guess, d3}, zero[3] = {0, 0, 0}, rope[8];
+    bool converged = false;
+    for (int it = 0; it < 30 && !converged; it++) {
+        shovel_rope(&s->p, q, zero, rope);
+        double residual = rope[SHOVEL_ROPE_LENGTH] - target;
+        if (!(fabs(rope[SHOVEL_ROPE_GRAD_THETA2]) > 1e-9)) return false;
+        q[1] -= residual / rope[SHOVEL_ROPE_GRAD_THETA2];
+        converged = fabs(residual) < 1e-10;
+    }
+    if (!converged || !isfinite(q[1])) return false;
+    s->theta2_guess = q[1];
+    shovel_rope(&s->p, q, zero, rope);
+    double g2 = rope[SHOVEL_ROPE_GRAD_THETA2], g3 = rope[SHOVEL_ROPE_GRAD_D3];
+    double w1 = v->swing_speed / v->swing_ratio, v3 = v->crowd_speed / v->crowd_ratio;
+    double w2 = (-v->hoist_speed / k - g3 * v3) / g2;
+    const double values[6] = {q[0], q[1], q[2], w1, w2, v3};
+    memcpy(z, values, sizeof values);
+    double an = v->angle_noise * v->angle_noise, sn = v->speed_noise * v->speed_noise;
+    r_diag[0] = an / (v->swing_ratio * v->swing_ratio);
+    r_diag[1] = an / (k * k * g2 * g2);
+    r_diag[2] = an / (v->crowd_ratio * v->crowd_ratio);
+    r_diag[3] = sn / (v->swing_ratio * v->swing_ratio);
+    r_diag[4] = sn / (k * k * g2 * g2) + g3 * g3 * sn / (v->crowd_ratio * v->crowd_ratio * g2 * g2);
+    r_diag[5] = sn / (v->crowd_ratio * v->crowd_ratio);
+    z[6] = v->rope_tension;
+    r_diag[6] = pow(v->tension_noise * fmax(fabs(v->rope_tension), 1e5), 2);
+    return true;
+}
+
+static void reset_bank(Instance *inst, const double z[7], const double r_diag[7])
+{
+    ModelState *s = &inst->d.s;
+    for (int j = 0; j < s->n; j++) {
+        Filter *f = &s->filter[j];
+        memset(f, 0, sizeof *f);
+        memcpy(f->x, z, sizeof f->x);
+        for (int i = 0; i < NX; i++) f->P[i * NX + i] = 4.0 * r_diag[i];
+        f->log_mu = -log((double)s->n);
+    }
+    s->bank_running = true;
+}
+
+/* One predict-update cycle of filter j; returns false on a numerical failure. */
+static bool filter_step(Instance *inst, int j, const Inputs *u, const double z[7], const double r_diag[7], int m,
+                        double dt, double *loglik)
+{
+    const Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
+    Filter *f = &s->filter[j];
+    double M = s->hypothesis[j];
+    /* Prediction. */
+    double x_pred[NX], f0[NX], F[NX * NX], Fdt[NX * NX], Phi[NX * NX];
+    if (!rk4(inst, f->x, u, M, dt, x_pred) || !dynamics(inst, f->x, u, M, f0, NULL)) return false;
+    for (int c = 0; c < NX; c++) {
+        double xp[NX], fp[NX];
+        memcpy(xp, f->x, sizeof xp);
+        double eps = 1e-6 * fmax(1.0, fabs(xp[c]));
+        xp[c] += eps;
+        if (!dynamics(inst, xp, u, M, fp, NULL)) return false;
+        for (int r = 0; r < NX; r++) F[r * NX + c] = (fp[r] - f0[r]) / eps;
+    }
+    for (int i = 0; i < NX * NX; i++) Fdt[i] = F[i] * dt;
+    if (!mat_expm(NX, Fdt, Phi)) return false;
+    double T1[NX * NX], P_pred[NX * NX];
+    mat_mul(NX, NX, NX, Phi, f->P, T1);
+    mat_mul_bt(NX, NX, NX, T1, Phi, P_pred);
+    /* Process noise: white acceleration with density Qc, exactly integrated over dt. */
+    double Qc[9] = {0};
+    Qc[0] = v->accel_noise_swing * v->accel_noise_swing;
+    Qc[4] = v->accel_noise_handle * v->accel_noise_handle;
+    Qc[8] = v->accel_noise_crowd * v->accel_noise_crowd;
+    if (u->method == METHOD_II) { /* the measured tension's noise drives the accelerations: A^-1 grad l */
+        double A[9], rope[8], b[3];
+        shovel_mass_matrix(&s->p, f->x, M, A);
+        shovel_rope(&s->p, f->x, f->x + 3, rope);
+        if (!mat_solve(3, 1, A, rope + SHOVEL_ROPE_GRAD_THETA1, b, NULL)) return false;
+        double var = pow(v->tension_noise * u->tension, 2) * dt; /* white per sample: density var * dt */
+        for (int r = 0; r < 3; r++)
+            for (int c = 0; c < 3; c++) Qc[3 * r + c] += var * b[r] * b[c];
+    }
+    for (int r = 0; r < 3; r++)
+        for (int c = 0; c < 3; c++) {
+            double q = Qc[3 * r + c];
+            P_pred[r * NX + c] += q * dt * dt * dt / 3.0;
+            P_pred[r * NX + 3 + c] += q * dt * dt / 2.0;
+            P_pred[(3 + r) * NX + c] += q * dt * dt / 2.0;
+            P_pred[(3 + r) * NX + 3 + c] += q * dt;
+        }
+    /* Update: H = [I; dTp/dx] (Method III adds the tension row). */
+    double H[7 * NX] = {0}, hx[7];
+    for (int i = 0; i < NX; i++) {
+        H[i * NX + i] = 1.0;
+        hx[i] = x_pred[i];
+    }
+    if (m == 7) {
+        double xdot[NX], t0;
+        if (!dynamics(inst, x_pred, u, M, xdot, &t0)) return false;
+        hx[6] = t0;
+        for (int c = 0; c < NX; c++) {
+            double xp[NX], tp;
+            memcpy(xp, x_pred, sizeof xp);
+            double eps = 1e-6 * fmax(1.0, fabs(xp[c]));
+            xp[c] += eps;
+            if (!dynamics(inst, xp, u, M, xdot, &tp)) return false;
+            H[6 * NX + c] = (tp - t0) / eps;
+        }
+    }
+    double PHt[NX * 7], S[49], r[7], Sinv_r[7], logdet;
+    mat_mul_bt(NX, NX, m, P_pred, H, PHt);
+    mat_mul(m, NX, m, H, PHt, S);
+    for (int i = 0; i < m; i++) {
+        S[i * m + i] += r_diag[i];
+        r[i] = z[i] - hx[i];
+    }
+    if (!mat_solve(m, 1, S, r, Sinv_r, &logdet)) return false;
+    /* K = P H^T S^-1: solve S K^T = H P. */
+    double HP[7 * NX], Kt[7 * NX], K[NX * 7];
+    for (int i = 0; i < m; i++)
+        for (int c = 0; c < NX; c++) HP[i * NX + c] = PHt[c * m + i];
+    if (!mat_solve(m, NX, S, HP, Kt, NULL)) return false;
+    for (int i = 0; i < NX; i++)
+        for (int c = 0; c < m; c++) K[i * m + c] = Kt[c * NX + i];
+    for (int i = 0; i < NX; i++) {
+        double dx = 0.0;
+        for (int c = 0; c < m; c++) dx += K[i * m + c] * r[c];
+        f->x[i] = x_pred[i] + dx;
+    }
+    /* Joseph form: P = (I - K H) P- (I - K H)^T + K R K^T. */
+    double IKH[NX * NX], T2[NX * NX], P_new[NX * NX];
+    mat_mul(NX, m, NX, K, H, IKH);
+    for (int i = 0; i < NX * NX; i++) IKH[i] = -IKH[i];
+    for (int i = 0; i < NX; i++) IKH[i * NX + i] += 1.0;
+    mat_mul(NX, NX, NX, IKH, P_pred, T2);
+    mat_mul_bt(NX, NX, NX, T2, IKH, P_new);
+    for (int a = 0; a < NX; a++)
+        for (int b = 0; b < NX; b++) {
+            double sum = 0.0;
+            for (int c = 0; c < m; c++) sum += K[a * m + c] * r_diag[c] * K[b * m + c];
+            P_new[a * NX + b] += sum;
+        }
+    for (int a = 0; a < NX; a++) /* keep it symmetric */
+        for (int b = 0; b < a; b++) P_new[a * NX + b] = P_new[b * NX + a] = 0.5 * (P_new[a * NX + b] + P_new[b * NX + a]);
+    memcpy(f->P, P_new, sizeof P_new);
+    f->nis = 0.0;
+    for (int i = 0; i < m; i++) f->nis += r[i] * Sinv_r[i];
+    *loglik = -0.5 * (f->nis + logdet + m * log(2.0 * M_PI));
+    return isfinite(*loglik);
+}
+
+/* Probabilities, the weighted mean and the refined (log-likelihood vertex) estimate. */
+static void estimate(Instance *inst)
+{
+    Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
+    int n = s->n, best = 0;
+    double mean = 0.0, spread = 0.0;
+    for (int j = 0; j < n; j++) {
+        double mu = exp(s->filter[j].log_mu);
+        mean += s->hypothesis[j] * mu;
+        if (s->filter[j].loglik > s->filter[best].loglik) best = j;
+    }
+    for (int j = 0; j < n; j++) spread += exp(s->filter[j].log_mu) * pow(s->hypothesis[j] - mean, 2);
+    spread = sqrt(spread);
+    double payload = s->hypothesis[best], sigma = spread;
+    if (best > 0 && best < n - 1) {
+        double m1 = s->hypothesis[best - 1], m2 = s->hypothesis[best], m3 = s->hypothesis[best + 1];
+        double l1 = s->filter[best - 1].loglik, l2 = s->filter[best].loglik, l3 = s->filter[best + 1].loglik;
+        double a = ((l3 - l2) / (m3 - m2) - (l2 - l1) / (m2 - m1)) / (m3 - m1);
+        double b = (l2 - l1) / (m2 - m1) - a * (m1 + m2);
+        if (a < 0.0) {
+            payload = fmin(m3, fmax(m1, -b / (2.0 * a)));
+            sigma = sqrt(-1.0 / (2.0 * a));
+        }
+    }
+    s->payload = payload;
+    s->sigma = sigma;
+    s->mean = mean;
+    double nis = 0.0;
+    int likeliest = 0;
+    for (int j = 0; j < n; j++) {
+        v->probability[j] = exp(s->filter[j].log_mu);
+        nis += v->probability[j] * s->filter[j].nis;
+        if (s->filter[j].log_mu > s->filter[likeliest].log_mu) likeliest = j;
+    }
+    v->nis = nis;
+    memcpy(v->state, s->filter[likeliest].x, sizeof v->state);
+}
+
+static void update_bank(Instance *inst, const Inputs *u, const double z[7], const double r_diag[7], int m, double dt)
+{
+    Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
+    double max_log = -INFINITY;
+    for (int j = 0; j < s->n; j++) {
+        double ll;
+        if (!filter_step(inst, j, u, z, r_diag, m, dt, &ll)) {
+            /* A failed filter restarts from the measurement, with the lowest probability. */
+            Filter *f = &s->filter[j];
+            memcpy(f->x, z, sizeof f->x);
+            memset(f->P, 0, sizeof f->P);
+            for (int i = 0; i < NX; i++) f->P[i * NX + i] = 4.0 * r_diag[i];
+            ll = -1e6;
+            v->status = STATUS_NUMERIC;
+        }
+        s->filter[j].loglik += ll;
+        s->filter[j].log_mu += ll;
+        max_log = fmax(max_log, s->filter[j].log_mu);
+    }
+    /* Normalise in the log domain, floor, renormalise. */
+    double sum = 0.0;
+    for (int j = 0; j < s->n; j++) sum += exp(s->filter[j].log_mu - max_log);
+    double log_floor = log(fmax(v->probability_floor, 1e-300)), total = 0.0;
+    for (int j = 0; j < s->n; j++) {
+        s->filter[j].log_mu = fmax(s->filter[j].log_mu - max_log - log(sum), log_floor);
+        total += exp(s->filter[j].log_mu);
+    }
+    for (int j = 0; j < s->n; j++) s->filter[j].log_mu -= log(total);
+    estimate(inst);
+}
+
+/* Swing phases from the measured swing speed and rope tension. */
+static void detect(Instance *inst, double swing_speed, double tension, double dt, bool *swing_started, bool *swing_ended)
+{
+    Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
+    double speed = fabs(swing_speed);
+    *swing_started = *swing_ended = false;
+    s->stop_timer = speed < v->swing_stop_speed ? s->stop_timer + dt : 0.0;
+    s->moved = fmax(s->moved, speed);
+    switch (s->phase) {
+    case DETECT_WAITING:
+        if (speed > v->swing_start_speed) {
+            s->phase = DETECT_LOADED_SWING;
+            s->moved = speed;
+            *swing_started = true;
+        }
+        break;
+    case DETECT_LOADED_SWING:
+        if (s->stop_timer >= v->swing_stop_time && s->moved > v->swing_start_speed) {
+            s->phase = DETECT_AT_TRUCK;
+            s->tension_at_stop = tension;
+            *swing_ended = true;
+        }
+        break;
+    case DETECT_AT_TRUCK:
+        if (tension < v->dump_fraction * s->tension_at_stop) {
+            s->phase = DETECT_RETURNING;
+            s->moved = 0.0;
+        }
+        break;
+    default:
+        if (s->stop_timer >= v->swing_stop_time && s->moved > v->swing_start_speed) s->phase = DETECT_WAITING;
+    }
+}
+
+static void write_outputs(Instance *inst)
+{
+    Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
+    v->payload = s->payload;
+    v->payload_sigma = s->sigma;
+    v->payload_mean = s->mean;
+    v->pass_payload = s->pass_payload;
+    v->pass_payload_sigma = s->pass_sigma;
+    v->pass_count = s->pass_count;
+    v->truck_payload = s->truck_payload;
+    v->truck_remaining = v->truck_target - s->truck_payload;
+    double remaining = fmax(0.0, v->truck_remaining);
+    v->last_pass_advice = remaining <= v->dipper_capacity ? remaining : v->dipper_capacity;
+    v->phase_detected = s->phase;
+}
+
+static void process_sample(Instance *inst, double dt)
+{
+    Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
+    v->status = STATUS_OK;
+    if (v->truck_change && !s->last_truck_change) {
+        s->truck_payload = 0.0;
+        s->pass_count = 0;
+    }
+    s->last_truck_change = v->truck_change;
+    const double inputs[] = {v->swing_speed, v->crowd_speed, v->hoist_speed, v->swing_current, v->crowd_current,
+                             v->hoist_current, v->swing_field, v->crowd_field, v->hoist_field};
+    for (size_t i = 0; i < sizeof inputs / sizeof inputs[0]; i++)
+        if (!isfinite(inputs[i])) {
+            v->status = STATUS_INVALID;
+            write_outputs(inst);
+            return;
+        }
+    double z[7], r_diag[7];
+    if (!measure(inst, z, r_diag)) {
+        v->status = STATUS_INVALID;
+        write_outputs(inst);
+        return;
+    }
+    Inputs u;
+    u.swing = v->swing_motors * flux_constant(v->swing_torque_constant, v->swing_field, v->swing_field_knee,
+                                              v->swing_rated_field) * v->swing_current;
+    u.crowd = v->crowd_motors * flux_constant(v->crowd_torque_constant, v->crowd_field, v->crowd_field_knee,
+                                              v->crowd_rated_field) * v->crowd_current;
+    u.hoist = v->hoist_motors * hoist_table_torque(v->hoist_current, v->hoist_field);
+    u.tension = v->rope_tension;
+    u.method = v->method;
+    bool loadpin_ok = v->loadpin_status == 0 && isfinite(v->rope_tension) && v->rope_tension > 0.0;
+    if (u.method != METHOD_MOTOR_CURRENT && !loadpin_ok) {
+        u.method = METHOD_MOTOR_CURRENT;
+        v->status = STATUS_FALLBACK;
+    }
+    if (u.method == METHOD_MOTOR_CURRENT && v->hoist_brake) v->status = STATUS_BRAKE;
+    v->method_used = u.method;
+    int m = u.method == METHOD_III ? 7 : 6;
+    v->measurements = m;
+    double tension = loadpin_ok ? v->rope_tension : v->hoist_ratio * u.hoist;
+    bool started, ended;
+    detect(inst, z[3], tension, dt, &started, &ended);
+    if (started) reset_bank(inst, z, r_diag); /* from this measurement: the next sample predicts and updates */
+    else if (s->bank_running) update_bank(inst, &u, z, r_diag, m, dt);
+    if (ended) {
+        s->bank_running = false;
+        s->pass_payload = s->payload;
+        s->pass_sigma = s->sigma;
+        s->pass_count++;
+        s->truck_payload += s->payload;
+    }
+    write_outputs(inst);
+}
+
+static bool parse_hypotheses(Instance *inst)
+{
+    Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
+    if (!v->hypotheses[0]) {
+        s->n = v->n_filters;
+        if (!(v->payload_max > v->payload_min)) {
+            fmu_error(inst, "PayloadEstimator: payload_max must exceed payload_min.");
+            return false;
+        }
+        for (int j = 0; j < s->n; j++)
+            s->hypothesis[j] = v->payload_min + (v->payload_max - v->payload_min) * j / (s->n - 1);
+        return true;
+    }
+    const char *p = v->hypotheses;
+    s->n = 0;
+    while (*p) {
+        char *end;
+        double value = strtod(p, &end);
+        if (end == p || !isfinite(value) || value < 0.0 || s->n >= MAX_FILTERS ||
+            (s->n > 0 && value <= s->hypothesis[s->n - 1])) {
+            fmu_error(inst, "PayloadEstimator: hypotheses must be up to %d increasing non-negative numbers [kg], "
+                            "comma separated: %.60s", MAX_FILTERS, v->hypotheses);
+            return false;
+        }
+        s->hypothesis[s->n++] = value;
+        p = end;
+        while (*p == ' ' || *p == ',') p++;
+    }
+    if (s->n < 2) {
+        fmu_error(inst, "PayloadEstimator: give at least 2 hypotheses.");
+        return false;
+    }
+    return true;
+}
+
+void model_reset(Instance *inst)
+{
+    memset(&inst->d.s, 0, sizeof inst->d.s);
+}
+
+FmuStatus model_initialize(Instance *inst)
+{
+    Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
+    if (!parse_hypotheses(inst)) return FMU_ERROR;
+    ShovelParams *p = &s->p;
+    *p = (ShovelParams){v->sheave_x, v->sheave_z, v->saddle_x, v->saddle_z, v->sheave_radius, v->psi1,
+                        v->handle_length, v->handle_mass, v->handle_inertia, v->dipper_mass, v->dipper_inertia,
+                        v->dipper_com_along, v->dipper_com_normal, v->payload_com_along, v->payload_com_normal,
+                        v->house_inertia, v->swing_ratio, v->swing_inertia, v->crowd_ratio, v->crowd_inertia,
+                        v->gravity};
+    double right_angled[3] = {0.0, 0.0, v->sheave_x + v->sheave_radius - v->saddle_x}, zero[3] = {0, 0, 0}, rope[8];
+    shovel_rope(p, right_angled, zero, rope);
+    s->rope_reference = rope[SHOVEL_ROPE_LENGTH];
+    for (int j = 0; j < MAX_FILTERS; j++) {
+        v->hypothesis[j] = j < s->n ? s->hypothesis[j] : 0.0;
+        v->probability[j] = j < s->n ? 1.0 / s->n : 0.0;
+    }
+    s->start_time = inst->d.time;
+    s->next_sample = 1;
+    s->phase = DETECT_WAITING;
+    v->method_used = v->method;
+    v->measurements = v->method == METHOD_III ? 7 : 6;
+    write_outputs(inst);
+    return FMU_OK;
+}
+
+FmuStatus model_step(Instance *inst, double t, double h)
+{
+    ModelState *s = &inst->d.s;
+    double ts = inst->d.v.sample_period;
+    while (s->start_time + (double)s->next_sample * ts <= t + h + 1e-9 * ts) {
+        process_sample(inst, ts);
+        s->next_sample++;
+    }
+    return FMU_OK;
+}

@@ -1,0 +1,43 @@
+/* PayloadEstimator: internal state (plain data, part of every FMU state snapshot). */
+#ifndef MODEL_H
+#define MODEL_H
+
+#include <stdbool.h>
+#include <stdint.h>
+
+#include "lib/shovel_model.h"
+
+#define MAX_FILTERS 128
+#define NX 6 /* state: q = (theta1, theta2, d3), q' */
+
+typedef struct {
+    double x[NX];
+    double P[NX * NX];
+    double log_mu;   /* log of the hypothesis probability (floored) */
+    double loglik;   /* accumulated log-likelihood since the bank's reset (not floored) */
+    double nis;      /* normalised innovation squared of the latest update */
+} Filter;
+
+enum { DETECT_WAITING = 0, DETECT_LOADED_SWING = 1, DETECT_AT_TRUCK = 2, DETECT_RETURNING = 3 };
+
+typedef struct {
+    ShovelParams p;
+    double rope_reference;   /* rope length at hoist motor angle 0 [m] */
+    int n;                   /* filters in use */
+    double hypothesis[MAX_FILTERS];
+    Filter filter[MAX_FILTERS];
+    double theta2_guess;     /* warm start of the inverse kinematics [rad] */
+    int phase;
+    double stop_timer;       /* time the swing has been still [s] */
+    double moved;            /* largest swing speed in the running phase [rad/s] */
+    double tension_at_stop;  /* [N] */
+    bool bank_running;
+    double payload, sigma, mean; /* [kg] */
+    double pass_payload, pass_sigma, truck_payload; /* [kg] */
+    int pass_count;
+    bool last_truck_change;
+    double start_time;       /* [s] */
+    int64_t next_sample;
+} ModelState;
+
+#endif
