@@ -25,7 +25,7 @@
 #include "lib/linalg.h"
 
 enum { METHOD_MOTOR_CURRENT = 1, METHOD_II = 2, METHOD_III = 3 };
-enum { STATUS_OK = 0, STATUS_FALLBACK = 1, STATUS_BRAKE = 2, STATUS_INVALID = 3, STATUS_NUMERIC = 4 };
+enum { STATUS_OK = 0, STATUS_HELD = 1, STATUS_BRAKE = 2, STATUS_INVALID = 3, STATUS_NUMERIC = 4, STATUS_FALLBACK = 5 };
 
 typedef struct {
     double swing, crowd, hoist; /* motor torques [N m] (hoist: both motors) */
@@ -125,9 +125,7 @@ static bool measure(Instance *inst, double z[7], double r_diag[7])
     r_diag[3] = sn / (v->swing_ratio * v->swing_ratio);
     r_diag[4] = sn / (k * k * g2 * g2) + g3 * g3 * sn / (v->crowd_ratio * v->crowd_ratio * g2 * g2);
     r_diag[5] = sn / (v->crowd_ratio * v->crowd_ratio);
-    z[6] = v->rope_tension;
-    r_diag[6] = pow(v->tension_noise * fmax(fabs(v->rope_tension), 1e5), 2);
-    return true;
+    return true; /* z[6], the rope tension, is set once the input method is chosen */
 }
 
 static void reset_bank(Instance *inst, const double z[7], const double r_diag[7])
@@ -195,7 +193,7 @@ static bool filter_step(Instance *inst, int j, const Inputs *u, const double z[7
         H[i * NX + i] = 1.0;
         hx[i] = x_pred[i];
     }
-    if (m == 7) {
+    if (m == 7) { /* Method III: z[6] is the rope tension (held on a short dropout) */
         double xdot[NX], t0;
         if (!dynamics(inst, x_pred, u, M, xdot, &t0)) return false;
         hx[6] = t0;
@@ -406,15 +404,29 @@ static void process_sample(Instance *inst, double dt)
     u.tension = v->rope_tension;
     u.method = v->method;
     bool loadpin_ok = v->loadpin_status == 0 && isfinite(v->rope_tension) && v->rope_tension > 0.0;
+    if (loadpin_ok) {
+        s->loadpin_bad_time = 0.0;
+        s->held_tension = v->rope_tension;
+    } else {
+        s->loadpin_bad_time += dt;
+    }
     if (u.method != METHOD_MOTOR_CURRENT && !loadpin_ok) {
-        u.method = METHOD_MOTOR_CURRENT;
-        v->status = STATUS_FALLBACK;
+        if (s->loadpin_bad_time <= v->loadpin_grace && s->held_tension > 0.0) {
+            u.tension = s->held_tension; /* a short dropout: the last good value */
+            v->status = STATUS_HELD;
+        } else {
+            u.method = METHOD_MOTOR_CURRENT;
+            v->status = STATUS_FALLBACK;
+        }
     }
     if (u.method == METHOD_MOTOR_CURRENT && v->hoist_brake) v->status = STATUS_BRAKE;
+    z[6] = u.tension;
+    r_diag[6] = pow(v->tension_noise * fmax(fabs(u.tension), 1e5), 2);
     v->method_used = u.method;
     int m = u.method == METHOD_III ? 7 : 6;
     v->measurements = m;
-    double tension = loadpin_ok ? v->rope_tension : v->hoist_ratio * u.hoist;
+    double tension = loadpin_ok ? v->rope_tension
+                                : (s->loadpin_bad_time <= v->loadpin_grace ? s->held_tension : v->hoist_ratio * u.hoist);
     bool started, ended;
     detect(inst, z[3], tension, dt, &started, &ended);
     if (started) reset_bank(inst, z, r_diag); /* from this measurement: the next sample predicts and updates */

@@ -36,6 +36,8 @@ typedef struct {
     double pass_payload, pass_sigma, truck_payload; /* [kg] */
     int pass_count;
     bool last_truck_change;
+    double loadpin_bad_time; /* how long the load pin has not been ok [s] */
+    double held_tension;     /* its last good rope tension [N] */
     double start_time;       /* [s] */
     int64_t next_sample;
 } ModelState;

@@ -28,8 +28,20 @@ def _windows(time: np.ndarray, mask: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(edges[::2], edges[1::2]))
 
 
+def estimators(result: master.Result) -> list[str]:
+    """Instance names of the PayloadEstimator FMUs in the scenario (the method keys of the summary)."""
+    return [name for name, spec in result.scenario.fmus.items() if spec.path.stem == "PayloadEstimator"
+            and f"{name}.pass_payload" in result.columns]
+
+
+def _latches(result: master.Result, name: str) -> list[int]:
+    """Record indices at which the estimator latched a pass (its pass count changed upwards or restarted)."""
+    count = result[f"{name}.pass_count"]
+    return [k for k in range(1, len(count)) if count[k] != count[k - 1] and count[k] > 0]
+
+
 def passes(result: master.Result) -> list[dict]:
-    """Per-pass figures from the truth and the load-pin chain."""
+    """Per-pass figures from the truth, the load-pin chain and each estimator."""
     t = result.time
     phase = result["operator.phase"]
     number = result["operator.pass_number"]
@@ -55,17 +67,43 @@ def passes(result: master.Result) -> list[dict]:
             row["rope_tension_loadpin_N"] = float(lp)
             row["rope_tension_error_percent"] = float((lp / true_tension - 1) * 100)
         out.append(row)
+    # Each estimator's latch that follows a swing's start (and precedes the next swing's) is its pass.
+    starts = [r["swing_start_s"] for r in out] + [math.inf]
+    for name in estimators(result):
+        latches = _latches(result, name)
+        for i, row in enumerate(out):
+            found = [k for k in latches if starts[i] <= t[k] < starts[i + 1]]
+            if not found:
+                row["estimates"][name] = {"payload_estimate": None, "detected": False}
+                continue
+            k = found[0]
+            estimate, sigma = float(result[f"{name}.pass_payload"][k]), float(result[f"{name}.pass_payload_sigma"][k])
+            swing = (t >= row["swing_start_s"]) & (t <= t[k])
+            status = result[f"{name}.status"][swing].astype(int)
+            row["estimates"][name] = {
+                "payload_estimate": estimate, "payload_sigma": sigma,
+                "error_percent": (estimate / row["payload_true"] - 1) * 100 if row["payload_true"] else None,
+                "detected": True, "detected_swing_end_s": float(t[k]),
+                "flagged": bool(np.any(status != 0)), "status_max": int(status.max(initial=0))}
     return out
 
 
 def summary(result: master.Result) -> dict:
     rows = passes(result)
     target = float(result.scenario.raw["scenario"].get("truck_target", 363000.0))
+    truth = float(sum(r["payload_true"] for r in rows))
+    truck = {"target": target, "payload_true": truth, "estimates": {}}
+    for name in estimators(result):
+        values = [r["estimates"][name].get("payload_estimate") for r in rows]
+        if values and all(v is not None for v in values):
+            total = float(sum(values))
+            truck["estimates"][name] = {"payload_estimate": total, "error_percent": (total / truth - 1) * 100,
+                                        "against_target_percent": (total / target - 1) * 100}
     return {"scenario": result.scenario.name,
             "stop_time_s": result.scenario.stop_time,
             "real_time_factor": result.scenario.stop_time / result.wall_time,
             "passes": rows,
-            "truck": {"target": target, "payload_true": float(sum(r["payload_true"] for r in rows)), "estimates": {}}}
+            "truck": truck}
 
 
 def write_csv(result: master.Result, path: Path) -> Path:
@@ -149,21 +187,59 @@ def plot(result: master.Result, out_dir: Path) -> list[Path]:
         paths.append(out_dir / "rope_tension.png")
         fig.savefig(paths[-1], dpi=100)
         plt.close(fig)
+    methods = estimators(result)
+    rows = passes(result)
+    if methods and rows:
+        fig, axes = plt.subplots(1, len(rows), figsize=(3.2 * len(rows) + 1, 4), sharey=True, squeeze=False)
+        colors = ["tab:blue", "tab:orange", "tab:green", "tab:purple"]
+        for ax, row in zip(axes[0], rows):
+            sel = (t >= row["swing_start_s"]) & (t <= row["swing_end_s"] + 0.3)
+            tt = t[sel] - row["swing_start_s"]
+            for m, color in zip(methods, colors):
+                est, sig = result[f"{m}.payload"][sel] / 1e3, result[f"{m}.payload_sigma"][sel] / 1e3
+                ax.plot(tt, est, color=color, lw=1.2, label=m)
+                ax.fill_between(tt, est - sig, est + sig, color=color, alpha=0.2, lw=0)
+            ax.axhline(row["payload_true"] / 1e3, color="k", ls="--", lw=1, label="truth")
+            ax.set_title(f"pass {row['pass']}" + (" (hoist brake set)" if row["hoist_brake_in_swing"] else ""), fontsize=9)
+            ax.set_xlabel("time into the loaded swing [s]")
+            ax.set_ylim(0, 130)
+            ax.grid(alpha=0.3)
+        axes[0][0].set_ylabel("payload [t]")
+        axes[0][0].legend(fontsize=8, loc="lower right")
+        fig.suptitle(f"{result.scenario.name}: payload estimate during each loaded swing, +-1 sigma (cf. report Figure 3.2)")
+        fig.tight_layout()
+        paths.append(out_dir / "payload_estimates.png")
+        fig.savefig(paths[-1], dpi=100)
+        plt.close(fig)
     return paths
 
 
 def print_table(s: dict) -> None:
     print(f"{s['scenario']}: {len(s['passes'])} passes, real-time factor {s['real_time_factor']:.1f}")
-    print(f"{'pass':>4} {'payload':>9} {'swing stop':>10} {'brake':>5} {'hoist I':>8} | "
-          f"{'Tp true':>8} {'Tp load pin':>11} {'error':>7}")
+    methods = list(s["passes"][0]["estimates"]) if s["passes"] else []
+    head = f"{'pass':>4} {'payload':>8} {'brake':>5} {'Tp load pin':>11} |"
+    for m in methods:
+        head += f" {m + ': estimate  error  sigma':>34} |"
+    print(head)
     for r in s["passes"]:
-        lp = r.get("rope_tension_loadpin_N")
-        print(f"{r['pass']:>4} {r['payload_true'] / 1e3:7.1f} t {r['swing_stop_error_deg']:+8.2f} d "
-              f"{'set' if r['hoist_brake_in_swing'] else '-':>5} {r['hoist_current_in_swing_A']:6.0f} A | "
-              f"{r['rope_tension_true_N'] / 1e6:6.3f}MN " + (f"{lp / 1e6:9.3f}MN {r['rope_tension_error_percent']:+6.2f}%"
-                                                          if lp is not None else ""))
+        line = (f"{r['pass']:>4} {r['payload_true'] / 1e3:6.1f} t {'set' if r['hoist_brake_in_swing'] else '-':>5} "
+                + (f"{r['rope_tension_error_percent']:+10.2f}%" if "rope_tension_error_percent" in r else " " * 11) + " |")
+        for m in methods:
+            e = r["estimates"][m]
+            if e.get("payload_estimate") is None:
+                line += f" {'not detected':>34} |"
+            else:
+                flag = " !" if e["flagged"] else "  "
+                line += f" {e['payload_estimate'] / 1e3:17.2f} t {e['error_percent']:+6.2f}% {e['payload_sigma'] / 1e3:5.2f} t{flag}|"
+        print(line)
     truck = s["truck"]
     print(f"truck: {truck['payload_true'] / 1e3:.1f} t loaded (truth) against a target of {truck['target'] / 1e3:.0f} t")
+    for m, e in truck["estimates"].items():
+        print(f"  {m}: {e['payload_estimate'] / 1e3:.1f} t ({e['error_percent']:+.2f} % of truth, "
+              f"{e['against_target_percent']:+.2f} % against target)")
+    if any(e.get("flagged") for r in s["passes"] for e in r["estimates"].values()):
+        print("! the estimator flagged its input in this swing (status not 0: motor current with the brake set, "
+              "or a load-pin fault)")
 
 
 def run(path: Path, out_dir: Path | None = None, overrides: dict | None = None, progress: bool | None = None) -> dict:
