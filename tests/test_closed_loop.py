@@ -66,3 +66,28 @@ def test_two_runs_are_bit_identical():
     for name in a.columns:
         assert np.array_equal(a[name], b[name]), name
     assert np.ptp(a["processor.rope_tension"]) > 0  # noise on: something to compare
+
+
+@pytest.fixture(scope="module")
+def default_noise():
+    return master.run(scenario.load(SCENARIO), progress=False)
+
+
+def test_method_ii_is_within_one_percent_per_pass_with_default_noise_and_friction(default_noise):
+    rows = report_run.passes(default_noise)
+    for row in rows:
+        estimate = row["estimates"]["method_ii"]
+        assert estimate["detected"] and abs(estimate["error_percent"]) < 1.0, (row["pass"], estimate)
+    truck = report_run.summary(default_noise)["truck"]["estimates"]["method_ii"]
+    assert abs(truck["error_percent"]) < 0.5
+
+
+def test_motor_current_with_the_brake_set_is_flagged_and_its_error_reported(default_noise):
+    rows = {r["pass"]: r for r in report_run.passes(default_noise)}
+    for k in (2, 4):  # brake set in the loaded swing
+        estimate = rows[k]["estimates"]["motor_current"]
+        assert estimate["flagged"] and estimate["status_max"] == 2
+        assert abs(estimate["error_percent"]) > 5.0  # reported, not hidden: it is far off
+    for k in (1, 3):
+        estimate = rows[k]["estimates"]["motor_current"]
+        assert not estimate["flagged"] and abs(estimate["error_percent"]) < 2.0

@@ -182,8 +182,8 @@ def test_state_save_restore_and_serialize_continue_bit_identically(name, version
             def run(n):
                 out = []
                 for k in range(n):
-                    s.step(1e-3)
-                    out.append(s.get(*outputs))
+                    s.step(1e-3 if name != "PayloadEstimator" else 1e-2)
+                    out.append(np.hstack([np.ravel(x) for x in s.get(*outputs)]))
                 return np.array(out)
         else:
             def run(n):

@@ -312,3 +312,14 @@ def test_bad_input_holds_the_last_good_value(version):
 def test_status_before_any_good_sample_is_zero_output():
     with fmu("LoadPinProcessor", Vm_x=0.0, Vm_y=0.0) as p:
         assert p.get("status") == 2 and p.get("rope_tension") == 0.0 and p.get("wrap_angle") == 0.0
+
+
+def test_filtering_the_bridges_removes_the_noise_bias_of_the_force_balance():
+    """filter_position 2 filters the bridge outputs while the noise is still linear in them."""
+    window = ((14.0, 20.0),)
+    after = steady_statistics(run_chain(stop_time=20.0, progress=False), windows=window)[0]
+    before = steady_statistics(run_chain(stop_time=20.0, progress=False, processor_parameters={"filter_position": 2}),
+                               windows=window)[0]
+    assert after["tension_error_filtered_percent"] > 0.3       # the report's arrangement: biased high
+    assert abs(before["tension_error_filtered_percent"]) < 0.2  # filtered first: no bias
+    assert before["tension_noise_filtered_percent"] < 1.2 * after["tension_noise_filtered_percent"]

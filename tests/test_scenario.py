@@ -59,8 +59,9 @@ def test_broken_scenarios_give_one_clear_line(tmp_path, change, message):
 
 
 def test_failing_fmu_is_reported_with_its_log(tmp_path):
-    text = TEXT.replace('[fmus.processor]\nfmu = "LoadPinProcessor"\nstep = 0.01',
-                        '[fmus.processor]\nfmu = "LoadPinProcessor"\nstep = 0.01\nparameters = { calibration_file = "/nonexistent.csv" }')
+    text = TEXT.replace('parameters = { filter_position = 2 }',
+                        'parameters = { filter_position = 2, calibration_file = "/nonexistent.csv" }')
+    assert text != TEXT
     sc = scenario.load(broken(tmp_path, text))
     with pytest.raises(ScenarioError, match=r"fmus\.processor: .*initialization failed.*/nonexistent\.csv cannot be opened"):
         master.run(sc, progress=False)

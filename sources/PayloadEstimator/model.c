@@ -9,7 +9,8 @@
  *
  * Per filter and sample: x- = RK4 of the non-linear dynamics over the sample; P- = Phi P Phi^T + Qd with
  * Phi = expm(F dt), F = df/dx by finite differences, Qd the exact white-noise-acceleration covariance
- * (plus, for Method II, the rope-tension noise mapped to accelerations); update with the Joseph form.
+ * (plus, for Method II, the rope-tension noise mapped to accelerations, the same for every filter);
+ * update with the Joseph form.
  * Probabilities in the log domain: log mu_j += log p(r_j), normalised, floored, renormalised.
  * The estimate: sum M_j mu_j (payload_mean), refined by the vertex of the parabola through the
  * accumulated log-likelihoods around their maximum (payload), whose curvature gives payload_sigma.
@@ -29,6 +30,7 @@ enum { STATUS_OK = 0, STATUS_HELD = 1, STATUS_BRAKE = 2, STATUS_INVALID = 3, STA
 
 typedef struct {
     double swing, crowd, hoist; /* motor torques [N m] (hoist: both motors) */
+    double swing_gain, crowd_gain, hoist_gain; /* d torque / d armature current [N m/A] */
     double tension;             /* measured rope tension [N] */
     int method;
 } Inputs;
@@ -118,7 +120,8 @@ static bool measure(Instance *inst, double z[7], double r_diag[7])
     double w2 = (-v->hoist_speed / k - g3 * v3) / g2;
     const double values[6] = {q[0], q[1], q[2], w1, w2, v3};
     memcpy(z, values, sizeof values);
-    double an = v->angle_noise * v->angle_noise, sn = v->speed_noise * v->speed_noise;
+    /* Resolver quantisation (uniform over one count) plus angle_noise, at the motor shafts. */
+    double an = to_rad * to_rad / 12.0 + v->angle_noise * v->angle_noise, sn = v->speed_noise * v->speed_noise;
     r_diag[0] = an / (v->swing_ratio * v->swing_ratio);
     r_diag[1] = an / (k * k * g2 * g2);
     r_diag[2] = an / (v->crowd_ratio * v->crowd_ratio);
@@ -170,14 +173,32 @@ static bool filter_step(Instance *inst, int j, const Inputs *u, const double z[7
     Qc[0] = v->accel_noise_swing * v->accel_noise_swing;
     Qc[4] = v->accel_noise_handle * v->accel_noise_handle;
     Qc[8] = v->accel_noise_crowd * v->accel_noise_crowd;
-    if (u->method == METHOD_II) { /* the measured tension's noise drives the accelerations: A^-1 grad l */
-        double A[9], rope[8], b[3];
-        shovel_mass_matrix(&s->p, f->x, M, A);
+    {
+        /* Input noise (measured currents; Method II: the measured tension) mapped to the accelerations:
+         * Qc += A^-1 b b^T A^-1 var dt per input, with A at one reference mass (the bank's middle
+         * hypothesis) for every filter. Were it each filter's own M, a heavier hypothesis would expect
+         * less noise and win through log det S: a bias towards heavy payloads. */
+        double A[9], rope[8], x3[3];
+        shovel_mass_matrix(&s->p, f->x, s->hypothesis[s->n / 2], A);
         shovel_rope(&s->p, f->x, f->x + 3, rope);
-        if (!mat_solve(3, 1, A, rope + SHOVEL_ROPE_GRAD_THETA1, b, NULL)) return false;
-        double var = pow(v->tension_noise * u->tension, 2) * dt; /* white per sample: density var * dt */
-        for (int r = 0; r < 3; r++)
-            for (int c = 0; c < 3; c++) Qc[3 * r + c] += var * b[r] * b[c];
+        const double *grad = rope + SHOVEL_ROPE_GRAD_THETA1, k = v->hoist_ratio;
+        if (u->method != METHOD_II)
+            for (int r = 0; r < 3; r++)
+                for (int c = 0; c < 3; c++) A[3 * r + c] += v->hoist_inertia * k * k * grad[r] * grad[c];
+        double sigma_i = v->current_noise;
+        double inputs[4][4] = {
+            /* generalized force per unit input (3), input standard deviation */
+            {v->swing_ratio, 0.0, 0.0, u->swing_gain * sigma_i},
+            {0.0, 0.0, v->crowd_ratio, u->crowd_gain * sigma_i},
+            {-k * grad[0], -k * grad[1], -k * grad[2], u->method == METHOD_II ? 0.0 : u->hoist_gain * sigma_i},
+            {-grad[0], -grad[1], -grad[2], u->method == METHOD_II ? v->tension_noise * u->tension : 0.0}};
+        for (int i = 0; i < 4; i++) {
+            if (inputs[i][3] == 0.0) continue;
+            if (!mat_solve(3, 1, A, inputs[i], x3, NULL)) return false;
+            double var = inputs[i][3] * inputs[i][3] * dt; /* white per sample: density var * dt */
+            for (int r = 0; r < 3; r++)
+                for (int c = 0; c < 3; c++) Qc[3 * r + c] += var * x3[r] * x3[c];
+        }
     }
     for (int r = 0; r < 3; r++)
         for (int c = 0; c < 3; c++) {
@@ -395,12 +416,23 @@ static void process_sample(Instance *inst, double dt)
         write_outputs(inst);
         return;
     }
+    const double fields[3] = {v->swing_field, v->crowd_field, v->hoist_field};
+    double a = v->field_filter_time > 0.0 ? 1.0 - exp(-dt / v->field_filter_time) : 1.0;
+    for (int i = 0; i < 3; i++) s->field[i] = s->field_started ? s->field[i] + a * (fields[i] - s->field[i]) : fields[i];
+    s->field_started = true;
     Inputs u;
-    u.swing = v->swing_motors * flux_constant(v->swing_torque_constant, v->swing_field, v->swing_field_knee,
+    u.swing = v->swing_motors * flux_constant(v->swing_torque_constant, s->field[0], v->swing_field_knee,
                                               v->swing_rated_field) * v->swing_current;
-    u.crowd = v->crowd_motors * flux_constant(v->crowd_torque_constant, v->crowd_field, v->crowd_field_knee,
+    u.crowd = v->crowd_motors * flux_constant(v->crowd_torque_constant, s->field[1], v->crowd_field_knee,
                                               v->crowd_rated_field) * v->crowd_current;
-    u.hoist = v->hoist_motors * hoist_table_torque(v->hoist_current, v->hoist_field);
+    u.hoist = v->hoist_motors * hoist_table_torque(v->hoist_current, s->field[2]);
+    /* Torque per ampere of armature current, for the input noise. */
+    u.swing_gain = v->swing_motors * flux_constant(v->swing_torque_constant, s->field[0], v->swing_field_knee,
+                                                   v->swing_rated_field);
+    u.crowd_gain = v->crowd_motors * flux_constant(v->crowd_torque_constant, s->field[1], v->crowd_field_knee,
+                                                   v->crowd_rated_field);
+    u.hoist_gain = v->hoist_motors * (hoist_table_torque(v->hoist_current + 1.0, s->field[2]) -
+                                      hoist_table_torque(v->hoist_current - 1.0, s->field[2])) / 2.0;
     u.tension = v->rope_tension;
     u.method = v->method;
     bool loadpin_ok = v->loadpin_status == 0 && isfinite(v->rope_tension) && v->rope_tension > 0.0;

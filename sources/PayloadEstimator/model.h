@@ -38,6 +38,8 @@ typedef struct {
     bool last_truck_change;
     double loadpin_bad_time; /* how long the load pin has not been ok [s] */
     double held_tension;     /* its last good rope tension [N] */
+    double field[3];         /* low-passed field currents: swing, crowd, hoist [A] */
+    bool field_started;
     double start_time;       /* [s] */
     int64_t next_sample;
 } ModelState;

@@ -1,5 +1,8 @@
 """Benchmarks (``make bench``): ratios and costs, never pass/fail.
 
+PayloadEstimator: wall time of one 10 ms sample for n = 8..128 filters, as a real-time factor at
+100 Hz (the cost per filter should stay flat: linear in n).
+
 Closed loop: the truck-loading scenario's real-time factor (simulated over wall-clock seconds).
 
 LoadPinProcessor: cost per sample [us] for both solvers, Newton iterations (median, max) over
@@ -58,8 +61,34 @@ def closed_loop_real_time_factor(stop_time: float = 30.0) -> dict:
     sc = scenario.load(scenario.default_scenario())
     sc.stop_time = stop_time
     result = master.run(sc, progress=False)
-    return {"plant": "ShovelPlantRigid", "stop_time": stop_time, "wall_time": result.wall_time,
+    return {"plant": "ShovelPlantRigid", "fmus": len(sc.fmus), "stop_time": stop_time, "wall_time": result.wall_time,
             "real_time_factor": stop_time / result.wall_time}
+
+
+def estimator_cost(n_filters: int, samples: int = 200) -> dict:
+    """Wall time of one estimator sample with n filters, inside a loaded swing (the bank running)."""
+    import math
+    from . import kinematics, machine
+    p = machine.model_parameters()
+    v = machine.load()
+    k, counts = v["hoist.rope_force_per_torque"], v["sensors.resolver_counts"]
+    with Fmu(fmu_path("PayloadEstimator", 2), parameters={"n_filters": n_filters, "method": 3}) as est:
+        def feed(i):
+            q = (0.3 + 0.002 * i, 0.25, 10.5)
+            psi = kinematics.motors_from_q(p, q, k)
+            est.set(swing_resolver=int(psi[0] / (2 * math.pi) * counts), crowd_resolver=int(psi[1] / (2 * math.pi) * counts),
+                    hoist_resolver=int(psi[2] / (2 * math.pi) * counts), swing_speed=0.2 * p["swing_ratio"],
+                    swing_current=1200.0, crowd_current=300.0, hoist_current=1800.0, rope_tension=1.7e6)
+        feed(0)
+        est.step(0.01)  # the swing starts, the bank resets
+        elapsed = 0.0
+        for i in range(1, samples + 1):
+            feed(i)
+            t0 = time.perf_counter()
+            est.step(0.01)
+            elapsed += time.perf_counter() - t0
+    per_sample = elapsed / samples
+    return {"n": n_filters, "us_per_sample": per_sample * 1e6, "real_time_factor": 0.01 / per_sample}
 
 
 def main() -> None:
@@ -70,6 +99,11 @@ def main() -> None:
         r = processor_cost(solver)
         print(f"{names[solver]:<28} {r['us_per_sample']:10.2f} {r['fraction_of_period']:10.2e} "
               f"{r['iterations_median']:12.1f} {r['iterations_max']:9d}")
+    print("\nPayloadEstimator (Method III, the costliest), one 10 ms sample inside a loaded swing")
+    print(f"{'n':>5} {'us/sample':>10} {'us/filter':>10} {'real-time factor at 100 Hz':>27}")
+    for n in (8, 16, 32, 64, 128):
+        r = estimator_cost(n)
+        print(f"{n:>5} {r['us_per_sample']:10.0f} {r['us_per_sample'] / n:10.1f} {r['real_time_factor']:27.1f}")
     r = closed_loop_real_time_factor()
-    print(f"\nclosed loop, scenarios/truck-loading.toml ({r['plant']}, 5 FMUs, fmpy master, 1 ms base step): "
+    print(f"\nclosed loop, scenarios/truck-loading.toml ({r['plant']}, {r['fmus']} FMUs, fmpy master, 1 ms base step): "
           f"{r['stop_time']:.0f} s simulated in {r['wall_time']:.2f} s, real-time factor {r['real_time_factor']:.1f}")

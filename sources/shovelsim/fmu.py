@@ -129,13 +129,18 @@ class Fmu:
                 raise FmuError(f"{self.path.name}: setting {name} = {value!r} failed{self._log_tail()}") from None
 
     def get(self, *names: str):
-        """Values by name: one value for one name, a tuple for several."""
+        """Values by name: one value for one name, a tuple for several; an FMI 3 array gives a list."""
         out = []
         for name in names:
             var = self.variable(name)
             vr = [var.valueReference]
             t = var.type
-            if t in ("Real", "Float64"):
+            size = 1
+            for dim in getattr(var, "dimensions", None) or []:
+                size *= int(dim.start)
+            if size > 1:
+                out.append(list(self.slave.getFloat64(vr, nValues=size)))
+            elif t in ("Real", "Float64"):
                 out.append(self.slave.getReal(vr)[0] if self.fmi_version == 2 else self.slave.getFloat64(vr)[0])
             elif t in ("Integer", "Int32"):
                 out.append(self.slave.getInteger(vr)[0] if self.fmi_version == 2 else self.slave.getInt32(vr)[0])

@@ -1,0 +1,282 @@
+"""PayloadEstimator: one CDEKF step against an independent numpy implementation, payload recovery with
+the model matching the plant, phase detection, flags, bad input, FMU state."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from shovelsim import kinematics, machine, master, report_run, scenario
+from shovelsim import shovel_model_generated as model
+
+from conftest import fmu
+
+P = machine.model_parameters()
+V = machine.load()
+D = machine.fmu_defaults()
+K = V["hoist.rope_force_per_torque"]
+COUNTS = V["sensors.resolver_counts"]
+
+
+# ---- one step against numpy ------------------------------------------------------------------------
+
+def friction(w, coulomb, viscous, smoothing=0.5):
+    return coulomb * math.tanh(w / smoothing) + viscous * w
+
+
+def f_method_ii(x, u, M):
+    """Method II dynamics written here from SPEC.md: A q'' + h = tau, tau from swing, crowd and rope tension."""
+    q, qd = x[:3], x[3:]
+    A = np.array(model.mass_matrix(P, q, M)).reshape(3, 3)
+    h = np.array(model.bias(P, q, qd, M))
+    grad = np.array(model.rope(P, q, qd)[1:4])
+    tau = np.array([P["swing_ratio"] * (u["swing"] - friction(P["swing_ratio"] * qd[0], D["swing_coulomb"], D["swing_viscous"])),
+                    0.0,
+                    P["crowd_ratio"] * (u["crowd"] - friction(P["crowd_ratio"] * qd[2], D["crowd_coulomb"], D["crowd_viscous"]))])
+    qdd = np.linalg.solve(A, tau - h - u["tension"] * grad)
+    return np.concatenate([qd, qdd])
+
+
+def measurement(counts, speeds, theta2_guess=0.0):
+    """z from resolver counts and motor speeds, as SPEC.md says: q through the kinematics, q' through the Jacobian."""
+    psi = [c * 2 * math.pi / COUNTS for c in counts]
+    q = kinematics.q_from_motors(P, psi, K, theta2_guess=theta2_guess, tol=1e-12)
+    g = model.rope(P, q, (0, 0, 0))[1:4]
+    w1, v3 = speeds[0] / P["swing_ratio"], speeds[1] / P["crowd_ratio"]
+    w2 = (-speeds[2] / K - g[2] * v3) / g[1]
+    return np.array([*q, w1, w2, v3]), g
+
+
+def noise(g, angle=1e-5, speed=0.05):
+    an, sn = (2 * math.pi / COUNTS) ** 2 / 12 + angle ** 2, speed ** 2  # resolver quantisation + angle noise
+    return np.array([an / P["swing_ratio"] ** 2, an / (K * g[1]) ** 2, an / P["crowd_ratio"] ** 2, sn / P["swing_ratio"] ** 2,
+                     sn / (K * g[1]) ** 2 + g[2] ** 2 * sn / (P["crowd_ratio"] * g[1]) ** 2, sn / P["crowd_ratio"] ** 2])
+
+
+def inputs_for(x_true, swing_current, crowd_current, tension):
+    psi = kinematics.motors_from_q(P, x_true[:3], K)
+    counts = [int(math.floor(p / (2 * math.pi) * COUNTS)) for p in psi]
+    g = model.rope(P, x_true[:3], (0, 0, 0))[1:4]
+    speeds = [P["swing_ratio"] * x_true[3], P["crowd_ratio"] * x_true[5], -K * float(np.dot(g, x_true[3:]))]
+    fmu_inputs = {"swing_resolver": counts[0], "crowd_resolver": counts[1], "hoist_resolver": counts[2],
+                  "swing_speed": speeds[0], "crowd_speed": speeds[1], "hoist_speed": speeds[2],
+                  "swing_current": swing_current, "crowd_current": crowd_current, "rope_tension": tension,
+                  "swing_field": V["swing.field_current"], "crowd_field": V["crowd.field_current"],
+                  "hoist_field": V["hoist.field_current"], "loadpin_status": 0}
+    return fmu_inputs, counts, speeds
+
+
+def test_one_cdekf_step_matches_an_independent_numpy_implementation():
+    hypotheses = (60000.0, 100000.0)
+    dt = 0.01
+    x1 = np.array([0.3, 0.25, 10.5, 0.2, 0.01, -0.02])
+    x2 = x1 + dt * np.array([0.2, 0.01, -0.02, 0.02, 0.004, 0.001])
+    u = {"swing": 2 * V["swing.torque_constant"] * 1200.0, "crowd": V["crowd.torque_constant"] * 300.0, "tension": 1.7e6}
+    with fmu("PayloadEstimator", method=2, hypotheses="60000, 100000", tension_noise=0.035) as est:
+        in1, c1, s1 = inputs_for(x1, 1200.0, 300.0, 1.7e6)
+        est.set(**in1)
+        est.step(dt)  # the swing starts: the bank resets to this measurement
+        assert est.get("phase_detected") == 1
+        in2, c2, s2 = inputs_for(x2, 1200.0, 300.0, 1.7e6)
+        est.set(**in2)
+        est.step(dt)  # one predict-update
+        state = np.array([est.get(f"state[{i}]") for i in range(1, 7)])
+        probabilities = np.array([est.get("probability[1]"), est.get("probability[2]")])
+
+    z1, g1 = measurement(c1, s1)
+    z2, g2 = measurement(c2, s2, theta2_guess=z1[1])
+    R1, R2 = noise(g1), noise(g2)
+    posterior, logliks = [], []
+    for M in hypotheses:
+        x, Pcov = z1.copy(), np.diag(4 * R1)
+        # prediction: RK4 of the non-linear dynamics, Phi = expm(F dt), white-noise acceleration Qd
+        k1 = f_method_ii(x, u, M)
+        k2 = f_method_ii(x + dt / 2 * k1, u, M)
+        k3 = f_method_ii(x + dt / 2 * k2, u, M)
+        k4 = f_method_ii(x + dt * k3, u, M)
+        x_pred = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        F = np.zeros((6, 6))
+        for c in range(6):
+            e = 1e-6 * max(1.0, abs(x[c]))
+            xp = x.copy()
+            xp[c] += e
+            F[:, c] = (f_method_ii(xp, u, M) - k1) / e
+        Phi = expm(F * dt)
+        # input noise (5 A on the measured currents, 3.5 % on the tension) through A^-1 at the middle hypothesis
+        A = np.array(model.mass_matrix(P, x[:3], hypotheses[1])).reshape(3, 3)
+        grad = np.array(model.rope(P, x[:3], x[3:])[1:4])
+        Qc = np.diag([0.003 ** 2, 0.001 ** 2, 0.015 ** 2])
+        for force, sigma in ((np.array([P["swing_ratio"], 0, 0]), 2 * V["swing.torque_constant"] * 5.0),
+                             (np.array([0, 0, P["crowd_ratio"]]), V["crowd.torque_constant"] * 5.0),
+                             (-grad, 0.035 * 1.7e6)):
+            b = np.linalg.solve(A, force)
+            Qc = Qc + sigma ** 2 * dt * np.outer(b, b)
+        Qd = np.block([[Qc * dt ** 3 / 3, Qc * dt ** 2 / 2], [Qc * dt ** 2 / 2, Qc * dt]])
+        P_pred = Phi @ Pcov @ Phi.T + Qd
+        # update
+        S = P_pred + np.diag(R2)
+        r = z2 - x_pred
+        Kg = P_pred @ np.linalg.inv(S)
+        x_new = x_pred + Kg @ r
+        posterior.append(x_new)
+        logliks.append(-0.5 * (r @ np.linalg.solve(S, r) + np.linalg.slogdet(S)[1] + 6 * math.log(2 * math.pi)))
+    log_mu = np.log(0.5) + np.array(logliks)
+    mu = np.exp(log_mu - log_mu.max())
+    mu /= mu.sum()
+    mu = np.maximum(mu, 1e-9)
+    mu /= mu.sum()
+    assert np.allclose(probabilities, mu, rtol=1e-9, atol=1e-12)
+    likeliest = int(np.argmax(mu))
+    assert np.allclose(state, posterior[likeliest], rtol=1e-9, atol=1e-12)
+
+
+# ---- closed loop with the model matching the plant ------------------------------------------------------
+
+MATCHED = {"loadpin.noise_rms": 0.0, "loadpin.conditioner_accuracy": 0.0, "drives.current_noise": 0.0,
+           "drives.voltage_noise": 0.0, "drives.speed_noise": 0.0,
+           **{f"plant.{a}_{k}": 0.0 for a in ("swing", "crowd", "hoist") for k in ("coulomb", "viscous")}}
+
+
+def single_pass_scenario(tmp_path, payload: float, brake: bool = False, matched: dict = MATCHED) -> scenario.Scenario:
+    cycle = tmp_path / f"cycle-{int(payload)}.csv"
+    cycle.write_text("pass,payload_kg,dig_s,dig_resistance_N,swing_deg,brake_in_swing,dump_s,new_truck\n"
+                     f"1,{payload},6.0,150000,90,{int(brake)},2.5,1\n")
+    text = scenario.default_scenario().read_text()
+    text = text.replace('[fmus.motor_current]', '[fmus.method_iii]\nfmu = "PayloadEstimator"\nstep = 0.01\n'
+                        'parameters = { method = 3 }\n\n[fmus.motor_current]')
+    extra = []
+    for axis in ("swing", "crowd", "hoist"):
+        extra += [f'"drives.{axis}_resolver -> method_iii.{axis}_resolver"', f'"drives.{axis}_speed_measured -> method_iii.{axis}_speed"',
+                  f'"drives.{axis}_current_measured -> method_iii.{axis}_current"', f'"drives.{axis}_field_measured -> method_iii.{axis}_field"']
+    extra += ['"processor.rope_tension_filtered -> method_iii.rope_tension"', '"processor.status -> method_iii.loadpin_status"',
+              '"operator.hoist_brake -> method_iii.hoist_brake"', '"operator.truck_change -> method_iii.truck_change"']
+    text = text.replace('"loadpin.Vm_y -> processor.Vm_y",', '"loadpin.Vm_y -> processor.Vm_y",\n    ' + ",\n    ".join(extra) + ",")
+    text = text.replace('"motor_current.payload",', '"method_iii.payload", "method_iii.pass_payload", "method_iii.pass_payload_sigma", '
+                        '"method_iii.pass_count", "method_iii.status", "method_iii.nis", "method_iii.payload_sigma", '
+                        '"method_iii.phase_detected", "motor_current.payload",')
+    path = tmp_path / f"single-{int(payload)}.toml"
+    path.write_text(text)
+    overrides = dict(matched)
+    overrides["operator.cycle_file"] = str(cycle)
+    for name in ("method_ii", "method_iii", "motor_current"):
+        for a in ("swing", "crowd", "hoist"):
+            overrides[f"{name}.{a}_coulomb"] = 0.0
+            overrides[f"{name}.{a}_viscous"] = 0.0
+    sc = scenario.load(path, overrides)
+    sc.stop_time = 22.0
+    return sc
+
+
+@pytest.fixture(scope="module")
+def matched_runs(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("matched")
+    return {payload: master.run(single_pass_scenario(tmp, payload), progress=False) for payload in (20000.0, 65000.0, 110000.0)}
+
+
+@pytest.mark.parametrize("method", ["motor_current", "method_ii", "method_iii"])
+def test_every_method_recovers_20_to_110_t_within_half_a_percent_with_the_model_matching(matched_runs, method):
+    for payload, result in matched_runs.items():
+        rows = report_run.passes(result)
+        assert len(rows) == 1
+        estimate = rows[0]["estimates"][method]
+        assert estimate["detected"]
+        assert abs(estimate["error_percent"]) < 0.5, (payload, estimate)
+
+
+def test_probabilities_concentrate_next_to_the_truth(matched_runs):
+    for payload, result in matched_runs.items():
+        sel = result["operator.phase"] == 2
+        k = np.flatnonzero(sel)[-1]
+        # the estimate's hypotheses bracket the truth: spacing 120 t / 63
+        assert abs(result["method_ii.payload"][k] - payload) < 120000.0 / 63
+
+
+def test_nis_stays_inside_its_chi_square_bounds(tmp_path):
+    """Model matching the plant, including its noise: the drives' measurement noise on (the filters model it
+    as measurement and input noise) and almost no fictitious process noise."""
+    from scipy.stats import chi2
+    consistent = {k: v for k, v in MATCHED.items() if not k.startswith("drives.")}
+    for name in ("motor_current", "method_ii", "method_iii"):
+        consistent.update({f"{name}.accel_noise_swing": 3e-4, f"{name}.accel_noise_handle": 1e-4,
+                           f"{name}.accel_noise_crowd": 1.5e-3})
+    result = master.run(single_pass_scenario(tmp_path, 65000.0, matched=consistent), progress=False)
+    t, phase = result.time, result["operator.phase"]
+    start = t[np.flatnonzero(phase == 2)[0]]
+    sel = (phase == 2) & (t > start + 1.0)
+    for name, m in (("motor_current", 6), ("method_iii", 7)):
+        nis = result[f"{name}.nis"][sel]
+        assert 0.5 * m < nis.mean() < 1.5 * m, (name, nis.mean())
+        # per sample, the 99 % chi-square bound holds for most samples; the exceptions are the bang-bang
+        # torque reversals, whose change within one 10 ms sample the held input does not model
+        assert np.mean(nis < chi2.ppf(0.99, m)) > 0.85, name
+
+
+def test_detected_swing_start_and_end_within_0_3_s_of_the_truth(matched_runs):
+    for result in matched_runs.values():
+        t = result.time
+        truth = result["operator.phase"] == 2
+        detected = result["method_ii.phase_detected"] == 1
+        ts, te = t[np.flatnonzero(truth)[[0, -1]]]
+        ds, de = t[np.flatnonzero(detected)[[0, -1]]]
+        assert abs(ds - ts) < 0.3 and abs(de - te) < 0.3, (ts, ds, te, de)
+
+
+# ---- flags, bad input, FMU state ------------------------------------------------------------------------
+
+def test_loadpin_fault_falls_back_to_motor_current_and_says_so():
+    x = np.array([0.3, 0.25, 10.5, 0.2, 0.0, 0.0])
+    inputs, _, _ = inputs_for(x, 1200.0, 300.0, 1.7e6)
+    with fmu("PayloadEstimator", method=2) as est:
+        est.set(**inputs)
+        est.step(0.01)
+        est.set(loadpin_status=2)
+        est.step(0.01)
+        assert (est.get("status"), est.get("method_used")) == (1, 2)  # a short dropout: the held value
+        for _ in range(12):
+            est.step(0.01)
+        assert (est.get("status"), est.get("method_used")) == (5, 1)  # longer: motor current
+        est.set(hoist_brake=True)
+        est.step(0.01)
+        assert est.get("status") == 2  # and with the brake set, that is flagged
+
+
+def test_nan_and_inf_inputs_are_skipped_with_a_status_and_finite_outputs():
+    x = np.array([0.3, 0.25, 10.5, 0.2, 0.0, 0.0])
+    inputs, _, _ = inputs_for(x, 1200.0, 300.0, 1.7e6)
+    with fmu("PayloadEstimator", method=2) as est:
+        est.set(**inputs)
+        est.step(0.01)
+        for bad in ({"swing_current": math.nan}, {"hoist_speed": math.inf}, {"crowd_field": -math.inf}):
+            est.set(**bad)
+            est.step(0.01)
+            assert est.get("status") == 3
+            outs = est.get("payload", "payload_sigma", "payload_mean", "truck_payload", "nis")
+            assert all(math.isfinite(o) for o in outs)
+            est.set(**inputs)
+            est.step(0.01)
+            assert est.get("status") == 0
+
+
+def test_fmu_state_restore_continues_bit_identically_inside_a_swing(tmp_path):
+    x = np.array([0.3, 0.25, 10.5, 0.2, 0.01, 0.0])
+    with fmu("PayloadEstimator", method=3, n_filters=16) as est:
+        def run(n, k0):
+            out = []
+            for k in range(n):
+                xi = x + (k0 + k) * 0.01 * np.array([0.2, 0.01, 0, 0, 0, 0])
+                inputs, _, _ = inputs_for(xi, 1200.0, 300.0, 1.7e6 + 1e3 * (k0 + k))
+                est.set(**inputs)
+                est.step(0.01)
+                out.append([est.get("payload"), est.get("nis"), est.get("probability[3]")])
+            return np.array(out)
+        run(5, 0)
+        state = est.slave.getFMUstate()
+        t_saved = est.time
+        first = run(20, 5)
+        est.slave.setFMUstate(state)
+        est.time = t_saved
+        assert np.array_equal(first, run(20, 5))
+        assert np.ptp(first[:, 1]) > 0 and np.ptp(first[:, 2]) > 0  # the bank is at work
