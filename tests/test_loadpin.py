@@ -316,10 +316,13 @@ def test_status_before_any_good_sample_is_zero_output():
 
 def test_filtering_the_bridges_removes_the_noise_bias_of_the_force_balance():
     """filter_position 2 filters the bridge outputs while the noise is still linear in them."""
-    window = ((14.0, 20.0),)
-    after = steady_statistics(run_chain(stop_time=20.0, progress=False), windows=window)[0]
-    before = steady_statistics(run_chain(stop_time=20.0, progress=False, processor_parameters={"filter_position": 2}),
-                               windows=window)[0]
-    assert after["tension_error_filtered_percent"] > 0.3       # the report's arrangement: biased high
-    assert abs(before["tension_error_filtered_percent"]) < 0.2  # filtered first: no bias
-    assert before["tension_noise_filtered_percent"] < 1.2 * after["tension_noise_filtered_percent"]
+    def bias(sensor=None, processor=None):
+        stats = steady_statistics(run_chain(progress=False, sensor_parameters=sensor, processor_parameters=processor))
+        return np.mean([r["tension_error_filtered_percent"] for r in stats]), np.mean(
+            [r["tension_noise_filtered_percent"] for r in stats])
+    clean, _ = bias(sensor={"noise_rms": 0.0})           # the table's own error
+    after, noise_after = bias()                           # the report's arrangement
+    before, noise_before = bias(processor={"filter_position": 2})
+    assert after - clean > 0.5                            # biased high by the noise
+    assert abs(before - clean) < 0.25                     # filtered first: unbiased within the noise of the mean
+    assert noise_before < 1.1 * noise_after               # and as quiet
