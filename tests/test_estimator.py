@@ -145,18 +145,8 @@ def single_pass_scenario(tmp_path, payload: float, brake: bool = False, matched:
     cycle.write_text("pass,payload_kg,dig_s,dig_resistance_N,swing_deg,brake_in_swing,dump_s,new_truck\n"
                      f"1,{payload},6.0,150000,90,{int(brake)},2.5,1\n")
     text = scenario.default_scenario().read_text()
-    text = text.replace('[fmus.motor_current]', '[fmus.method_iii]\nfmu = "PayloadEstimator"\nstep = 0.01\n'
-                        'parameters = { method = 3 }\n\n[fmus.motor_current]')
-    extra = []
-    for axis in ("swing", "crowd", "hoist"):
-        extra += [f'"drives.{axis}_resolver -> method_iii.{axis}_resolver"', f'"drives.{axis}_speed_measured -> method_iii.{axis}_speed"',
-                  f'"drives.{axis}_current_measured -> method_iii.{axis}_current"', f'"drives.{axis}_field_measured -> method_iii.{axis}_field"']
-    extra += ['"processor.rope_tension_filtered -> method_iii.rope_tension"', '"processor.status -> method_iii.loadpin_status"',
-              '"operator.hoist_brake -> method_iii.hoist_brake"', '"operator.truck_change -> method_iii.truck_change"']
-    text = text.replace('"loadpin.Vm_y -> processor.Vm_y",', '"loadpin.Vm_y -> processor.Vm_y",\n    ' + ",\n    ".join(extra) + ",")
-    text = text.replace('"motor_current.payload",', '"method_iii.payload", "method_iii.pass_payload", "method_iii.pass_payload_sigma", '
-                        '"method_iii.pass_count", "method_iii.status", "method_iii.nis", "method_iii.payload_sigma", '
-                        '"method_iii.phase_detected", "motor_current.payload",')
+    probabilities = ", ".join(f'"method_ii.probability[{i}]"' for i in range(1, 65))
+    text = text.replace('"motor_current.payload",', probabilities + ', "motor_current.payload",')
     path = tmp_path / f"single-{int(payload)}.toml"
     path.write_text(text)
     overrides = dict(matched)
@@ -187,11 +177,13 @@ def test_every_method_recovers_20_to_110_t_within_half_a_percent_with_the_model_
 
 
 def test_probabilities_concentrate_next_to_the_truth(matched_runs):
+    hypotheses = np.linspace(0.0, 120000.0, 64)
     for payload, result in matched_runs.items():
-        sel = result["operator.phase"] == 2
-        k = np.flatnonzero(sel)[-1]
-        # the estimate's hypotheses bracket the truth: spacing 120 t / 63
-        assert abs(result["method_ii.payload"][k] - payload) < 120000.0 / 63
+        k = np.flatnonzero(result["operator.phase"] == 2)[-1]  # the end of the loaded swing
+        mu = np.array([result[f"method_ii.probability[{i}]"][k] for i in range(1, 65)])
+        assert mu.sum() == pytest.approx(1.0, abs=1e-9)
+        near = np.abs(hypotheses - payload) <= 120000.0 / 63  # the hypotheses next to the truth
+        assert mu[near].sum() > 0.99, (payload, hypotheses[np.argsort(mu)[-3:]])
 
 
 def test_nis_stays_inside_its_chi_square_bounds(tmp_path):
