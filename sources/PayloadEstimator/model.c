@@ -451,7 +451,7 @@ static void process_sample(Instance *inst, double dt)
             v->status = STATUS_FALLBACK;
         }
     }
-    if (u.method == METHOD_MOTOR_CURRENT && v->hoist_brake) v->status = STATUS_BRAKE;
+    if (u.method != METHOD_II && v->hoist_brake) v->status = STATUS_BRAKE; /* the drive torque is not the rope's */
     z[6] = u.tension;
     r_diag[6] = pow(v->tension_noise * fmax(fabs(u.tension), 1e5), 2);
     v->method_used = u.method;

@@ -84,7 +84,10 @@ def passes(result: master.Result) -> list[dict]:
                 "payload_estimate": estimate, "payload_sigma": sigma,
                 "error_percent": (estimate / row["payload_true"] - 1) * 100 if row["payload_true"] else None,
                 "detected": True, "detected_swing_end_s": float(t[k]),
-                "flagged": bool(np.any(status != 0)), "status_max": int(status.max(initial=0))}
+                # flagged: an input the estimate cannot trust (brake, invalid, numerical, fallback); a held
+                # load-pin sample (status 1) is counted, not flagged
+                "flagged": bool(np.any(status >= 2)), "status_max": int(status.max(initial=0)),
+                "loadpin_held_samples": int(np.count_nonzero(status == 1))}
     return out
 
 
@@ -238,8 +241,8 @@ def print_table(s: dict) -> None:
         print(f"  {m}: {e['payload_estimate'] / 1e3:.1f} t ({e['error_percent']:+.2f} % of truth, "
               f"{e['against_target_percent']:+.2f} % against target)")
     if any(e.get("flagged") for r in s["passes"] for e in r["estimates"].values()):
-        print("! the estimator flagged its input in this swing (status not 0: motor current with the brake set, "
-              "or a load-pin fault)")
+        print("! flagged: the estimator could not trust its input in this swing (hoist brake set with the drive "
+              "torque as input, invalid measurements, or a load-pin fault beyond its grace time)")
 
 
 def run(path: Path, out_dir: Path | None = None, overrides: dict | None = None, progress: bool | None = None) -> dict:
