@@ -101,6 +101,26 @@ def test_calls_out_of_order_are_errors_with_a_log(version):
         s.step(1e-3)  # still usable after refused calls
 
 
+@pytest.mark.parametrize("name,version", ALL)
+def test_every_fmu_refuses_calls_out_of_order(name, version):
+    with fmu(name, version) as s:
+        variables = s.model_description.modelVariables
+        parameter = next(v for v in variables if v.causality == "parameter" and v.type in ("Real", "Float64"))
+        output = next(v for v in variables if v.causality == "output" and v.type in ("Real", "Float64"))
+        with pytest.raises(FmuError, match="cannot be set in state StepMode"):
+            s.set(**{parameter.name: float(parameter.start)})
+        with pytest.raises(FmuError, match="cannot be set"):
+            s.set(**{output.name: 0.0})
+        with pytest.raises(Exception):
+            s.slave.enterInitializationMode() if version == 2 else s.slave.enterInitializationMode(startTime=0.0)
+        assert "must not be called in state StepMode" in s.log[-1]
+        s.step(0.01)
+        s.slave.terminate()
+        with pytest.raises(Exception):
+            s.slave.doStep(currentCommunicationPoint=s.time, communicationStepSize=0.01)
+        assert "must not be called in state Terminated" in s.log[-1]
+
+
 @pytest.mark.parametrize("version", [2, 3])
 def test_parameter_out_of_range_is_refused(version):
     with pytest.raises(FmuError, match="noise_rms = 2 is outside its range"):
