@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: all fmus test run loadpin-demo bench calibration generate clean
+.PHONY: all fmus test run loadpin-demo bench check-robust calibration generate clean
 
 all: fmus
 
@@ -28,6 +28,10 @@ loadpin-demo: fmus
 
 bench: fmus
 	$(VENV)/bin/shovelsim bench
+
+# valgrind memcheck of every C FMU's lifecycle, and the closed loop under ASan/UBSan (needs valgrind)
+check-robust: fmus
+	$(PY) -m shovelsim.robust
 
 # Regenerate the synthetic calibration table from the true pin (then rebuild the processor).
 calibration: fmus
