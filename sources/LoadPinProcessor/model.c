@@ -262,15 +262,9 @@ FmuStatus model_initialize(Instance *inst)
         return FMU_ERROR;
     }
     char path[2 * FMU_STRING_MAX];
-    if (v->calibration_file[0]) {
-        snprintf(path, sizeof path, "%s", v->calibration_file);
-    } else if (inst->resource_dir[0]) {
-        snprintf(path, sizeof path, "%sloadpin_calibration.csv", inst->resource_dir);
-    } else {
-        fmu_error(inst, "LoadPinProcessor: no calibration_file given and the importer passed no resource location.");
+    if (!fmu_resource_file(inst, v->calibration_file, "calibration_file", "loadpin_calibration.csv", path, sizeof path) ||
+        !calibration_load(inst, path, &s->table))
         return FMU_ERROR;
-    }
-    if (!calibration_load(inst, path, &s->table)) return FMU_ERROR;
     const Grid2 *g = &s->table;
     /* Least-squares gains over the grid: Px = Kx Vx, Py = Ky Vy. */
     double sxx[2] = {0, 0}, sxy[2] = {0, 0};

@@ -212,15 +212,9 @@ FmuStatus model_initialize(Instance *inst)
     Variables *v = &inst->d.v;
     ModelState *s = &inst->d.s;
     char path[2 * FMU_STRING_MAX];
-    if (v->cycle_file[0]) {
-        snprintf(path, sizeof path, "%s", v->cycle_file);
-    } else if (inst->resource_dir[0]) {
-        snprintf(path, sizeof path, "%struck-loading.csv", inst->resource_dir);
-    } else {
-        fmu_error(inst, "Operator: no cycle_file given and the importer passed no resource location.");
+    if (!fmu_resource_file(inst, v->cycle_file, "cycle_file", "truck-loading.csv", path, sizeof path) ||
+        !load_cycle(inst, path))
         return FMU_ERROR;
-    }
-    if (!load_cycle(inst, path)) return FMU_ERROR;
     v->passes = s->n_passes;
     s->decel[0] = s->decel[1] = v->swing_decel_guess;
     start_phase(s, PHASE_START, 0.0);

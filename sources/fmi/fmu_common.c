@@ -347,6 +347,26 @@ void *fmu_state_deserialize(Instance *inst, const char *fn, const uint8_t *bytes
 
 /* ---- resources -------------------------------------------------------------------------- */
 
+bool fmu_resource_file(const Instance *inst, const char *given, const char *parameter, const char *resource_name,
+                       char *path, size_t size)
+{
+    int n;
+    if (given[0]) {
+        n = snprintf(path, size, "%s", given);
+    } else if (inst->resource_dir[0]) {
+        n = snprintf(path, size, "%s%s", inst->resource_dir, resource_name);
+    } else {
+        fmu_error(inst, "%s: no %s given and the importer passed no resource location for %s.", MODEL_IDENTIFIER,
+                  parameter, resource_name);
+        return false;
+    }
+    if (n < 0 || (size_t)n >= size) {
+        fmu_error(inst, "%s: the path of %s is too long.", MODEL_IDENTIFIER, resource_name);
+        return false;
+    }
+    return true;
+}
+
 static int hex_value(char c)
 {
     if (c >= '0' && c <= '9') return c - '0';

@@ -134,6 +134,11 @@ FMU_INTERNAL FmuStatus fmu_state_serialize(Instance *inst, const char *fn, const
                                            size_t size);
 FMU_INTERNAL void *fmu_state_deserialize(Instance *inst, const char *fn, const uint8_t *bytes, size_t size);
 
+/* The file a model reads at initialization: `given` (a file-path parameter) when not empty, else
+ * `resource_name` in the FMU's resources folder. False (and logged, naming `parameter`) if neither. */
+FMU_INTERNAL bool fmu_resource_file(const Instance *inst, const char *given, const char *parameter,
+                                    const char *resource_name, char *path, size_t size);
+
 /* Resource location: turn an FMI 2 URI ("file:///a/b%20c/") into a native path with trailing '/'. */
 FMU_INTERNAL bool fmu_uri_to_path(const char *uri, char *path, size_t size);
 
