@@ -8,7 +8,6 @@ rope-tension error against truth and writes a plot like the report's Figure 2.10
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 from dataclasses import dataclass
@@ -166,23 +165,13 @@ def plot_chain(run: ChainRun, path: Path) -> Path:
     return path
 
 
-def write_results(run: ChainRun, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    names = list(run.columns)
-    with open(path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["time", *names])
-        for k, t in enumerate(run.time):
-            w.writerow([f"{t:.3f}", *(repr(float(run.columns[n][k])) for n in names)])
-    return path
-
-
 def demo(out_dir: Path) -> dict:
     """``make run``: run the chain, print the table, write results.csv, summary.json and the plot."""
     out_dir = Path(out_dir)
     run = run_chain()
     stats = steady_statistics(run)
-    write_results(run, out_dir / "results.csv")
+    from .report_run import write_csv
+    write_csv(run, out_dir / "results.csv")
     plot = plot_chain(run, out_dir / "loadpin_chain.png")
     summary = {"scenario": "loadpin-chain", "steady_windows": stats}
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

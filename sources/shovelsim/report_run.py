@@ -109,7 +109,9 @@ def summary(result: master.Result) -> dict:
             "truck": truck}
 
 
-def write_csv(result: master.Result, path: Path) -> Path:
+def write_csv(result, path: Path) -> Path:
+    """A record with .time [s] and .columns (name -> values) as CSV, one row per record instant."""
+    path.parent.mkdir(parents=True, exist_ok=True)
     names = list(result.columns)
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
