@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: all fmus test run loadpin-demo bench check-robust calibration generate clean
+.PHONY: all fmus test run loadpin-demo bench campaign check-robust calibration generate clean
 
 all: fmus
 
@@ -28,6 +28,10 @@ loadpin-demo: fmus
 
 bench: fmus
 	$(VENV)/bin/shovelsim bench
+
+# The default regression campaign: exits non-zero when a threshold of the campaign file is breached.
+campaign: fmus
+	$(VENV)/bin/shovelsim campaign scenarios/campaigns/default.toml
 
 # valgrind memcheck of every C FMU's lifecycle, and the closed loop under ASan/UBSan (needs valgrind)
 check-robust: fmus

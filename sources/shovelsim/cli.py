@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -32,6 +33,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--set", action="append", default=[], metavar="FMU.VAR=VALUE",
                    help="override a parameter, e.g. --set loadpin.noise_rms=0 (repeatable)")
 
+    p = sub.add_parser("campaign", help="run a regression campaign, write its report, check its thresholds")
+    p.add_argument("file", type=Path, help="campaign TOML, e.g. scenarios/campaigns/default.toml")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default out/campaigns/<name>/)")
+    p.add_argument("--workers", type=int, default=None, help="parallel runs (default: all cores)")
+
+    p = sub.add_parser("report", help="write the accuracy report of a campaign folder")
+    p.add_argument("dir", type=Path)
+
     p = sub.add_parser("export-ssp", help="write a scenario as SSP (SystemStructure.ssd, FMUs, parameter bindings)")
     p.add_argument("scenario", type=Path)
     p.add_argument("out", type=Path, help="the .ssp file to write")
@@ -52,6 +61,26 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "run":
             from .report_run import run
             run(args.scenario, args.out, _overrides(args.set))
+        elif args.command == "campaign":
+            from . import campaign, campaign_report
+            c = campaign.load(args.file)
+            out = args.out or Path("out") / "campaigns" / c.name
+            counts = campaign.run(c, out, workers=args.workers)
+            print(f"{c.name}: {counts['ran']} runs done, {counts['skipped']} already done, {counts['failed']} failed")
+            _, breached = campaign_report.write(out, c.name, c.thresholds, c.passes_per_truck)
+            print(f"wrote {out / 'report.html'}, {out / 'report.md'}")
+            for line in breached:
+                print(f"threshold breached: {line}", file=sys.stderr)
+            return 1 if breached or counts["failed"] else 0
+        elif args.command == "report":
+            from . import campaign, campaign_report
+            info = json.loads((args.dir / "campaign.json").read_text())
+            c = campaign.load(info["file"])
+            _, breached = campaign_report.write(args.dir, c.name, c.thresholds, c.passes_per_truck)
+            print(f"wrote {args.dir / 'report.html'}, {args.dir / 'report.md'}")
+            for line in breached:
+                print(f"threshold breached: {line}", file=sys.stderr)
+            return 1 if breached else 0
         elif args.command == "export-ssp":
             from . import scenario, ssp
             path = ssp.export(scenario.load(args.scenario), args.out)
@@ -74,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as err:  # one clear line for the user; the traceback is not for them
         from .fmu import FmuError
         from .scenario import ScenarioError
-        if isinstance(err, (FmuError, ScenarioError, FileNotFoundError, ValueError)):
+        if isinstance(err, (FmuError, ScenarioError, FileNotFoundError, ValueError)):  # CampaignError is a ValueError
             print(f"shovelsim {args.command}: error: {err}", file=sys.stderr)
             return 1
         raise
