@@ -102,3 +102,29 @@ def fmu_defaults(v: dict[str, float] | None = None) -> dict[str, float]:
         "pin_mount_angle": v["geometry.pin_mount_angle"],
     })
     return out
+
+
+def exudyn_parameters(overrides: dict | None = None) -> dict:
+    """Parameters of the Exudyn plant (shovelsim.exudyn_plant): the rigid plant's, plus the sheave's
+    radial inertia, the drum position, the rope, and the start state derived from the generated model."""
+    from . import kinematics, shovel_model_generated as model
+
+    v = load()
+    p = fmu_defaults(v)
+    g = derived_geometry(v)
+    p.update({"sheave_inertia_radial": 2392.6, "drum_z": g["drum_z"], "drum_x": v["geometry.drum_x"],
+              "drum_radius": v["geometry.drum_radius"], "rope_stiffness": v["rope.axial_stiffness"],
+              "rope_damping_ratio": v["rope.damping_ratio"], "sheave_mass": v["masses.sheave_mass"],
+              "sheave_inertia": v["masses.sheave_inertia"],
+              "friction_speed": 0.5, "stop_stiffness": 1.0e8, "stop_damping": 2.0e6,
+              "theta1_start": 0.0, "theta2_start": 0.0, "d3_start": None, "payload_start": 0.0, "hoist_brake_start": True})
+    p.update(overrides or {})
+    if p["d3_start"] is None:
+        p["d3_start"] = kinematics.right_angled(p)[2]
+    q = (p["theta1_start"], p["theta2_start"], p["d3_start"])
+    gravity = model.bias(p, q, (0.0, 0.0, 0.0), p["payload_start"])
+    rope = model.rope(p, q, (0.0, 0.0, 0.0))
+    p["start_tension"] = -gravity[1] / rope[2]  # the static rope tension at the start (handle rows)
+    p["rope_reference"] = kinematics.rope_reference(p)
+    p["rope_variable_length_start"] = rope[0]
+    return p

@@ -1,0 +1,296 @@
+"""The Exudyn multibody shovel: the plant of the rigid model's interface, with an elastic rope.
+
+WORK IN PROGRESS (issue 5): validated in held configurations and for rope stretch; the crowd motor's
+reflected inertia is still missing and there is no FMU yet. See docs/plant-exudyn.md.
+
+Self-contained (numpy and exudyn only, parameters passed in) so that it can be packed into an FMU.
+
+Bodies, in the machine frame (x forward, z up; the boom plane is the house's x-z plane):
+- house and boom: one body on a revolute joint about the vertical swing axis (its inertia about the
+  axis includes the swing motors reflected through their ratio);
+- boom-point sheave: a body on a revolute joint on the house (the report's mass and inertia); its
+  joint reaction is the load-pin force (the sheave's static weight tared out, its inertia kept);
+- saddle: a small body on a revolute joint on the house; handle and dipper: one body on a prismatic
+  joint in the saddle (frame origin at the bail pin, x along the handle); payload: a point mass fixed
+  to the handle whose mass follows the input;
+- hoist rope: ``ReevingSystemSprings`` from the drum over the sheave to the bail pin (axial stiffness
+  EA, damping from a damping ratio), paid in by a winch coordinate with the hoist motors' and drum's
+  inertia reflected (J k^2), driven by k T_h, with Coulomb and viscous friction and a brake that
+  stops and then locks it (a coordinate constraint switched on);
+- crowd force (k_c T_c, friction, end stops) between saddle and handle, swing torque on the house,
+  dig resistance at the bail pin.
+
+The sheaves of ``ReevingSystemSprings`` are torque free: the rope does not spin the sheave, so its
+inertia about the axle plays no part (its mass does, in the pin force under swing).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+GRAVITY_DIRECTION = np.array([0.0, 0.0, -1.0])
+SADDLE_MASS = 200.0     # [kg] a light body carrying the prismatic joint (part of the house's mass budget)
+SADDLE_INERTIA = 20.0   # [kg m^2]
+
+
+def _rot_z(angle):
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _rot_y(angle):
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def _friction(speed, coulomb, viscous, smoothing):
+    return coulomb * math.tanh(speed / smoothing) + viscous * speed
+
+
+def rope_angle(p: dict, bail_xz) -> float:
+    """Included rope angle alpha at the sheave for a bail pin at (x, z) in the boom plane."""
+    dx, dz = bail_xz[0] - p["sheave_x"], bail_xz[1] - p["sheave_z"]
+    tangent = math.atan2(dz, dx) + math.acos(p["sheave_radius"] / math.hypot(dx, dz))
+    return tangent + math.pi / 2 - p["psi1"]
+
+
+class ExudynShovel:
+    """One Exudyn system advanced step by step with a persistent implicit solver."""
+
+    INPUTS = ("swing_torque", "crowd_torque", "hoist_torque", "hoist_brake", "payload_mass", "dig_resistance")
+
+    def __init__(self, p: dict, internal_step: float = 1e-3):
+        import exudyn as exu
+        from exudyn.utilities import (AddRigidBody, CoordinateConstraint, GenericJoint, LoadCoordinate,
+                                      LoadForceVector, LoadTorqueVector, MarkerBodyRigid, MarkerNodeCoordinate,
+                                      Mass1D, NodeGenericODE2, NodePointGround, ObjectGround, ReevingSystemSprings,
+                                      RigidBodyInertia)
+
+        self.exu, self.p, self.h = exu, dict(p), internal_step
+        self.inputs = {"swing_torque": 0.0, "crowd_torque": 0.0, "hoist_torque": 0.0, "hoist_brake": True,
+                       "payload_mass": 0.0, "dig_resistance": 0.0}
+        self.SC = exu.SystemContainer()
+        mbs = self.mbs = self.SC.AddSystem()
+        g = list(GRAVITY_DIRECTION * p["gravity"])
+        theta1, theta2, d3 = p["theta1_start"], p["theta2_start"], p["d3_start"]
+        R1 = _rot_z(theta1)
+
+        def world(x, z):  # a point of the boom plane at the start
+            return list(R1 @ np.array([x, 0.0, z]))
+
+        ground = mbs.AddObject(ObjectGround())
+
+        def body(mass, inertia, position, rotation, com=(0.0, 0.0, 0.0), gravity=True):
+            inertia = RigidBodyInertia(mass=mass, inertiaTensor=np.diag(inertia), com=list(com)) if np.ndim(inertia) == 1 else inertia
+            return AddRigidBody(mainSys=mbs, inertia=inertia, nodeType=exu.NodeType.RotationEulerParameters,
+                                position=list(position), rotationMatrix=rotation, gravity=g if gravity else [0, 0, 0])
+
+        def marker(b, local=(0.0, 0.0, 0.0)):
+            return mbs.AddMarker(MarkerBodyRigid(bodyNumber=b, localPosition=list(local)))
+
+        # house: revolute about z at the origin. The machine's house inertia includes the boom and its
+        # sheave; the sheave and the saddle are separate bodies here, so what they add is taken off.
+        i_z = (p["house_inertia"] + p["swing_inertia"] * p["swing_ratio"] ** 2
+               - p["sheave_mass"] * p["sheave_x"] ** 2 - p["sheave_inertia_radial"]
+               - SADDLE_MASS * p["saddle_x"] ** 2 - SADDLE_INERTIA)
+        self.nHouse, self.bHouse = body(1.0e5, [i_z, i_z, i_z], [0, 0, 0], R1, gravity=False)
+        mbs.AddObject(GenericJoint(markerNumbers=[marker(ground), marker(self.bHouse)], constrainedAxes=[1, 1, 1, 1, 1, 0]))
+        # sheave: revolute about the house's y axis
+        sheave_local = [p["sheave_x"], 0.0, p["sheave_z"]]
+        self.nSheave, self.bSheave = body(p["sheave_mass"], [p["sheave_inertia_radial"], p["sheave_inertia"],
+                                                             p["sheave_inertia_radial"]], world(*sheave_local[::2]), R1)
+        self.jSheave = mbs.AddObject(GenericJoint(markerNumbers=[marker(self.bHouse, sheave_local), marker(self.bSheave)],
+                                                  constrainedAxes=[1, 1, 1, 1, 0, 1]))
+        # saddle and handle
+        saddle_local = [p["saddle_x"], 0.0, p["saddle_z"]]
+        R2 = R1 @ _rot_y(-theta2)
+        self.nSaddle, self.bSaddle = body(SADDLE_MASS, [SADDLE_INERTIA] * 3, world(*saddle_local[::2]), R2)
+        mbs.AddObject(GenericJoint(markerNumbers=[marker(self.bHouse, saddle_local), marker(self.bSaddle)],
+                                   constrainedAxes=[1, 1, 1, 1, 0, 1]))
+        m_h, m_d = p["handle_mass"], p["dipper_mass"]
+        c_h = np.array([-p["handle_length"] / 2, 0.0, 0.0])
+        c_d = np.array([p["dipper_com_along"], 0.0, p["dipper_com_normal"]])
+        handle = (RigidBodyInertia(mass=m_h, inertiaTensor=np.diag([1e3, p["handle_inertia"], p["handle_inertia"]]))
+                  .Translated(list(c_h)))
+        handle = handle + (RigidBodyInertia(mass=m_d, inertiaTensor=np.diag([p["dipper_inertia"]] * 3)).Translated(list(c_d)))
+        e = np.array([math.cos(theta2), 0.0, math.sin(theta2)])
+        bail = np.array(saddle_local) + d3 * e
+        self.nHandle, self.bHandle = body(0, handle, R1 @ bail, R2)
+        mbs.AddObject(GenericJoint(markerNumbers=[marker(self.bSaddle), marker(self.bHandle, [-d3, 0, 0])],
+                                   constrainedAxes=[0, 1, 1, 1, 1, 1]))
+        # payload: a point mass on the handle
+        payload_local = [p["payload_com_along"], 0.0, p["payload_com_normal"]]
+        self.payload_set = max(1.0, p.get("payload_start", 0.0))
+        self.inputs["payload_mass"] = self.payload_set
+        self.nPayload, self.bPayload = body(self.payload_set, [1.0, 1.0, 1.0],
+                                            R1 @ (bail + _rot_y(-theta2) @ np.array(payload_local)), R2)
+        mbs.AddObject(GenericJoint(markerNumbers=[marker(self.bHandle, payload_local), marker(self.bPayload)],
+                                   constrainedAxes=[1, 1, 1, 1, 1, 1]))
+        # winch coordinate w: rope paid in [m]
+        k = p["hoist_ratio"]
+        self.nWinch = mbs.AddNode(NodeGenericODE2(referenceCoordinates=[0.0], initialCoordinates=[0.0],
+                                                  initialCoordinates_t=[0.0], numberOfODE2Coordinates=1))
+        mbs.AddObject(Mass1D(mass=p["hoist_inertia"] * k * k, nodeNumber=self.nWinch))
+        mWinch = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=self.nWinch, coordinate=0))
+        nFixed = mbs.AddNode(NodePointGround(referenceCoordinates=[0.0, 0.0, 0.0]))
+        mFixed = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=nFixed, coordinate=0))
+        self.locked = bool(p.get("hoist_brake_start", True))
+        self.brake = mbs.AddObject(CoordinateConstraint(markerNumbers=[mFixed, mWinch], offset=0.0,
+                                                        activeConnector=self.locked))
+        # the rope: drum -> sheave -> bail pin, shortened by the winch coordinate
+        axes = exu.Vector3DList()
+        for _ in range(3):
+            axes.Append([0.0, 1.0, 0.0])
+        drum_local = [p["drum_x"], 0.0, p["drum_z"]]
+        self.rope = mbs.AddObject(ReevingSystemSprings(
+            markerNumbers=[marker(self.bHouse, drum_local), marker(self.bSheave), marker(self.bHandle), mWinch, mFixed],
+            hasCoordinateMarkers=True, coordinateFactors=[-1.0, 0.0], stiffnessPerLength=p["rope_stiffness"],
+            dampingPerLength=0.0, referenceLength=1.0, sheavesAxes=axes,
+            sheavesRadii=[p["drum_radius"], p["sheave_radius"], 0.0]))
+        # loads
+        self.mHouse = marker(self.bHouse)
+        mbs.AddLoad(LoadTorqueVector(markerNumber=self.mHouse, loadVectorUserFunction=self._swing_load))
+        mbs.AddLoad(LoadForceVector(markerNumber=marker(self.bHandle), bodyFixed=True, loadVectorUserFunction=self._crowd_load))
+        mbs.AddLoad(LoadForceVector(markerNumber=marker(self.bSaddle), bodyFixed=True,
+                                    loadVectorUserFunction=lambda mbs, t, v: list(-np.array(self._crowd_load(mbs, t, v)))))
+        mbs.AddLoad(LoadCoordinate(markerNumber=mWinch, loadUserFunction=self._hoist_load))
+        mbs.Assemble()
+        # the rope's unstretched length: the rigid model's static tension at the start configuration
+        length = mbs.GetObjectOutput(self.rope, exu.OutputVariableType.Distance)
+        self.rope_length_start = length
+        mbs.SetObjectParameter(self.rope, "referenceLength", length / (1.0 + p["start_tension"] / p["rope_stiffness"]))
+        # damping from a damping ratio of the bounce mode (suspended mass on the rope spring)
+        stiffness = p["rope_stiffness"] / length
+        suspended = m_h + m_d + max(p.get("payload_start", 0.0), 0.0)
+        mbs.SetObjectParameter(self.rope, "dampingPerLength",
+                               2.0 * p["rope_damping_ratio"] * math.sqrt(stiffness * suspended) * length)
+        self.settings = exu.SimulationSettings()
+        ti = self.settings.timeIntegration
+        ti.numberOfSteps = 1
+        ti.endTime = internal_step
+        ti.newton.useModifiedNewton = True
+        ti.generalizedAlpha.spectralRadius = 0.8
+        ti.verboseMode = 0
+        self.settings.solutionSettings.writeSolutionToFile = False
+        self.settings.solutionSettings.sensorsWritePeriod = 1e9
+        self.solver = exu.MainSolverImplicitSecondOrder()
+        self.solver.InitializeSolver(mbs, self.settings)
+        self.time = 0.0
+        self.theta1 = theta1
+        self.unwrapped_theta1 = theta1
+        self.hoist_offset = k * (p["rope_reference"] - p["rope_variable_length_start"])
+
+    # -- loads (called by Exudyn inside the step) ---------------------------------------------------------
+    def _house_omega(self):
+        return float(self.mbs.GetNodeOutput(self.nHouse, self.exu.OutputVariableType.AngularVelocity)[2])
+
+    def _swing_load(self, mbs, t, load):
+        p = self.p
+        w = p["swing_ratio"] * self._house_omega()
+        torque = p["swing_ratio"] * (self.inputs["swing_torque"] - _friction(w, p["swing_coulomb"], p["swing_viscous"],
+                                                                             p["friction_speed"]))
+        return [0.0, 0.0, torque]
+
+    def _crowd_state(self):
+        out = self.exu.OutputVariableType
+        rot = np.array(self.mbs.GetNodeOutput(self.nHandle, out.RotationMatrix)).reshape(3, 3)
+        e = rot[:, 0]
+        bail = np.array(self.mbs.GetNodeOutput(self.nHandle, out.Position))
+        saddle = np.array(self.mbs.GetNodeOutput(self.nSaddle, out.Position))
+        v = np.array(self.mbs.GetNodeOutput(self.nHandle, out.Velocity)) - np.array(self.mbs.GetNodeOutput(self.nSaddle, out.Velocity))
+        return float((bail - saddle) @ e), float(v @ e), rot
+
+    def _crowd_load(self, mbs, t, load):
+        p = self.p
+        d3, d3_dot, rot = self._crowd_state()
+        w = p["crowd_ratio"] * d3_dot
+        force = p["crowd_ratio"] * (self.inputs["crowd_torque"] - _friction(w, p["crowd_coulomb"], p["crowd_viscous"],
+                                                                            p["friction_speed"]))
+        force -= self.inputs["dig_resistance"] * math.tanh(d3_dot / 0.05)
+        if d3 < p["crowd_min"]:
+            force += p["stop_stiffness"] * (p["crowd_min"] - d3) - p["stop_damping"] * min(d3_dot, 0.0)
+        if d3 > p["crowd_max"]:
+            force -= p["stop_stiffness"] * (d3 - p["crowd_max"]) + p["stop_damping"] * max(d3_dot, 0.0)
+        return [force, 0.0, 0.0]
+
+    def _winch(self):
+        out = self.exu.OutputVariableType
+        return (float(np.ravel(self.mbs.GetNodeOutput(self.nWinch, out.Coordinates))[0]),
+                float(np.ravel(self.mbs.GetNodeOutput(self.nWinch, out.Coordinates_t))[0]))
+
+    def _hoist_load(self, mbs, t, load):
+        p = self.p
+        k = p["hoist_ratio"]
+        _, w_dot = self._winch()
+        speed = k * w_dot
+        torque = self.inputs["hoist_torque"] - _friction(speed, p["hoist_coulomb"], p["hoist_viscous"], p["friction_speed"])
+        if self.inputs["hoist_brake"] and not self.locked:
+            torque -= p["brake_torque"] * math.tanh(speed / p["friction_speed"])
+        return k * torque
+
+    # -- stepping ---------------------------------------------------------------------------------------
+    def set_inputs(self, **values):
+        for key, value in values.items():
+            if key not in self.inputs:
+                raise KeyError(key)
+            self.inputs[key] = bool(value) if key == "hoist_brake" else (float(value) if math.isfinite(value) else 0.0)
+
+    def step(self, h: float) -> None:
+        """Advance by h [s] in internal steps; brake and payload updates between steps."""
+        n = max(1, int(math.ceil(h / self.h - 1e-9)))
+        dt = h / n
+        mbs = self.mbs
+        mass = max(1.0, self.inputs["payload_mass"])
+        if abs(mass - self.payload_set) > 1e-9:
+            mbs.SetObjectParameter(self.bPayload, "physicsMass", mass)
+            self.payload_set = mass
+        if not self.inputs["hoist_brake"] and self.locked:
+            mbs.SetObjectParameter(self.brake, "activeConnector", False)
+            self.locked = False
+        for _ in range(n):
+            self.solver.it.currentStepSize = dt
+            self.settings.timeIntegration.endTime = self.time + dt
+            self.solver.it.endTime = self.time + dt
+            if not self.solver.SolveSteps(mbs, self.settings):
+                raise RuntimeError(f"Exudyn did not converge at t = {self.time:.6g} s")
+            self.time += dt
+            if self.inputs["hoist_brake"] and not self.locked:
+                w, w_dot = self._winch()
+                if abs(self.p["hoist_ratio"] * w_dot) < 1e-2:
+                    mbs.SetObjectParameter(self.brake, "offset", w)
+                    mbs.SetObjectParameter(self.brake, "activeConnector", True)
+                    self.locked = True
+
+    def outputs(self) -> dict:
+        p, mbs, out = self.p, self.mbs, self.exu.OutputVariableType
+        rot_house = np.array(mbs.GetNodeOutput(self.nHouse, out.RotationMatrix)).reshape(3, 3)
+        theta1 = math.atan2(rot_house[1, 0], rot_house[0, 0])
+        self.unwrapped_theta1 += (theta1 - self.theta1 + math.pi) % (2 * math.pi) - math.pi
+        self.theta1 = theta1
+        d3, d3_dot, rot_h = self._crowd_state()
+        e = rot_house.T @ rot_h[:, 0]
+        theta2 = math.atan2(e[2], e[0])
+        omega_rel = rot_house.T @ (np.array(mbs.GetNodeOutput(self.nHandle, out.AngularVelocity))
+                                   - np.array(mbs.GetNodeOutput(self.nHouse, out.AngularVelocity)))
+        bail = rot_house.T @ np.array(mbs.GetNodeOutput(self.nHandle, out.Position))
+        n = np.array([-math.sin(theta2), math.cos(theta2)])
+        dipper = bail[[0, 2]] + p["dipper_com_along"] * e[[0, 2]] + p["dipper_com_normal"] * n
+        tension = float(mbs.GetObjectOutput(self.rope, out.ForceLocal))
+        pin = rot_house.T @ np.array(mbs.GetObjectOutput(self.jSheave, out.ForceLocal))
+        w, w_dot = self._winch()
+        k = p["hoist_ratio"]
+        return {
+            "swing_motor_angle": p["swing_ratio"] * self.unwrapped_theta1, "crowd_motor_angle": p["crowd_ratio"] * d3,
+            "hoist_motor_angle": k * w + self.hoist_offset,
+            "swing_motor_speed": p["swing_ratio"] * self._house_omega(), "crowd_motor_speed": p["crowd_ratio"] * d3_dot,
+            "hoist_motor_speed": k * w_dot,
+            "theta1": self.unwrapped_theta1, "theta2": theta2, "d3": d3,
+            "theta1_dot": self._house_omega(), "theta2_dot": float(-omega_rel[1]), "d3_dot": d3_dot,
+            "dipper_x": float(dipper[0]), "dipper_z": float(dipper[1]),
+            "rope_tension": tension, "rope_angle": rope_angle(p, (bail[0], bail[2])),
+            # the joint reaction in the boom-plane frame (x to the cabin, y down), the sheave's weight tared
+            "pin_force_x": float(-pin[0]), "pin_force_y": float(-pin[2] - p["sheave_mass"] * p["gravity"]),
+            "payload_true": max(0.0, self.inputs["payload_mass"]), "brake_holding": self.locked,
+        }
