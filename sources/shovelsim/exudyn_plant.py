@@ -1,7 +1,5 @@
 """The Exudyn multibody shovel: the plant of the rigid model's interface, with an elastic rope.
 
-WORK IN PROGRESS (issue 5): validated in held configurations and for rope stretch; the crowd motor's
-reflected inertia is still missing and there is no FMU yet. See docs/plant-exudyn.md.
 
 Self-contained (numpy and exudyn only, parameters passed in) so that it can be packed into an FMU.
 
@@ -17,8 +15,9 @@ Bodies, in the machine frame (x forward, z up; the boom plane is the house's x-z
   EA, damping from a damping ratio), paid in by a winch coordinate with the hoist motors' and drum's
   inertia reflected (J k^2), driven by k T_h, with Coulomb and viscous friction and a brake that
   stops and then locks it (a coordinate constraint switched on);
-- crowd force (k_c T_c, friction, end stops) between saddle and handle, swing torque on the house,
-  dig resistance at the bail pin.
+- crowd: a coordinate carrying the crowd motor's reflected inertia (J_c k_c^2), driven by k_c T_c with
+  friction, end stops and the dig resistance, tied to the saddle-to-bail-pin distance by a stiff
+  two-point link (the rack); swing torque on the house.
 
 The sheaves of ``ReevingSystemSprings`` are torque free: the rope does not spin the sheave, so its
 inertia about the axle plays no part (its mass does, in the pin force under swing).
@@ -33,6 +32,8 @@ import numpy as np
 GRAVITY_DIRECTION = np.array([0.0, 0.0, -1.0])
 SADDLE_MASS = 200.0     # [kg] a light body carrying the prismatic joint (part of the house's mass budget)
 SADDLE_INERTIA = 20.0   # [kg m^2]
+REGULARIZATION = -1.0  # negative: the rack link also carries compression (a rope would go slack)
+RACK_STIFFNESS = 5.0e9  # [N/m] crowd rack and handle, axially: stiff against the rope, soft enough for 1 ms steps
 
 
 def _rot_z(angle):
@@ -64,7 +65,7 @@ class ExudynShovel:
     def __init__(self, p: dict, internal_step: float = 1e-3):
         import exudyn as exu
         from exudyn.utilities import (AddRigidBody, CoordinateConstraint, GenericJoint, LoadCoordinate,
-                                      LoadForceVector, LoadTorqueVector, MarkerBodyRigid, MarkerNodeCoordinate,
+                                      LoadTorqueVector, MarkerBodyRigid, MarkerNodeCoordinate,
                                       Mass1D, NodeGenericODE2, NodePointGround, ObjectGround, ReevingSystemSprings,
                                       RigidBodyInertia)
 
@@ -152,9 +153,22 @@ class ExudynShovel:
         # loads
         self.mHouse = marker(self.bHouse)
         mbs.AddLoad(LoadTorqueVector(markerNumber=self.mHouse, loadVectorUserFunction=self._swing_load))
-        mbs.AddLoad(LoadForceVector(markerNumber=marker(self.bHandle), bodyFixed=True, loadVectorUserFunction=self._crowd_load))
-        mbs.AddLoad(LoadForceVector(markerNumber=marker(self.bSaddle), bodyFixed=True,
-                                    loadVectorUserFunction=lambda mbs, t, v: list(-np.array(self._crowd_load(mbs, t, v)))))
+        # crowd: a coordinate c carrying the crowd motor's reflected inertia, tied to the saddle-to-bail-pin
+        # distance by a stiff two-point link (the rack) so that d3 = d3_start - c
+        self.nCrowd = mbs.AddNode(NodeGenericODE2(referenceCoordinates=[0.0], initialCoordinates=[0.0],
+                                                  initialCoordinates_t=[0.0], numberOfODE2Coordinates=1))
+        mbs.AddObject(Mass1D(mass=p["crowd_inertia"] * p["crowd_ratio"] ** 2, nodeNumber=self.nCrowd))
+        mCrowd = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=self.nCrowd, coordinate=0))
+        no_sheaves = exu.Vector3DList()
+        no_sheaves.Append([0.0, 1.0, 0.0])
+        no_sheaves.Append([0.0, 1.0, 0.0])
+        link_mass = p["crowd_inertia"] * p["crowd_ratio"] ** 2 + m_h + m_d
+        self.crowd_link = mbs.AddObject(ReevingSystemSprings(
+            markerNumbers=[marker(self.bSaddle), marker(self.bHandle), mCrowd, mFixed], hasCoordinateMarkers=True,
+            coordinateFactors=[-1.0, 0.0], stiffnessPerLength=RACK_STIFFNESS * d3,
+            dampingPerLength=2.0 * 0.3 * math.sqrt(RACK_STIFFNESS * link_mass) * d3, referenceLength=d3,
+            sheavesAxes=no_sheaves, sheavesRadii=[0.0, 0.0], regularizationForce=REGULARIZATION))
+        mbs.AddLoad(LoadCoordinate(markerNumber=mCrowd, loadUserFunction=self._crowd_load))
         mbs.AddLoad(LoadCoordinate(markerNumber=mWinch, loadUserFunction=self._hoist_load))
         mbs.Assemble()
         # the rope's unstretched length: the rigid model's static tension at the start configuration
@@ -213,7 +227,7 @@ class ExudynShovel:
             force += p["stop_stiffness"] * (p["crowd_min"] - d3) - p["stop_damping"] * min(d3_dot, 0.0)
         if d3 > p["crowd_max"]:
             force -= p["stop_stiffness"] * (d3 - p["crowd_max"]) + p["stop_damping"] * max(d3_dot, 0.0)
-        return [force, 0.0, 0.0]
+        return -force  # the coordinate grows as the link shortens: d3 = d3_start - c
 
     def _winch(self):
         out = self.exu.OutputVariableType
