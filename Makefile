@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: all fmus test run loadpin-demo bench campaign check-robust calibration generate clean
+.PHONY: all fmus test run run-rigid loadpin-demo bench campaign check-robust calibration generate clean
 
 all: fmus
 
@@ -20,7 +20,11 @@ fmus: $(STAMP)
 test: fmus
 	$(PY) -m pytest -q
 
+# The main job on the Exudyn plant (its closed loop runs faster than real time here).
 run: fmus
+	$(VENV)/bin/shovelsim run scenarios/truck-loading-exudyn.toml
+
+run-rigid: fmus
 	$(VENV)/bin/shovelsim run scenarios/truck-loading.toml
 
 loadpin-demo: fmus

@@ -50,3 +50,102 @@ def test_rope_stretch_under_a_static_load_is_f_l_over_ea():
     expected = (after["rope_tension"] - before["rope_tension"]) * length / p["rope_stiffness"]
     assert expected > 0.02
     assert stretch == pytest.approx(expected, rel=0.01)
+
+
+def test_pin_force_is_in_the_boom_plane_frame_after_a_swing():
+    """The sheave-joint reaction turns with the house: after a swing the held dipper loads the pin as before."""
+    p = machine.exudyn_parameters({"payload_start": 80000.0, "theta1_start": 1.2})
+    plant = ExudynShovel(p)
+    plant.step(0.3)
+    out = plant.outputs()
+    rope = model.rope(p, (0.0, p["theta2_start"], p["d3_start"]), (0, 0, 0))
+    assert out["theta1"] == pytest.approx(1.2, abs=1e-9)
+    assert out["pin_force_x"] == pytest.approx(out["rope_tension"] * rope[6], rel=1e-3)
+    assert out["pin_force_y"] == pytest.approx(out["rope_tension"] * rope[7], rel=1e-3)
+
+
+FRICTION_OFF = {f"{a}_{k}": 0.0 for a in ("swing", "crowd", "hoist") for k in ("coulomb", "viscous")}
+
+
+def test_stiff_rope_without_friction_follows_the_rigid_plant():
+    from shovelsim import build
+    from shovelsim.fmu import Fmu
+    payload = 90000.0
+    p = machine.exudyn_parameters({"payload_start": payload, "rope_stiffness": 5e11, **FRICTION_OFF})
+    plant = ExudynShovel(p)
+    plant.set_inputs(payload_mass=payload)
+    with Fmu(build.fmu_path("ShovelPlantRigid", 2), parameters={"payload_mass": payload, **FRICTION_OFF}) as rigid:
+        inputs = dict(hoist_brake=False, hoist_torque=1.1 * rigid.get("rope_tension") / p["hoist_ratio"],
+                      swing_torque=40000.0, crowd_torque=500.0)
+        plant.set_inputs(**inputs)
+        rigid.set(**inputs)
+        worst = np.zeros(4)
+        for k in range(30):
+            plant.step(0.1)
+            for _ in range(100):
+                rigid.step(1e-3)
+            out = plant.outputs()
+            ref = rigid.get("theta1", "theta2", "d3", "rope_tension")
+            worst = np.maximum(worst, np.abs([out["theta1"] - ref[0], out["theta2"] - ref[1], out["d3"] - ref[2],
+                                               out["rope_tension"] / ref[3] - 1]))
+    assert ref[0] > 0.4 and ref[1] > 0.1  # 3 s of hoisting while swinging
+    # the rigid model neglects the bodies' own inertia about the vertical (about 0.6 % of the swing inertia)
+    assert worst[0] < 0.005 and worst[1] < 2e-4 and worst[2] < 0.01 and worst[3] < 0.01, worst
+
+
+def test_brake_set_while_hoisting_stops_and_holds_the_drum():
+    p = machine.exudyn_parameters({"payload_start": 80000.0})
+    plant = ExudynShovel(p)
+    tension = plant.outputs()["rope_tension"]
+    plant.set_inputs(hoist_brake=False, hoist_torque=1.3 * tension / p["hoist_ratio"])
+    plant.step(1.0)
+    assert plant.outputs()["hoist_motor_speed"] > 5.0
+    plant.set_inputs(hoist_brake=True, hoist_torque=0.0)
+    plant.step(1.5)
+    out = plant.outputs()
+    assert out["brake_holding"] and abs(out["hoist_motor_speed"]) < 1e-6
+    assert out["rope_tension"] > 0.5e6  # the rope carries the load on the brake
+
+
+def test_the_fmu_validates_and_keeps_the_rigid_plants_interface():
+    from fmpy import read_model_description
+    from fmpy.validation import validate_fmu
+    from shovelsim import build
+    path = build.fmu_path("ShovelPlantExudyn", 2)
+    assert validate_fmu(str(path)) == []
+    exudyn = {v.name: v for v in read_model_description(str(path)).modelVariables}
+    rigid = {v.name: v for v in read_model_description(str(build.fmu_path("ShovelPlantRigid", 2))).modelVariables}
+    for name, var in rigid.items():
+        if var.causality in ("input", "output"):
+            assert exudyn[name].causality == var.causality and exudyn[name].type == var.type, name
+            assert (exudyn[name].unit or None) == (var.unit or None), name
+    md = read_model_description(str(path))
+    assert not md.coSimulation.canGetAndSetFMUstate  # declared unsupported
+
+
+def test_scenarios_differ_only_in_the_plant():
+    from shovelsim.scenario import default_scenario
+    rigid = default_scenario().read_text().splitlines()
+    exudyn = (default_scenario().parent / "truck-loading-exudyn.toml").read_text().splitlines()
+    changed = [b for a, b in zip([l for l in rigid if not l.startswith(("#", "name", "description"))],
+                                 [l for l in exudyn if not l.startswith(("#", "name", "description"))]) if a != b]
+    assert changed == ['fmu = "ShovelPlantExudyn"']
+
+
+def test_closed_loop_brake_in_the_swing_on_the_exudyn_plant(tmp_path):
+    """One braked pass: the hoist armature current is zero while the elastic rope carries the load."""
+    from shovelsim import master, scenario
+    cycle = tmp_path / "cycle.csv"
+    cycle.write_text("pass,payload_kg,dig_s,dig_resistance_N,swing_deg,brake_in_swing,dump_s,new_truck\n"
+                     "1,90000,6.0,150000,90,1,2.5,1\n")
+    sc = scenario.load(scenario.default_scenario().parent / "truck-loading-exudyn.toml",
+                       {"operator.cycle_file": str(cycle)})
+    sc.stop_time = 17.0
+    result = master.run(sc, progress=False)
+    t, phase = result.time, result["operator.phase"]
+    swing = (phase == 2) & (t > t[np.flatnonzero(phase == 2)[0]] + 1.0)
+    assert swing.sum() > 300
+    assert np.max(np.abs(result["drives.hoist_current"][swing])) < 5.0
+    assert np.min(result["plant.rope_tension"][swing]) > 1.0e6
+    # the rope bounces: the tension varies in the swing more than on the rigid plant's
+    assert np.ptp(result["plant.rope_tension"][swing]) > 0.01 * result["plant.rope_tension"][swing].mean()

@@ -95,19 +95,24 @@ static bool rk4(const Instance *inst, const double x[NX], const Inputs *u, doubl
     return true;
 }
 
-/* Measurement vector z and its noise variances from the resolvers and speeds; false if inconsistent. */
-static bool measure(Instance *inst, double z[7], double r_diag[7])
+/* Measurement vector z and its noise variances from the resolvers and speeds; false if inconsistent.
+ * tension [N]: the rope's, for its stretch (the resolver measures rope paid in, not the rope's length). */
+static bool measure(Instance *inst, double tension, double z[7], double r_diag[7])
 {
     Variables *v = &inst->d.v;
     ModelState *s = &inst->d.s;
     const double to_rad = 2.0 * M_PI / v->resolver_counts_per_rev, k = v->hoist_ratio;
     double theta1 = v->swing_resolver * to_rad / v->swing_ratio, d3 = v->crowd_resolver * to_rad / v->crowd_ratio;
     double target = s->rope_reference - v->hoist_resolver * to_rad / k;
+    double compliance = v->rope_stiffness > 0.0 ? 1.0 / v->rope_stiffness : 0.0; /* [1/N] */
     double q[3] = {theta1, s->theta2_guess, d3}, zero[3] = {0, 0, 0}, rope[8];
     bool converged = false;
     for (int it = 0; it < 30 && !converged; it++) {
         shovel_rope(&s->p, q, zero, rope);
-        double residual = rope[SHOVEL_ROPE_LENGTH] - target;
+        /* The geometric rope length grows by the stretch beyond the resolver's reference. */
+        double stretch = (tension - v->resolver_reference_tension) * compliance *
+                         (v->cabin_leg_length + rope[SHOVEL_ROPE_LENGTH]);
+        double residual = rope[SHOVEL_ROPE_LENGTH] - (target + stretch);
         if (!(fabs(rope[SHOVEL_ROPE_GRAD_THETA2]) > 1e-9)) return false;
         q[1] -= residual / rope[SHOVEL_ROPE_GRAD_THETA2];
         converged = fabs(residual) < 1e-10;
@@ -410,12 +415,6 @@ static void process_sample(Instance *inst, double dt)
             write_outputs(inst);
             return;
         }
-    double z[7], r_diag[7];
-    if (!measure(inst, z, r_diag)) {
-        v->status = STATUS_INVALID;
-        write_outputs(inst);
-        return;
-    }
     const double fields[3] = {v->swing_field, v->crowd_field, v->hoist_field};
     double a = v->field_filter_time > 0.0 ? 1.0 - exp(-dt / v->field_filter_time) : 1.0;
     for (int i = 0; i < 3; i++) s->field[i] = s->field_started ? s->field[i] + a * (fields[i] - s->field[i]) : fields[i];
@@ -452,13 +451,19 @@ static void process_sample(Instance *inst, double dt)
         }
     }
     if (u.method != METHOD_II && v->hoist_brake) v->status = STATUS_BRAKE; /* the drive torque is not the rope's */
-    z[6] = u.tension;
-    r_diag[6] = pow(v->tension_noise * fmax(fabs(u.tension), 1e5), 2);
     v->method_used = u.method;
     int m = u.method == METHOD_III ? 7 : 6;
     v->measurements = m;
     double tension = loadpin_ok ? v->rope_tension
                                 : (s->loadpin_bad_time <= v->loadpin_grace ? s->held_tension : v->hoist_ratio * u.hoist);
+    double z[7], r_diag[7];
+    if (!measure(inst, tension, z, r_diag)) {
+        v->status = STATUS_INVALID;
+        write_outputs(inst);
+        return;
+    }
+    z[6] = u.tension;
+    r_diag[6] = pow(v->tension_noise * fmax(fabs(u.tension), 1e5), 2);
     bool started, ended;
     detect(inst, z[3], tension, dt, &started, &ended);
     if (started) reset_bank(inst, z, r_diag); /* from this measurement: the next sample predicts and updates */

@@ -55,14 +55,15 @@ def processor_cost(solver: int) -> dict:
             "iterations_median": float(np.median(iterations)), "iterations_max": int(np.max(iterations))}
 
 
-def closed_loop_real_time_factor(stop_time: float = 30.0) -> dict:
-    """The truck-loading scenario (rigid plant) for stop_time: simulated seconds per wall second."""
+def closed_loop_real_time_factor(scenario_file: str = "truck-loading.toml", stop_time: float = 30.0) -> dict:
+    """A truck-loading scenario for stop_time: simulated seconds per wall second, and where the time goes."""
     from . import master, scenario
-    sc = scenario.load(scenario.default_scenario())
+    sc = scenario.load(scenario.default_scenario().parent / scenario_file)
     sc.stop_time = stop_time
     result = master.run(sc, progress=False)
-    return {"plant": "ShovelPlantRigid", "fmus": len(sc.fmus), "stop_time": stop_time, "wall_time": result.wall_time,
-            "real_time_factor": stop_time / result.wall_time}
+    return {"plant": sc.fmus["plant"].path.stem, "fmus": len(sc.fmus), "stop_time": stop_time,
+            "wall_time": result.wall_time, "real_time_factor": stop_time / result.wall_time,
+            "step_time": result.step_time}
 
 
 def estimator_cost(n_filters: int, samples: int = 200) -> dict:
@@ -104,6 +105,11 @@ def main() -> None:
     for n in (8, 16, 32, 64, 128):
         r = estimator_cost(n)
         print(f"{n:>5} {r['us_per_sample']:10.0f} {r['us_per_sample'] / n:10.1f} {r['real_time_factor']:27.1f}")
-    r = closed_loop_real_time_factor()
-    print(f"\nclosed loop, scenarios/truck-loading.toml ({r['plant']}, {r['fmus']} FMUs, fmpy master, 1 ms base step): "
-          f"{r['stop_time']:.0f} s simulated in {r['wall_time']:.2f} s, real-time factor {r['real_time_factor']:.1f}")
+    print("\nclosed loop, 30 s of truck loading (fmpy master, 1 ms base step), and where the wall time goes")
+    for scenario_file in ("truck-loading.toml", "truck-loading-exudyn.toml"):
+        r = closed_loop_real_time_factor(scenario_file)
+        steps = r["step_time"]
+        master_time = r["wall_time"] - sum(steps.values())
+        parts = ", ".join(f"{n} {t / r['wall_time']:.0%}" for n, t in sorted(steps.items(), key=lambda x: -x[1]))
+        print(f"  {r['plant']:<18} real-time factor {r['real_time_factor']:5.1f} ({r['wall_time']:.1f} s): {parts}, "
+              f"master (exchange, recording) {master_time / r['wall_time']:.0%}")

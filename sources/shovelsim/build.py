@@ -38,6 +38,9 @@ DOCS = ROOT / "docs" / "interfaces"
 # Every C FMU of the project, in build order.
 C_FMUS = ["LoadPinSensor", "LoadPinProcessor", "ShovelPlantRigid", "ShovelDrives", "Operator", "PayloadEstimator"]
 
+# Python FMUs (pythonfmu, FMI 2.0 co-simulation only).
+PYTHON_FMUS = ["ShovelPlantExudyn"]
+
 FMI_HEADERS = Path(fmpy.__file__).parent / "c-code"
 CFLAGS = ["-std=c99", "-O2", "-fPIC", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror"]
 PLATFORM = {2: "linux64", 3: "x86_64-linux"}
@@ -157,15 +160,44 @@ def build(name: str, fmi_version: int) -> Path:
     return zip_tree(tree, fmu_path(name, fmi_version))
 
 
+def build_python_fmu(name: str = "ShovelPlantExudyn") -> Path:
+    """Stage the pythonfmu script with its resources and build fmus/fmi2/<name>.fmu."""
+    import json
+    from . import machine
+
+    stage_dir = BUILD / name / "pythonfmu"
+    if stage_dir.exists():
+        shutil.rmtree(stage_dir)
+    stage_dir.mkdir(parents=True)
+    script = stage_dir / "shovel_plant_exudyn.py"
+    shutil.copy2(SOURCES / name / "shovel_plant_exudyn.py", script)
+    shutil.copy2(SOURCES / "shovelsim" / "exudyn_plant.py", stage_dir / "exudyn_plant.py")
+    shutil.copy2(SOURCES / "shovelsim" / "shovel_model_generated.py", stage_dir / "shovel_model_generated.py")
+    shutil.copy2(SOURCES / "ShovelPlantRigid" / "interface.toml", stage_dir / "plant_interface.toml")
+    (stage_dir / "parameters.json").write_text(json.dumps(machine.exudyn_parameters(), indent=1) + "\n")
+    (stage_dir / "units.json").write_text(json.dumps(fmi_interface.UNITS, indent=1) + "\n")
+    dest = FMUS / "fmi2"
+    dest.mkdir(parents=True, exist_ok=True)
+    project = ["exudyn_plant.py", "shovel_model_generated.py", "plant_interface.toml", "parameters.json", "units.json"]
+    result = subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", script.name, "-d", str(dest), *project],
+                            cwd=stage_dir, capture_output=True, text=True)
+    built = dest / f"{name}.fmu"
+    if result.returncode != 0 or not built.exists():
+        raise BuildError(f"building {name} with pythonfmu failed:\n{result.stdout}{result.stderr}")
+    return built
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m shovelsim.build", description=__doc__.splitlines()[0])
     parser.add_argument("names", nargs="*", help=f"FMUs to build (default: all of {', '.join(C_FMUS)})")
     args = parser.parse_args(argv)
-    names = args.names or C_FMUS
-    unknown = [n for n in names if n not in C_FMUS]
+    names = args.names or C_FMUS + PYTHON_FMUS
+    unknown = [n for n in names if n not in C_FMUS + PYTHON_FMUS]
     if unknown:
-        print(f"error: unknown FMU {', '.join(unknown)}; known: {', '.join(C_FMUS)}", file=sys.stderr)
+        print(f"error: unknown FMU {', '.join(unknown)}; known: {', '.join(C_FMUS + PYTHON_FMUS)}", file=sys.stderr)
         return 2
+    python_fmus = [n for n in names if n in PYTHON_FMUS]
+    names = [n for n in names if n in C_FMUS]
     jobs = [(n, v) for n in names for v in (2, 3)]
     try:
         with concurrent.futures.ThreadPoolExecutor(max_workers=os.cpu_count() or 2) as pool:
@@ -173,6 +205,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"built {path.relative_to(ROOT)}")
         for n in names:
             write_docs(n)
+        for n in python_fmus:
+            print(f"built {build_python_fmu(n).relative_to(ROOT)}")
     except (BuildError, fmi_interface.InterfaceError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 1

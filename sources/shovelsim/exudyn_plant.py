@@ -50,6 +50,17 @@ def _friction(speed, coulomb, viscous, smoothing):
     return coulomb * math.tanh(speed / smoothing) + viscous * speed
 
 
+def start_state(p: dict, model) -> dict:
+    """The start's static rope tension and rope lengths, from the generated model (module `model`)."""
+    q = (p["theta1_start"], p["theta2_start"], p["d3_start"])
+    gravity = model.bias(p, q, (0.0, 0.0, 0.0), p.get("payload_start", 0.0))
+    rope = model.rope(p, q, (0.0, 0.0, 0.0))
+    right_angled = (0.0, 0.0, p["sheave_x"] + p["sheave_radius"] - p["saddle_x"])
+    return {"start_tension": -gravity[1] / rope[2],  # the handle rows: G = -Tp dl/dtheta2
+            "rope_reference": model.rope(p, right_angled, (0.0, 0.0, 0.0))[0],
+            "rope_variable_length_start": rope[0]}
+
+
 def rope_angle(p: dict, bail_xz) -> float:
     """Included rope angle alpha at the sheave for a bail pin at (x, z) in the boom plane."""
     dx, dz = bail_xz[0] - p["sheave_x"], bail_xz[1] - p["sheave_z"]
@@ -192,6 +203,7 @@ class ExudynShovel:
         self.solver = exu.MainSolverImplicitSecondOrder()
         self.solver.InitializeSolver(mbs, self.settings)
         self.time = 0.0
+        self.last_drum_speed = 0.0
         self.theta1 = theta1
         self.unwrapped_theta1 = theta1
         self.hoist_offset = k * (p["rope_reference"] - p["rope_variable_length_start"])
@@ -260,9 +272,11 @@ class ExudynShovel:
         if abs(mass - self.payload_set) > 1e-9:
             mbs.SetObjectParameter(self.bPayload, "physicsMass", mass)
             self.payload_set = mass
-        if not self.inputs["hoist_brake"] and self.locked:
-            mbs.SetObjectParameter(self.brake, "activeConnector", False)
-            self.locked = False
+        if not self.inputs["hoist_brake"]:
+            self.last_drum_speed = 0.0
+            if self.locked:
+                mbs.SetObjectParameter(self.brake, "activeConnector", False)
+                self.locked = False
         for _ in range(n):
             self.solver.it.currentStepSize = dt
             self.settings.timeIntegration.endTime = self.time + dt
@@ -272,7 +286,11 @@ class ExudynShovel:
             self.time += dt
             if self.inputs["hoist_brake"] and not self.locked:
                 w, w_dot = self._winch()
-                if abs(self.p["hoist_ratio"] * w_dot) < 1e-2:
+                speed = self.p["hoist_ratio"] * w_dot
+                # the drum has stopped: its speed is small or has just changed sign
+                stopped = abs(speed) < 1e-2 or speed * self.last_drum_speed < 0.0
+                self.last_drum_speed = speed
+                if stopped:
                     mbs.SetObjectParameter(self.brake, "offset", w)
                     mbs.SetObjectParameter(self.brake, "activeConnector", True)
                     self.locked = True
@@ -292,7 +310,7 @@ class ExudynShovel:
         n = np.array([-math.sin(theta2), math.cos(theta2)])
         dipper = bail[[0, 2]] + p["dipper_com_along"] * e[[0, 2]] + p["dipper_com_normal"] * n
         tension = float(mbs.GetObjectOutput(self.rope, out.ForceLocal))
-        pin = rot_house.T @ np.array(mbs.GetObjectOutput(self.jSheave, out.ForceLocal))
+        pin = np.array(mbs.GetObjectOutput(self.jSheave, out.ForceLocal))  # in the joint frame: house-fixed
         w, w_dot = self._winch()
         k = p["hoist_ratio"]
         return {

@@ -100,6 +100,7 @@ def fmu_defaults(v: dict[str, float] | None = None) -> dict[str, float]:
         "crowd_min": v["geometry.crowd_min"],
         "crowd_max": v["geometry.crowd_max"],
         "pin_mount_angle": v["geometry.pin_mount_angle"],
+        "cabin_leg_length": derived_geometry(v)["cabin_leg_length"],
     })
     return out
 
@@ -111,6 +112,7 @@ def exudyn_parameters(overrides: dict | None = None) -> dict:
 
     v = load()
     p = fmu_defaults(v)
+    p["internal_step"] = 1e-3
     g = derived_geometry(v)
     p.update({"sheave_inertia_radial": 2392.6, "drum_z": g["drum_z"], "drum_x": v["geometry.drum_x"],
               "drum_radius": v["geometry.drum_radius"], "rope_stiffness": v["rope.axial_stiffness"],
@@ -121,10 +123,6 @@ def exudyn_parameters(overrides: dict | None = None) -> dict:
     p.update(overrides or {})
     if p["d3_start"] is None:
         p["d3_start"] = kinematics.right_angled(p)[2]
-    q = (p["theta1_start"], p["theta2_start"], p["d3_start"])
-    gravity = model.bias(p, q, (0.0, 0.0, 0.0), p["payload_start"])
-    rope = model.rope(p, q, (0.0, 0.0, 0.0))
-    p["start_tension"] = -gravity[1] / rope[2]  # the static rope tension at the start (handle rows)
-    p["rope_reference"] = kinematics.rope_reference(p)
-    p["rope_variable_length_start"] = rope[0]
+    from .exudyn_plant import start_state
+    p.update(start_state(p, model))
     return p

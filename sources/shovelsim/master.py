@@ -25,6 +25,7 @@ class Result:
     time: np.ndarray
     columns: dict[str, np.ndarray]  # "fmu.variable" -> values at the record instants
     wall_time: float
+    step_time: dict[str, float] | None = None  # wall time [s] in each FMU's doStep
 
     def __getitem__(self, key: str) -> np.ndarray:
         return self.columns[key]
@@ -108,6 +109,7 @@ def run(scenario: Scenario, progress: bool | None = None) -> Result:
         record_cols = {n: [col_index[(n, v)] for v in b.names] for n, b in record_batches.items()}
         ratios = {n: scenario.fmus[n].ratio for n in fmus}
         exchanged = [None] * len(order)
+        step_time = {name: 0.0 for name in fmus}
 
         def record(row: int) -> None:
             for n, batch in record_batches.items():
@@ -138,6 +140,7 @@ def run(scenario: Scenario, progress: bool | None = None) -> Result:
                 if n % ratios[name]:
                     continue
                 step = ratios[name] * h
+                started = time.perf_counter()
                 try:
                     fmu.slave.doStep(currentCommunicationPoint=t, communicationStepSize=step)
                 except Exception as err:
@@ -145,6 +148,7 @@ def run(scenario: Scenario, progress: bool | None = None) -> Result:
                     raise ScenarioError(f"{scenario.path}: fmus.{name}: doStep at t = {t:.6g} s failed: "
                                         f"{err}{tail}") from None
                 fmu.time = t + step
+                step_time[name] += time.perf_counter() - started
             if (n + 1) % record_ratio == 0:
                 record((n + 1) // record_ratio)
             if n % 1000 == 0:
@@ -155,4 +159,4 @@ def run(scenario: Scenario, progress: bool | None = None) -> Result:
             fmu.close()
     time_axis = np.arange(n_records) * scenario.record_interval
     return Result(scenario, time_axis, {c: data[:, k] for k, c in enumerate(columns)},
-                  time.perf_counter() - start_wall)
+                  time.perf_counter() - start_wall, step_time)

@@ -1,0 +1,134 @@
+"""ShovelPlantExudyn: the Exudyn multibody plant as an FMI 2.0 co-simulation FMU (pythonfmu).
+
+Its inputs and outputs are declared by the rigid plant's interface (plant_interface.toml in the
+resources, a copy of sources/ShovelPlantRigid/interface.toml), so names, units and descriptions are
+the same by construction. Parameters: the Exudyn-specific ones below, defaults from the machine file
+(parameters.json, written at build time). One persistent Exudyn solver is advanced per doStep.
+FMU state get/set is not supported (declared so in the model description).
+"""
+
+import json
+import sys
+import tomllib
+from pathlib import Path
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+
+# Exudyn plant parameters the FMU exposes (the rest are fixed at build time from the machine file).
+PARAMETERS = {
+    "rope_stiffness": ("N", "Axial stiffness EA of the hoist ropes together"),
+    "rope_damping_ratio": (None, "Damping ratio of the rope bounce mode"),
+    "theta1_start": ("rad", "Swing angle at the start"),
+    "theta2_start": ("rad", "Handle angle at the start"),
+    "d3_start": ("m", "Crowd extension at the start (default: the right-angled configuration)"),
+    "swing_coulomb": (None, "Swing transmission Coulomb friction at the motor shaft, all motors [N m]"),
+    "swing_viscous": (None, "Swing viscous friction at the motor shaft [N m s/rad]"),
+    "crowd_coulomb": (None, "Crowd transmission Coulomb friction at the motor shaft [N m]"),
+    "crowd_viscous": (None, "Crowd viscous friction at the motor shaft [N m s/rad]"),
+    "hoist_coulomb": (None, "Hoist transmission Coulomb friction at the motor shaft, all motors [N m]"),
+    "hoist_viscous": (None, "Hoist viscous friction at the motor shaft [N m s/rad]"),
+    "brake_torque": (None, "Hoist brake torque at the motor shafts [N m]"),
+    "internal_step": ("s", "Exudyn time step inside doStep"),
+}
+
+
+class RealWithUnit(Real):
+    def __init__(self, name, unit=None, **kwargs):
+        super().__init__(name, **kwargs)
+        self.unit = unit
+
+    def to_xml(self):
+        parent = super().to_xml()
+        if self.unit:
+            parent.find("Real").set("unit", self.unit)
+        return parent
+
+
+class ShovelPlantExudyn(Fmi2Slave):
+    author = "shovelsim"
+    description = ("Exudyn multibody rope shovel with an elastic hoist rope over the boom-point sheave, sheave on its "
+                   "joint (the load-pin force), drum and crowd drive inertia, friction, brake; the rigid plant's interface.")
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.folder = Path(self.resources) if self.resources else Path(__file__).parent
+        if str(self.folder) not in sys.path:
+            sys.path.insert(0, str(self.folder))
+        self.base = json.loads((self.folder / "parameters.json").read_text())
+        self.units = json.loads((self.folder / "units.json").read_text())
+        interface = tomllib.loads((self.folder / "plant_interface.toml").read_text())
+        self.inputs, self.outputs_list = [], []
+        for item in interface["variable"]:
+            name, causality, kind = item["name"], item["causality"], item.get("type", "Real")
+            if causality not in ("input", "output"):
+                continue
+            if causality == "input":
+                self.inputs.append(name)
+            else:
+                self.outputs_list.append(name)
+            value = item.get("start", False if kind == "Boolean" else 0.0)
+            setattr(self, name, value)
+            caus = Fmi2Causality.input if causality == "input" else Fmi2Causality.output
+            if kind == "Boolean":
+                self.register_variable(Boolean(name, causality=caus, variability=Fmi2Variability.discrete,
+                                               description=item["description"]))
+            else:
+                self.register_variable(RealWithUnit(name, unit=item.get("unit"), causality=caus,
+                                                    description=item["description"]))
+        for name, (unit, description) in PARAMETERS.items():
+            setattr(self, name, float(self.base[name]))
+            self.register_variable(RealWithUnit(name, unit=unit, causality=Fmi2Causality.parameter,
+                                                variability=Fmi2Variability.fixed, description=description))
+        self.plant = None
+
+    def to_xml(self, model_options=dict()):
+        root = super().to_xml(model_options)
+        cosim = root.find("CoSimulation")
+        cosim.set("canGetAndSetFMUstate", "false")  # the Exudyn solver's state is not captured
+        cosim.set("canSerializeFMUstate", "false")
+        used = {v.unit for v in self.vars.values() if isinstance(v, RealWithUnit) and v.unit}
+        definitions = Element("UnitDefinitions")
+        for name in sorted(used):
+            unit = SubElement(definitions, "Unit", name=name)
+            SubElement(unit, "BaseUnit", {k: str(e) for k, e in self.units[name]["base"].items()})
+            for display, factor in self.units[name]["display"].items():
+                SubElement(unit, "DisplayUnit", name=display, factor=repr(factor))
+        root.insert(list(root).index(cosim) + 1, definitions)
+        structure = root.find("ModelStructure")
+        outputs = structure.find("Outputs")
+        if outputs is not None:
+            initial = SubElement(structure, "InitialUnknowns")
+            for unknown in outputs:
+                SubElement(initial, "Unknown", index=unknown.get("index"))
+        return root
+
+    def exit_initialization_mode(self):
+        import exudyn_plant
+        import shovel_model_generated as model
+
+        p = dict(self.base)
+        p.update({name: float(getattr(self, name)) for name in PARAMETERS})
+        p["payload_start"] = max(0.0, float(self.payload_mass))
+        p["hoist_brake_start"] = bool(self.hoist_brake)
+        p.update(exudyn_plant.start_state(p, model))
+        self.plant = exudyn_plant.ExudynShovel(p, internal_step=p["internal_step"])
+        self._inputs_to_plant()
+        self._outputs_from_plant()
+
+    def _inputs_to_plant(self):
+        self.plant.set_inputs(**{name: getattr(self, name) for name in self.inputs})
+
+    def _outputs_from_plant(self):
+        for name, value in self.plant.outputs().items():
+            setattr(self, name, value)
+
+    def do_step(self, current_time, step_size):
+        self._inputs_to_plant()
+        try:
+            self.plant.step(step_size)
+        except RuntimeError as err:
+            self.log(str(err))
+            return False
+        self._outputs_from_plant()
+        return True
