@@ -81,3 +81,25 @@ def test_broken_campaign_files_give_one_clear_line(tmp_path, change, message):
         campaign.load(path)
     assert str(path) in str(err.value) and "\n" not in str(err.value)
     assert re.search(message, str(err.value)), str(err.value)
+
+
+def test_campaign_varies_the_plant_and_reports_per_plant(tmp_path):
+    path = write(tmp_path)
+    path.write_text(path.read_text().replace("runs = 3", "runs = 2").replace("[-5.0, 80000.0]", "[80000.0]")
+                    .replace("brake_in_swing = [false, true]", 'plant = ["ShovelPlantRigid", "ShovelPlantExudyn"]')
+                    .replace("seed = 3", "seed = 1"))
+    c = campaign.load(path)
+    assert {s["plant"] for s in campaign.run_specs(c)} == {"ShovelPlantRigid", "ShovelPlantExudyn"}
+    counts = campaign.run(c, tmp_path / "out", workers=2, progress=False)
+    assert counts["failed"] == 0
+    summary, _ = campaign_report.write(tmp_path / "out", c.name, {}, c.passes_per_truck)
+    stats = summary["statistics"]
+    assert stats["method_ii@ShovelPlantExudyn.all"]["n"] == 1 and stats["method_ii@ShovelPlantRigid.all"]["n"] == 1
+    assert abs(stats["method_ii@ShovelPlantExudyn.all"]["pass_mean"]) < 2.0
+
+
+def test_unknown_plant_is_refused(tmp_path):
+    path = write(tmp_path)
+    path.write_text(path.read_text().replace("brake_in_swing = [false, true]", 'plant = ["ShovelPlantFoo"]'))
+    with pytest.raises(campaign.CampaignError, match=r"vary\.plant: a list of ShovelPlantRigid, ShovelPlantExudyn"):
+        campaign.load(path)

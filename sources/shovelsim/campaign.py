@@ -15,9 +15,10 @@
     dig_resistance_N = [100000, 150000]
     mount_error_deg = [0.0, 0.5, -0.5]
     noise_seed = { min = 1, max = 1000000 }
+    plant = ["ShovelPlantRigid", "ShovelPlantExudyn"]  # the scenario's plant line swapped
 
-    [thresholds]                          # "<method>[.<condition>].<statistic>" = limit [%]
-    "method_ii.pass_p95" = 1.0
+    [thresholds]                          # "<method>[@<plant>][.<condition>].<statistic>" = limit [%]
+    "method_ii@ShovelPlantExudyn.pass_p95" = 1.0
 
 ``shovelsim campaign FILE [--out DIR] [--workers N]`` runs it on all local cores with a progress
 bar; finished runs (``runs/<id>/result.json``) are not run again; a failing run writes
@@ -39,9 +40,10 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-VARIABLES = ("payload_kg", "swing_deg", "brake_in_swing", "dig_resistance_N", "mount_error_deg", "noise_seed")
+VARIABLES = ("payload_kg", "swing_deg", "brake_in_swing", "dig_resistance_N", "mount_error_deg", "noise_seed", "plant")
 DEFAULTS = {"payload_kg": 100000.0, "swing_deg": 90.0, "brake_in_swing": False, "dig_resistance_N": 150000.0,
-            "mount_error_deg": 0.0, "noise_seed": 1}
+            "mount_error_deg": 0.0, "noise_seed": 1, "plant": None}
+PLANTS = ("ShovelPlantRigid", "ShovelPlantExudyn")
 
 
 @dataclass
@@ -100,6 +102,8 @@ def load(path: str | Path) -> Campaign:
                                                     and spec["min"] <= spec["max"])
         if not ok:
             raise CampaignError(f"{path}: vary.{key}: give a non-empty list or {{ min = ..., max = ... }}")
+        if key == "plant" and (not isinstance(spec, list) or any(v not in PLANTS for v in spec)):
+            raise CampaignError(f"{path}: vary.plant: a list of {', '.join(PLANTS)}")
     thresholds = doc.get("thresholds", {})
     for key, value in thresholds.items():
         if not isinstance(value, (int, float)) or isinstance(value, bool) or len(key.split(".")) not in (2, 3):
@@ -141,6 +145,12 @@ def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: str) -> d
         cycle.write_text("pass,payload_kg,dig_s,dig_resistance_N,swing_deg,brake_in_swing,dump_s,new_truck\n"
                          f"1,{spec['payload_kg']!r},6.0,{spec['dig_resistance_N']!r},{spec['swing_deg']!r},"
                          f"{int(spec['brake_in_swing'])},2.5,1\n")
+        if spec.get("plant"):  # the same scenario with another plant: its one line changed
+            text = Path(scenario_path).read_text()
+            for plant in PLANTS:
+                text = text.replace(f'fmu = "{plant}"', f'fmu = "{spec["plant"]}"')
+            scenario_path = str(run_dir / "scenario.toml")
+            Path(scenario_path).write_text(text)
         overrides = {"operator.cycle_file": str(cycle), "loadpin.seed": spec["noise_seed"],
                      "drives.seed": spec["noise_seed"] % 2147483647,
                      "loadpin.mount_angle": PSI2 + math.radians(spec["mount_error_deg"])}

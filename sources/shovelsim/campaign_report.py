@@ -1,6 +1,7 @@
 """``shovelsim report DIR``: the accuracy report of a campaign's runs (Markdown, HTML, JSON, plots).
 
-Per method and condition (all, brake set in the swing or not): the per-pass error in % of truth
+Per method (and per method and plant, when the campaign varies the plant) and condition (all, brake
+set in the swing or not): the per-pass error in % of truth
 (mean, std, p95 and max of its magnitude); per-truck figures over consecutive runs; the time into the
 swing at which each estimate settles within 1 % of its final value; the load-pin rope-force error
 against the pin mounting error. The 10/10/20 policy figures assume the operator loads each truck to
@@ -58,10 +59,16 @@ def rows_of(results: list[dict]) -> list[dict]:
 
 
 def statistics(rows: list[dict], passes_per_truck: int) -> dict:
+    """Keyed "method.condition" over all plants and "method@plant.condition" per plant."""
     out = {}
-    for method in sorted({r["method"] for r in rows}):
+    groups = [(m, None) for m in sorted({r["method"] for r in rows})]
+    plants = sorted({r["plant"] for r in rows})
+    if len(plants) > 1:
+        groups += [(m, plant) for m, _ in groups for plant in plants]
+    for method, plant in groups:
+        label = method if plant is None else f"{method}@{plant}"
         for condition, keep in CONDITIONS.items():
-            sel = [r for r in rows if r["method"] == method and keep(r)]
+            sel = [r for r in rows if r["method"] == method and keep(r) and (plant is None or r["plant"] == plant)]
             if not sel:
                 continue
             err = np.array([r["error"] for r in sel])
@@ -80,7 +87,7 @@ def statistics(rows: list[dict], passes_per_truck: int) -> dict:
                                   "trucks_above_110_percent": float(np.mean(ratio > 1.10)),
                                   "trucks_above_120_percent": int(np.sum(ratio > 1.20)),
                                   "truck_mean_against_target_percent": float((ratio.mean() - 1) * 100)})
-            out[f"{method}.{condition}"] = stats
+            out[f"{label}.{condition}"] = stats
     return out
 
 
@@ -88,7 +95,7 @@ def check_thresholds(stats: dict, thresholds: dict[str, float]) -> list[str]:
     breached = []
     for key, limit in thresholds.items():
         parts = key.split(".")
-        method, condition, statistic = (parts[0], "all", parts[1]) if len(parts) == 2 else parts
+        method, condition, statistic = (parts[0], "all", parts[1]) if len(parts) == 2 else parts  # method may be m@plant
         value = stats.get(f"{method}.{condition}", {}).get(statistic)
         if value is None:
             breached.append(f"{key}: no data (no {method} runs under condition {condition})")
