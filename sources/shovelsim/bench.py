@@ -3,7 +3,8 @@
 PayloadEstimator: wall time of one 10 ms sample for n = 8..128 filters, as a real-time factor at
 100 Hz (the cost per filter should stay flat: linear in n).
 
-Closed loop: the truck-loading scenario's real-time factor (simulated over wall-clock seconds).
+Closed loop: the truck-loading scenarios' real-time factor per plant and where the wall time goes.
+Campaign: single-pass runs per minute per core. The last table collects every figure.
 
 LoadPinProcessor: cost per sample [us] for both solvers, Newton iterations (median, max) over
 random points of the working range, and the cost as a fraction of the 10 ms profibus period.
@@ -92,7 +93,24 @@ def estimator_cost(n_filters: int, samples: int = 200) -> dict:
     return {"n": n_filters, "us_per_sample": per_sample * 1e6, "real_time_factor": 0.01 / per_sample}
 
 
+def campaign_throughput(runs: int = 4) -> dict:
+    """Runs per minute per core of a small rigid-plant campaign (one worker)."""
+    import tempfile
+    from pathlib import Path
+    from . import campaign
+    from .scenario import default_scenario
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bench.toml"
+        path.write_text(f'[campaign]\nname = "bench"\nscenario = "{default_scenario()}"\nruns = {runs}\nseed = 1\n'
+                        '[vary]\npayload_kg = { min = 40000, max = 110000 }\n')
+        t0 = time.perf_counter()
+        campaign.run(campaign.load(path), Path(tmp) / "out", workers=1, progress=False)
+        elapsed = time.perf_counter() - t0
+    return {"runs": runs, "runs_per_minute_per_core": runs / elapsed * 60.0}
+
+
 def main() -> None:
+    table = []  # (figure, value)
     print("LoadPinProcessor (C, FMI 2 via fmpy), random points 0.5..5 MN rope tension, alpha 45..90 deg")
     print(f"{'solver':<28} {'us/sample':>10} {'of 10 ms':>10} {'iter median':>12} {'iter max':>9}")
     names = {1: "1 Algorithm 1 (report)", 2: "2 projected Newton"}
@@ -100,11 +118,15 @@ def main() -> None:
         r = processor_cost(solver)
         print(f"{names[solver]:<28} {r['us_per_sample']:10.2f} {r['fraction_of_period']:10.2e} "
               f"{r['iterations_median']:12.1f} {r['iterations_max']:9d}")
+        table.append((f"processor, solver {solver}: us per sample (iterations median/max)",
+                      f"{r['us_per_sample']:.2f} ({r['iterations_median']:.0f}/{r['iterations_max']})"))
     print("\nPayloadEstimator (Method III, the costliest), one 10 ms sample inside a loaded swing")
     print(f"{'n':>5} {'us/sample':>10} {'us/filter':>10} {'real-time factor at 100 Hz':>27}")
     for n in (8, 16, 32, 64, 128):
         r = estimator_cost(n)
         print(f"{n:>5} {r['us_per_sample']:10.0f} {r['us_per_sample'] / n:10.1f} {r['real_time_factor']:27.1f}")
+        table.append((f"estimator step, n = {n}: us (real-time factor at 100 Hz)",
+                      f"{r['us_per_sample']:.0f} ({r['real_time_factor']:.1f})"))
     print("\nclosed loop, 30 s of truck loading (fmpy master, 1 ms base step), and where the wall time goes")
     for scenario_file in ("truck-loading.toml", "truck-loading-exudyn.toml"):
         r = closed_loop_real_time_factor(scenario_file)
@@ -113,3 +135,11 @@ def main() -> None:
         parts = ", ".join(f"{n} {t / r['wall_time']:.0%}" for n, t in sorted(steps.items(), key=lambda x: -x[1]))
         print(f"  {r['plant']:<18} real-time factor {r['real_time_factor']:5.1f} ({r['wall_time']:.1f} s): {parts}, "
               f"master (exchange, recording) {master_time / r['wall_time']:.0%}")
+        table.append((f"closed loop, {r['plant']}: real-time factor", f"{r['real_time_factor']:.1f}"))
+    c = campaign_throughput()
+    table.append(("campaign (rigid plant, single-pass runs): runs per minute per core", f"{c['runs_per_minute_per_core']:.1f}"))
+    width = max(len(name) for name, _ in table)
+    print("\nSummary")
+    print(f"{'figure':<{width}}  value")
+    for name, value in table:
+        print(f"{name:<{width}}  {value}")

@@ -82,8 +82,12 @@ def statistics(rows: list[dict], passes_per_truck: int) -> dict:
                 trucks = [ordered[i:i + passes_per_truck] for i in range(0, len(ordered) - passes_per_truck + 1,
                                                                           passes_per_truck)]
                 if trucks:
-                    ratio = np.array([sum(r["truth"] for r in t) / sum(r["estimate"] for r in t) for t in trucks])
-                    stats.update({"trucks": len(trucks), "truck_p95": float(np.percentile(np.abs(ratio - 1) * 100, 95)),
+                    # a truck the estimator saw as empty would be loaded without bound: an infinite ratio
+                    ratio = np.array([sum(r["truth"] for r in t) / sum(r["estimate"] for r in t)
+                                      if sum(r["estimate"] for r in t) > 0 else np.inf for t in trucks])
+                    # no interpolation between order statistics, so an infinite ratio stays infinite
+                    stats.update({"trucks": len(trucks),
+                                  "truck_p95": float(np.percentile(np.abs(ratio - 1) * 100, 95, method="higher")),
                                   "trucks_above_110_percent": float(np.mean(ratio > 1.10)),
                                   "trucks_above_120_percent": int(np.sum(ratio > 1.20)),
                                   "truck_mean_against_target_percent": float((ratio.mean() - 1) * 100)})
