@@ -32,7 +32,6 @@ import concurrent.futures
 import json
 import math
 import os
-import tomllib
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
@@ -64,13 +63,10 @@ class CampaignError(ValueError):
 
 
 def load(path: str | Path) -> Campaign:
+    from .scenario import read_toml
+
     path = Path(path)
-    try:
-        doc = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise CampaignError(f"{path}: no such campaign file") from None
-    except tomllib.TOMLDecodeError as err:
-        raise CampaignError(f"{path}: not valid TOML: {err}") from None
+    doc = read_toml(path, CampaignError, "campaign")
     head = doc.get("campaign")
     if not isinstance(head, dict):
         raise CampaignError(f"{path}: campaign is missing")

@@ -105,15 +105,20 @@ def _split(ref, path: Path, where: str, fmus: dict) -> tuple[str, str]:
     return instance, variable
 
 
+def read_toml(path: Path, error: type[ValueError], what: str) -> dict:
+    """The TOML document at path, or one line naming the file (error: the exception class to raise)."""
+    try:
+        return tomllib.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise error(f"{path}: no such {what} file") from None
+    except tomllib.TOMLDecodeError as err:
+        raise error(f"{path}: not valid TOML: {err}") from None
+
+
 def load(path: str | Path, overrides: dict | None = None) -> Scenario:
     """Read and check a scenario; ``overrides`` maps ``fmu.parameter`` to a value."""
     path = Path(path)
-    try:
-        doc = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ScenarioError(f"{path}: no such scenario file") from None
-    except tomllib.TOMLDecodeError as err:
-        raise ScenarioError(f"{path}: not valid TOML: {err}") from None
+    doc = read_toml(path, ScenarioError, "scenario")
     _known_keys(doc, {"scenario", "fmus", "wiring", "record"}, "", path)
     head = _require(doc, "scenario", dict, "", path)
     name = _require(head, "name", str, "scenario.", path)
