@@ -37,7 +37,8 @@ bench: fmus
 campaign: fmus
 	$(VENV)/bin/shovelsim campaign scenarios/campaigns/default.toml
 
-# valgrind memcheck of every C FMU's lifecycle, and the closed loop under ASan/UBSan (needs valgrind)
+# valgrind memcheck of every C FMU's lifecycle, the closed loop under ASan/UBSan (needs valgrind),
+# and 30 s of fuzzing per C FMU
 check-robust: fmus
 	$(PY) -m shovelsim.robust
 

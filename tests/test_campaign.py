@@ -103,3 +103,16 @@ def test_unknown_plant_is_refused(tmp_path):
     path.write_text(path.read_text().replace("brake_in_swing = [false, true]", 'plant = ["ShovelPlantFoo"]'))
     with pytest.raises(campaign.CampaignError, match=r"vary\.plant: a list of ShovelPlantRigid, ShovelPlantExudyn"):
         campaign.load(path)
+
+
+def test_campaign_runs_on_a_dask_cluster(tmp_path):
+    from distributed import LocalCluster
+    path = write(tmp_path)
+    path.write_text(path.read_text().replace("runs = 3", "runs = 2").replace("[-5.0, 80000.0]", "[80000.0]"))
+    c = campaign.load(path)
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None) as cluster:
+        counts = campaign.run(c, tmp_path / "out", progress=False, dask_address=cluster.scheduler_address)
+    assert counts == {"runs": 2, "ran": 2, "skipped": 0, "failed": 0}
+    results = sorted((tmp_path / "out" / "runs").glob("*/result.json"))
+    assert len(results) == 2
+    assert json.loads(results[0].read_text())["pass"]["payload_true"] == 80000.0

@@ -316,3 +316,27 @@ def test_fmi2_fmus_run_in_libcosimpy():
     tension, status = observer.last_real_values(proc, [prefs["rope_tension"]]), observer.last_integer_values(proc, [prefs["status"]])
     assert status == [0]
     assert tension[0] > 1e6
+
+
+@pytest.mark.parametrize("name", build.C_FMUS)
+def test_restoring_a_state_from_before_initialization_returns_to_that_mode(name):
+    """Found by the fuzzer: a pre-initialization state restored in step mode crashed the processor."""
+    from fmpy.fmi2 import FMU2Slave
+    md = fmpy.read_model_description(str(build.fmu_path(name, 2)))
+    unzip = fmpy.extract(str(build.fmu_path(name, 2)))
+    try:
+        slave = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=name)
+        log = []
+        slave.instantiate(callbacks=_fmi2_callbacks(lambda env, n, status, cat, msg: log.append(msg.decode())))
+        early = slave.getFMUstate()
+        slave.setupExperiment(startTime=0.0)
+        slave.enterInitializationMode()
+        slave.exitInitializationMode()
+        slave.setFMUstate(early)
+        with pytest.raises(Exception):
+            slave.doStep(currentCommunicationPoint=0.0, communicationStepSize=0.01)
+        assert "must not be called in state Instantiated" in log[-1]
+        slave.freeFMUstate(early)
+        slave.freeInstance()
+    finally:
+        shutil.rmtree(unzip, ignore_errors=True)

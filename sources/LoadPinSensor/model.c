@@ -19,6 +19,8 @@
 
 #include "fmi/fmu_glue.h"
 
+#define FORCE_LIMIT_FACTOR 100.0
+
 static double clamp(double x, double lo, double hi) { return x < lo ? lo : (x > hi ? hi : x); }
 
 static void true_pin(const Variables *v, double px, double py, double bridge[2])
@@ -54,6 +56,9 @@ static void update_outputs(Instance *inst, double t)
     }
     double force = hypot(fx, fy);
     double beta = atan2(fy, fx) - v->mount_angle;
+    /* Far beyond the reference force the bridges are saturated anyway; limiting the force here keeps the
+     * polynomial finite (at 1e300 N its terms overflow to inf - inf = NaN). */
+    force = fmin(force, FORCE_LIMIT_FACTOR * v->reference_force);
     v->pin_force_true = force;
     v->load_angle_true = force > 0.0 ? beta : 0.0;
 

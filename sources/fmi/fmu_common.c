@@ -262,6 +262,8 @@ typedef struct {
     uint32_t magic;
     uint32_t size;
     char token[40];
+    FmuState state; /* the mode it was captured in: restoring returns there (a pre-initialization
+                       state has no initialized model to step) */
     InstanceData data;
 } Snapshot;
 
@@ -286,6 +288,7 @@ FmuStatus fmu_state_copy_to(Instance *inst, const char *fn, void *snapshot)
         return FMU_ERROR;
     }
     snap->data = inst->d;
+    snap->state = inst->state;
     return FMU_OK;
 }
 
@@ -298,6 +301,7 @@ FmuStatus fmu_state_restore(Instance *inst, const char *fn, const void *snapshot
         return FMU_ERROR;
     }
     inst->d = snap->data;
+    inst->state = snap->state;
     return FMU_OK;
 }
 

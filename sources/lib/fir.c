@@ -51,6 +51,7 @@ bool fir_design(Fir *fir, int order, double cutoff, double sample_period, double
 double fir_filter(Fir *fir, double x)
 {
     int n = fir->n_taps;
+    if (n < 1) return x; /* not designed (cannot happen after initialization): pass through */
     fir->head = (fir->head + n - 1) % n;
     fir->history[fir->head] = x;
     double y = 0.0;

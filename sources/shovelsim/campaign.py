@@ -20,8 +20,8 @@
     [thresholds]                          # "<method>[@<plant>][.<condition>].<statistic>" = limit [%]
     "method_ii@ShovelPlantExudyn.pass_p95" = 1.0
 
-``shovelsim campaign FILE [--out DIR] [--workers N]`` runs it on all local cores with a progress
-bar; finished runs (``runs/<id>/result.json``) are not run again; a failing run writes
+``shovelsim campaign FILE [--out DIR] [--workers N] [--dask ADDRESS]`` runs it on all local cores
+(or on an existing Dask cluster) with a progress bar; finished runs (``runs/<id>/result.json``) are not run again; a failing run writes
 ``runs/<id>/error.txt`` and the others go on. Then it writes the report and exits non-zero when
 a threshold is breached, naming it.
 """
@@ -173,8 +173,10 @@ def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: str) -> d
         return {"spec": spec, "error": f"{type(err).__name__}: {err}"}
 
 
-def run(campaign: Campaign, out_dir: Path, workers: int | None = None, progress: bool = True) -> dict:
-    """Run every unfinished run of the campaign; returns counts."""
+def run(campaign: Campaign, out_dir: Path, workers: int | None = None, progress: bool = True,
+        dask_address: str | None = None) -> dict:
+    """Run every unfinished run of the campaign, on local processes or on an existing Dask cluster
+    (``dask_address``, e.g. "tcp://scheduler:8786"); returns counts."""
     out_dir = Path(out_dir)
     specs = run_specs(campaign)
     (out_dir / "runs").mkdir(parents=True, exist_ok=True)
@@ -182,14 +184,22 @@ def run(campaign: Campaign, out_dir: Path, workers: int | None = None, progress:
                                                        "runs": specs}, indent=1) + "\n")
     todo = [s for s in specs if not (out_dir / "runs" / s["id"] / "result.json").exists()]
     failed = 0
-    workers = workers or os.cpu_count() or 1
-    with concurrent.futures.ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(run_one, str(campaign.scenario), campaign.stop_time, s, str(out_dir / "runs" / s["id"]))
-                   for s in todo]
-        for future in tqdm(concurrent.futures.as_completed(futures), total=len(futures), desc=campaign.name,
-                           unit="run", disable=not progress):
-            result = future.result()
+    args = [(str(campaign.scenario), campaign.stop_time, s, str((out_dir / "runs" / s["id"]).resolve())) for s in todo]
+
+    def collect(results):
+        nonlocal failed
+        for result in tqdm(results, total=len(args), desc=campaign.name, unit="run", disable=not progress):
             if "error" in result:
                 failed += 1
                 tqdm.write(f"run {result['spec']['id']} failed: {result['error']}")
+
+    if dask_address is not None:
+        from distributed import Client, as_completed
+        with Client(dask_address) as client:
+            futures = [client.submit(run_one, *a, pure=False) for a in args]
+            collect(f.result() for f in as_completed(futures))
+    else:
+        with concurrent.futures.ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
+            futures = [pool.submit(run_one, *a) for a in args]
+            collect(f.result() for f in concurrent.futures.as_completed(futures))
     return {"runs": len(specs), "ran": len(todo), "skipped": len(specs) - len(todo), "failed": failed}

@@ -37,6 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("file", type=Path, help="campaign TOML, e.g. scenarios/campaigns/default.toml")
     p.add_argument("--out", type=Path, default=None, help="output folder (default out/campaigns/<name>/)")
     p.add_argument("--workers", type=int, default=None, help="parallel runs (default: all cores)")
+    p.add_argument("--dask", default=None, metavar="ADDRESS", help="run on an existing Dask cluster (scheduler address)")
 
     p = sub.add_parser("report", help="write the accuracy report of a campaign folder")
     p.add_argument("dir", type=Path)
@@ -65,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
             from . import campaign, campaign_report
             c = campaign.load(args.file)
             out = args.out or Path("out") / "campaigns" / c.name
-            counts = campaign.run(c, out, workers=args.workers)
+            counts = campaign.run(c, out, workers=args.workers, dask_address=args.dask)
             print(f"{c.name}: {counts['ran']} runs done, {counts['skipped']} already done, {counts['failed']} failed")
             _, breached = campaign_report.write(out, c.name, c.thresholds, c.passes_per_truck)
             print(f"wrote {out / 'report.html'}, {out / 'report.md'}")

@@ -3,7 +3,8 @@
 1. every FMU's binary under valgrind memcheck, through ``tests/robust/fmu_lifecycle.c`` (instantiate,
    initialise, step, FMU state get/set/serialize/deserialize, reset, free; three instances, three
    rounds): zero errors, zero leaks;
-2. the truck-loading closed loop for 30 s with all C FMUs built with AddressSanitizer and UBSan.
+2. the truck-loading closed loop for 30 s with all C FMUs built with AddressSanitizer and UBSan;
+3. the atheris fuzzer (shovelsim.fuzz) on every C FMU for 30 s each: no crash, no non-finite output.
 """
 
 from __future__ import annotations
@@ -82,6 +83,12 @@ def main() -> int:
     failures += not ok
     for name in build.C_FMUS:  # the sanitized binaries replaced the staged ones: build them again
         build.build(name, 2)
+    from .fuzz import fuzz_all
+    fuzz_failures = fuzz_all(30.0)
+    print(f"fuzzing every C FMU for 30 s: {'ok' if not fuzz_failures else 'FAILED'}")
+    for text in fuzz_failures:
+        print(text)
+    failures += len(fuzz_failures)
     return 1 if failures else 0
 
 
