@@ -116,3 +116,25 @@ def test_campaign_runs_on_a_dask_cluster(tmp_path):
     results = sorted((tmp_path / "out" / "runs").glob("*/result.json"))
     assert len(results) == 2
     assert json.loads(results[0].read_text())["pass"]["payload_true"] == 80000.0
+
+
+def test_grid_sampling_runs_every_combination(tmp_path):
+    path = write(tmp_path)
+    path.write_text(path.read_text().replace('name = "t"', 'name = "t"\nsampling = "grid"')
+                    .replace("[-5.0, 80000.0]", "[60000.0, 80000.0]") + "\n")
+    path.write_text(path.read_text().replace("[thresholds]", "mount_error_deg = [0.0, 1.0]\n[thresholds]"))
+    c = campaign.load(path)
+    specs = campaign.run_specs(c)
+    assert c.runs == 8 and len(specs) == 8
+    combos = {(s["payload_kg"], s["brake_in_swing"], s["mount_error_deg"]) for s in specs}
+    assert len(combos) == 8
+
+
+def test_a_breach_is_explained_from_the_runs():
+    rows = [{"run": f"{i}", "method": "method_ii", "plant": "P", "truth": 1.0, "estimate": 1.0, "error": e,
+             "flagged": False, "brake": False, "mount_error_deg": m, "noise_rms": None, "settle_s": 1.0, "rope_error": 0.0}
+            for i, (e, m) in enumerate([(0.1, 0.0), (-0.2, 0.0), (2.5, -1.0), (-2.4, 1.0)])]
+    stats = campaign_report.statistics(rows, 2)
+    assert campaign_report.check_thresholds(stats, {"method_ii.pass_p95": 1.0})
+    why = campaign_report.explain(rows, "method_ii.pass_p95", 1.0, 2)
+    assert why.startswith("without pin mounting error 0.") and "(holds)" in why

@@ -3,7 +3,7 @@
     [campaign]
     name = "default"
     scenario = "../truck-loading.toml"   # relative to the campaign file
-    runs = 100
+    runs = 100                            # (sampling = "grid": every combination of the [vary] lists)
     seed = 2026
     stop_time = 24.0                      # [s] per run: one pass
     passes_per_truck = 4                  # consecutive runs make a truck for the per-truck figures
@@ -16,6 +16,7 @@
     mount_error_deg = [0.0, 0.5, -0.5]
     noise_seed = { min = 1, max = 1000000 }
     plant = ["ShovelPlantRigid", "ShovelPlantExudyn"]  # the scenario's plant line swapped
+    noise_rms = [0.05, 0.09]              # load-pin bridge noise (default: the sensor's)
 
     [thresholds]                          # "<method>[@<plant>][.<condition>].<statistic>" = limit [%]
     "method_ii@ShovelPlantExudyn.pass_p95" = 1.0
@@ -39,9 +40,10 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-VARIABLES = ("payload_kg", "swing_deg", "brake_in_swing", "dig_resistance_N", "mount_error_deg", "noise_seed", "plant")
+VARIABLES = ("payload_kg", "swing_deg", "brake_in_swing", "dig_resistance_N", "mount_error_deg", "noise_seed", "plant",
+             "noise_rms")
 DEFAULTS = {"payload_kg": 100000.0, "swing_deg": 90.0, "brake_in_swing": False, "dig_resistance_N": 150000.0,
-            "mount_error_deg": 0.0, "noise_seed": 1, "plant": None}
+            "mount_error_deg": 0.0, "noise_seed": 1, "plant": None, "noise_rms": None}
 PLANTS = ("ShovelPlantRigid", "ShovelPlantExudyn")
 
 
@@ -56,6 +58,7 @@ class Campaign:
     passes_per_truck: int
     vary: dict
     thresholds: dict[str, float]
+    sampling: str = "random"  # or "grid": every combination of the lists in [vary]
 
 
 class CampaignError(ValueError):
@@ -86,10 +89,19 @@ def load(path: str | Path) -> Campaign:
     scenario = path.parent / need("scenario", str)
     if not scenario.exists():
         raise CampaignError(f"{path}: campaign.scenario: no such scenario {scenario}")
-    runs = need("runs", int)
+    sampling = head.get("sampling", "random")
+    if sampling not in ("random", "grid"):
+        raise CampaignError(f"{path}: campaign.sampling must be \"random\" or \"grid\", not {sampling!r}")
+    vary = doc.get("vary", {})
+    if sampling == "grid":
+        ranges = [k for k, v in vary.items() if not isinstance(v, list)]
+        if ranges:
+            raise CampaignError(f"{path}: vary.{ranges[0]}: a grid needs lists of values, not a range")
+        runs = int(np.prod([len(v) for v in vary.values()])) if vary else 1
+    else:
+        runs = need("runs", int)
     if runs < 1:
         raise CampaignError(f"{path}: campaign.runs must be at least 1")
-    vary = doc.get("vary", {})
     for key, spec in vary.items():
         if key not in VARIABLES:
             raise CampaignError(f"{path}: vary.{key}: unknown variable (known: {', '.join(VARIABLES)})")
@@ -105,13 +117,22 @@ def load(path: str | Path) -> Campaign:
         if not isinstance(value, (int, float)) or isinstance(value, bool) or len(key.split(".")) not in (2, 3):
             raise CampaignError(f"{path}: thresholds.{key}: expected \"method[.condition].statistic\" = number")
     return Campaign(path, name, scenario, runs, need("seed", int, 1), float(need("stop_time", (int, float), 24.0)),
-                    need("passes_per_truck", int, 4), vary, {k: float(v) for k, v in thresholds.items()})
+                    need("passes_per_truck", int, 4), vary, {k: float(v) for k, v in thresholds.items()}, sampling)
 
 
 def run_specs(campaign: Campaign) -> list[dict]:
     """The runs' conditions, drawn from the campaign's seed (the same file gives the same runs)."""
     rng = np.random.default_rng(campaign.seed)
     specs = []
+    if campaign.sampling == "grid":
+        import itertools
+        keys = [k for k in VARIABLES if k in campaign.vary]
+        for i, values in enumerate(itertools.product(*(campaign.vary[k] for k in keys))):
+            spec = {"id": f"{i:04d}", **DEFAULTS, **dict(zip(keys, values))}
+            spec["noise_seed"] = int(spec["noise_seed"])
+            spec["brake_in_swing"] = bool(spec["brake_in_swing"])
+            specs.append(spec)
+        return specs
     for i in range(campaign.runs):
         spec = {"id": f"{i:04d}", **DEFAULTS}
         for key in VARIABLES:  # a fixed order, so adding a variable does not reshuffle the others
@@ -150,6 +171,8 @@ def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: str) -> d
         overrides = {"operator.cycle_file": str(cycle), "loadpin.seed": spec["noise_seed"],
                      "drives.seed": spec["noise_seed"] % 2147483647,
                      "loadpin.mount_angle": PSI2 + math.radians(spec["mount_error_deg"])}
+        if spec.get("noise_rms") is not None:
+            overrides["loadpin.noise_rms"] = float(spec["noise_rms"])
         sc = scenario_mod.load(scenario_path, overrides)
         sc.stop_time = stop_time
         result = master.run(sc, progress=False)

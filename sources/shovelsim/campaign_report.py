@@ -53,6 +53,7 @@ def rows_of(results: list[dict]) -> list[dict]:
                          "truth": res["pass"]["payload_true"], "estimate": est["payload_estimate"],
                          "error": est["error_percent"], "flagged": est["flagged"],
                          "brake": res["spec"]["brake_in_swing"], "mount_error_deg": res["spec"]["mount_error_deg"],
+                         "noise_rms": res["spec"].get("noise_rms"),
                          "settle_s": settle_time(res["history"][method]) if method in res["history"] else None,
                          "rope_error": res["pass"].get("rope_tension_error_percent")})
     return rows
@@ -93,6 +94,25 @@ def statistics(rows: list[dict], passes_per_truck: int) -> dict:
                                   "truck_mean_against_target_percent": float((ratio.mean() - 1) * 100)})
             out[f"{label}.{condition}"] = stats
     return out
+
+
+def explain(rows: list[dict], key: str, limit: float, passes_per_truck: int) -> str:
+    """Why a threshold misses: does it hold without the pin mounting error, or at the lower noise level?"""
+    parts = key.split(".")
+    method, condition, statistic = (parts[0], "all", parts[1]) if len(parts) == 2 else parts
+    reasons = []
+    noise_levels = sorted({r["noise_rms"] for r in rows if r["noise_rms"] is not None})
+    candidates = []
+    if len({r["mount_error_deg"] for r in rows}) > 1:
+        candidates.append(("without pin mounting error", lambda r: r["mount_error_deg"] == 0.0))
+    if len(noise_levels) > 1:
+        candidates.append((f"at the lowest noise level ({noise_levels[0]:g})", lambda r: r["noise_rms"] == noise_levels[0]))
+    for label, keep in candidates:
+        subset = [r for r in rows if keep(r)]
+        value = statistics(subset, passes_per_truck).get(f"{method}.{condition}", {}).get(statistic) if subset else None
+        if value is not None:
+            reasons.append(f"{label} {value:.2f} ({'holds' if abs(value) <= limit else 'misses too'})")
+    return "; ".join(reasons)
 
 
 def check_thresholds(stats: dict, thresholds: dict[str, float]) -> list[str]:
@@ -165,6 +185,12 @@ def write(out_dir: Path, campaign_name: str, thresholds: dict[str, float], passe
     rows = rows_of(results)
     stats = statistics(rows, passes_per_truck)
     breached = check_thresholds(stats, thresholds)
+    explained = []
+    for line in breached:
+        key = line.split(" ")[0].rstrip(":")
+        why = explain(rows, key, thresholds[key], passes_per_truck) if key in thresholds else ""
+        explained.append(f"{line}{' - ' + why if why else ''}")
+    breached = explained
     plot = _plot(rows, out_dir / "accuracy.png") if rows else None
     summary = {"campaign": campaign_name, "runs": len(results), "failed_runs": errors, "statistics": stats,
                "thresholds": thresholds, "breached": breached}
