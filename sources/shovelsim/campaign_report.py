@@ -1,7 +1,7 @@
 """``shovelsim report DIR``: the accuracy report of a campaign's runs (Markdown, HTML, JSON, plots).
 
 Per method (and per method and plant, when the campaign varies the plant) and condition (all, brake
-set in the swing or not): the per-pass error in % of truth
+set in the swing or not, each pin mounting error and each noise level the campaign samples): the per-pass error in % of truth
 (mean, std, p95 and max of its magnitude); per-truck figures over consecutive runs; the time into the
 swing at which each estimate settles within 1 % of its final value; the load-pin rope-force error
 against the pin mounting error. The 10/10/20 policy figures assume the operator loads each truck to
@@ -66,9 +66,16 @@ def statistics(rows: list[dict], passes_per_truck: int) -> dict:
     plants = sorted({r["plant"] for r in rows})
     if len(plants) > 1:
         groups += [(m, plant) for m, _ in groups for plant in plants]
+    conditions = dict(CONDITIONS)
+    for m in sorted({r["mount_error_deg"] for r in rows}):  # mounting error and noise level, when varied
+        if len({r["mount_error_deg"] for r in rows}) > 1:
+            conditions[f"mount{m:+g}deg"] = lambda r, m=m: r["mount_error_deg"] == m
+    for n in sorted({r["noise_rms"] for r in rows if r["noise_rms"] is not None}):
+        if len({r["noise_rms"] for r in rows}) > 1:
+            conditions[f"noise{n:g}"] = lambda r, n=n: r["noise_rms"] == n
     for method, plant in groups:
         label = method if plant is None else f"{method}@{plant}"
-        for condition, keep in CONDITIONS.items():
+        for condition, keep in conditions.items():
             sel = [r for r in rows if r["method"] == method and keep(r) and (plant is None or r["plant"] == plant)]
             if not sel:
                 continue
