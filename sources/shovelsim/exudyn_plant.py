@@ -270,7 +270,7 @@ class ExudynShovel:
         mbs = self.mbs
         mass = max(1.0, self.inputs["payload_mass"])
         if abs(mass - self.payload_set) > 1e-9:
-            mbs.SetObjectParameter(self.bPayload, "physicsMass", mass)
+            mbs.SetObjectParameter(self.bPayload, "mass", mass)
             self.payload_set = mass
         if not self.inputs["hoist_brake"]:
             self.last_drum_speed = 0.0

@@ -102,6 +102,8 @@ def fmu_defaults(v: dict[str, float] | None = None) -> dict[str, float]:
         "pin_mount_angle": v["geometry.pin_mount_angle"],
         "cabin_leg_length": derived_geometry(v)["cabin_leg_length"],
     })
+    from .kinematics import right_angled
+    out["right_angled_d3"] = right_angled(out)[2]  # handle horizontal, bail pin under the sheave's front
     return out
 
 
