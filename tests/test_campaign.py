@@ -4,8 +4,12 @@ thresholds, broken campaign files."""
 from __future__ import annotations
 
 import json
+import math
 import re
+import shutil
+import subprocess
 
+import numpy as np
 import pytest
 
 from shovelsim import campaign, campaign_report, cli
@@ -34,14 +38,14 @@ def write(tmp_path, seed=3, limit=1.0):
 
 def test_campaign_runs_resumes_and_reports_a_failing_run(tmp_path):
     c = campaign.load(write(tmp_path))
-    payloads = [s["payload_kg"] for s in campaign.run_specs(c)]
+    payloads = [s["passes"][0]["payload_kg"] for s in campaign.run_specs(c)]
     assert -5.0 in payloads and 80000.0 in payloads  # the seed gives a failing run and good ones
     assert campaign.run_specs(c) == campaign.run_specs(campaign.load(write(tmp_path)))  # reproducible
     out = tmp_path / "out"
     first = campaign.run(c, out, workers=2, progress=False)
     n_bad = payloads.count(-5.0)
     assert first == {"runs": 3, "ran": 3, "skipped": 0, "failed": n_bad}
-    bad = [s["id"] for s in campaign.run_specs(c) if s["payload_kg"] < 0]
+    bad = [s["id"] for s in campaign.run_specs(c) if s["passes"][0]["payload_kg"] < 0]
     assert "payload_kg >= 0" in (out / "runs" / bad[0] / "error.txt").read_text()
     again = campaign.run(c, out, workers=2, progress=False)
     assert again["ran"] == n_bad and again["skipped"] == 3 - n_bad  # finished runs are not run again
@@ -51,7 +55,9 @@ def test_campaign_runs_resumes_and_reports_a_failing_run(tmp_path):
     assert len(breached) == 1 and breached[0].startswith("method_ii.pass_p95 = ")
     stats = summary["statistics"]["method_ii.all"]
     assert stats["n"] == 3 - n_bad and stats["pass_p95"] < 2.0
-    assert (out / "report.html").read_text().count("<table>") == 2
+    assert summary["statistics"]["reported.all"]["n"] == 3 - n_bad  # the scenario's reported payload, first
+    page = (out / "report.html").read_text()
+    assert page.index("id=verdict") < page.index("Reported payload per plant") < page.index("Method method_ii")
     assert "Failed runs" in (out / "report.md").read_text()
 
 
@@ -71,6 +77,13 @@ def test_campaign_command_exits_non_zero_naming_the_breached_threshold(tmp_path,
     (lambda s: s.replace("brake_in_swing = [false, true]", "brake = [true]"), r"vary\.brake: unknown variable"),
     (lambda s: s.replace("payload_kg = [-5.0, 80000.0]", "payload_kg = { min = 5 }"), r"vary\.payload_kg: give a non-empty list"),
     (lambda s: s.replace('"method_ii.pass_p95"', '"p95"'), r"thresholds\.p95: expected"),
+    (lambda s: s.replace('"method_ii.pass_p95"', '"method_ii.pass_p59"'), r"thresholds\.method_ii\.pass_p59: unknown statistic"),
+    (lambda s: s.replace('"method_ii.pass_p95"', '"method_ii.nobrak.pass_p95"'), r"unknown condition 'nobrak'"),
+    (lambda s: s.replace('"method_ii.pass_p95" = 1.0', '"method_ii.coverage" = [98.0, 90.0]'), r"number or \[low, high\]"),
+    (lambda s: s.replace("[thresholds]", '"plant.no_such" = [1.0]\n[thresholds]'), r"vary\.plant\.no_such: plant has no parameter"),
+    (lambda s: s.replace("[thresholds]", '"nobody.mass" = [1.0]\n[thresholds]'), r"vary\.nobody\.mass: the scenario has no FMU"),
+    (lambda s: s.replace("[thresholds]", '"plant.dipper_mass" = ["heavy"]\n[thresholds]'), r"'heavy' is not a Real"),
+    (lambda s: s.replace("stop_time = 24.0", "stop_time = inf"), r"stop_time must be a positive number"),
     (lambda s: s + "\n[extra]\n", r"extra: unknown key"),
     (lambda s: s.replace("[campaign]", "[campaign"), r"not valid TOML"),
 ])
@@ -115,7 +128,7 @@ def test_campaign_runs_on_a_dask_cluster(tmp_path):
     assert counts == {"runs": 2, "ran": 2, "skipped": 0, "failed": 0}
     results = sorted((tmp_path / "out" / "runs").glob("*/result.json"))
     assert len(results) == 2
-    assert json.loads(results[0].read_text())["pass"]["payload_true"] == 80000.0
+    assert json.loads(results[0].read_text())["passes"][0]["payload_true"] == 80000.0
 
 
 def test_grid_sampling_runs_every_combination(tmp_path):
@@ -126,15 +139,117 @@ def test_grid_sampling_runs_every_combination(tmp_path):
     c = campaign.load(path)
     specs = campaign.run_specs(c)
     assert c.runs == 8 and len(specs) == 8
-    combos = {(s["payload_kg"], s["brake_in_swing"], s["mount_error_deg"]) for s in specs}
+    combos = {(s["passes"][0]["payload_kg"], s["passes"][0]["brake_in_swing"], s["mount_error_deg"]) for s in specs}
     assert len(combos) == 8
 
 
+def _rows(errors_and_mounts, method="method_ii"):
+    return [{"run": f"{i:04d}", "pass": 0, "method": method, "plant": "P", "truth": 1.0, "estimate": 1.0 + e / 100,
+             "sigma": 0.01, "error": e, "flagged": False, "brake": False,
+             "conditions": {"mount_error_deg": m, "payload_kg": 1.0, "plant": "P"}, "mount_error_deg": m,
+             "noise_rms": None, "settle_s": 1.0, "rope_error": 0.0, "truck": None}
+            for i, (e, m) in enumerate(errors_and_mounts)]
+
+
 def test_a_breach_is_explained_from_the_runs():
-    rows = [{"run": f"{i}", "method": "method_ii", "plant": "P", "truth": 1.0, "estimate": 1.0, "error": e,
-             "flagged": False, "brake": False, "mount_error_deg": m, "noise_rms": None, "settle_s": 1.0, "rope_error": 0.0}
-            for i, (e, m) in enumerate([(0.1, 0.0), (-0.2, 0.0), (2.5, -1.0), (-2.4, 1.0)])]
+    rows = _rows([(0.1, 0.0), (-0.2, 0.0), (2.5, -1.0), (-2.4, 1.0)])
     stats = campaign_report.statistics(rows, 2)
     assert campaign_report.check_thresholds(stats, {"method_ii.pass_p95": 1.0})
     why = campaign_report.explain(rows, "method_ii.pass_p95", 1.0, 2)
-    assert why.startswith("without pin mounting error 0.") and "(holds)" in why
+    assert why.startswith("breaks at mount_error_deg = -1 (2.50), mount_error_deg = 1 (2.40); holds at "
+                          "mount_error_deg = 0 (0.20)"), why
+
+
+def test_flagged_estimates_are_counted_not_averaged_and_coverage_counts_two_sigma():
+    rows = _rows([(0.5, 0.0), (2.5, 0.0), (30.0, 0.0), (-0.5, 0.0)])  # sigma 1 % of truth each
+    rows[2]["flagged"] = True  # 30 % off but flagged: never in the error statistics
+    stats = campaign_report.statistics(rows, 2)["method_ii.all"]
+    assert stats["flagged"] == 1 and stats["pass_max"] == pytest.approx(2.5)
+    assert stats["coverage"] == pytest.approx(100 * 2 / 3)  # 0.5 and -0.5 within 2 sigma, 2.5 outside
+    # the second truck holds the flagged pass: counted as incomplete, not summed
+    assert stats["trucks"] == 2 and stats["incomplete_trucks"] == 1
+    assert stats["truck_p95"] == pytest.approx(abs((1.005 + 1.025) / 2 - 1) * 100)
+
+
+def test_baseline_comparison_finds_an_injected_shift_and_not_noise():
+    rng = np.random.default_rng(1)
+    old = _rows([(e, 0.0) for e in rng.normal(0.0, 0.5, 60)])
+    same = _rows([(e, 0.0) for e in rng.normal(0.0, 0.5, 60)])  # another draw of the same behaviour
+    shifted = _rows([(e + 0.6, 0.0) for e in rng.normal(0.0, 0.5, 60)])  # a 0.6 % regression injected
+    assert not any(c["significant"] for c in campaign_report.compare(same, old))
+    flagged = {c["statistic"] for c in campaign_report.compare(shifted, old) if c["significant"]}
+    assert "method_ii.pass_mean" in flagged
+
+
+def test_report_baseline_command_exits_non_zero_on_a_change(tmp_path, capsys):
+    path = write(tmp_path)
+    path.write_text(path.read_text().replace("runs = 3", "runs = 2").replace("[-5.0, 80000.0]", "[80000.0]"))
+    c = campaign.load(path)
+    campaign.run(c, tmp_path / "a", workers=2, progress=False)
+    import shutil
+    shutil.copytree(tmp_path / "a", tmp_path / "b")
+    assert cli.main(["report", str(tmp_path / "b"), "--baseline", str(tmp_path / "a")]) in (0, 1)
+    assert "no significant change" in capsys.readouterr().out
+    for result in (tmp_path / "b" / "runs").glob("*/result.json"):  # inject a +3 % error into every estimate
+        doc = json.loads(result.read_text())
+        for row in doc["passes"]:
+            for est in [*row["estimates"].values(), row["reported"]]:
+                est["payload_estimate"] *= 1.03
+                est["error_percent"] = (est["payload_estimate"] / row["payload_true"] - 1) * 100
+        result.write_text(json.dumps(doc))
+    assert cli.main(["report", str(tmp_path / "b"), "--baseline", str(tmp_path / "a")]) == 1
+    assert "changed against the baseline: reported.pass_mean" in capsys.readouterr().err
+
+
+def test_a_changed_campaign_never_reuses_stale_runs_and_a_truncated_result_is_rerun(tmp_path):
+    path = write(tmp_path)
+    path.write_text(path.read_text().replace("runs = 3", "runs = 1").replace("[-5.0, 80000.0]", "[80000.0]"))
+    c = campaign.load(path)
+    out = tmp_path / "out"
+    assert campaign.run(c, out, workers=1, progress=False)["ran"] == 1
+    (run_id,) = [s["id"] for s in campaign.run_specs(c)]
+    result = out / "runs" / run_id / "result.json"
+    result.write_text(result.read_text()[:100])  # truncated, as by a crash mid-write
+    assert campaign.run(c, out, workers=1, progress=False) == {"runs": 1, "ran": 1, "skipped": 0, "failed": 0}
+    assert json.loads(result.read_text())["spec"]["id"] == run_id
+    path.write_text(path.read_text().replace("[80000.0]", "[70000.0]"))  # the campaign changed
+    changed = campaign.load(path)
+    assert [s["id"] for s in campaign.run_specs(changed)] != [run_id]
+    assert campaign.run(changed, out, workers=1, progress=False)["ran"] == 1
+    results, _ = campaign_report.load_runs(out)  # only the runs campaign.json lists now
+    assert [r["passes"][0]["payload_true"] for r in results] == [70000.0]
+
+
+def test_whole_truck_runs_vary_any_fmu_parameter(tmp_path):
+    path = write(tmp_path)
+    text = path.read_text().replace("runs = 3", "runs = 1\npasses_per_run = 2").replace("stop_time = 24.0", "stop_time = 48.0")
+    text = text.replace("[-5.0, 80000.0]", "[60000.0, 90000.0]").replace("brake_in_swing = [false, true]",
+                                                                         '"plant.dipper_mass" = [51500.0]')
+    path.write_text(text)
+    c = campaign.load(path)
+    (spec,) = campaign.run_specs(c)
+    assert len(spec["passes"]) == 2 and spec["parameters"] == {"plant.dipper_mass": 51500.0}
+    assert campaign.run(c, tmp_path / "out", workers=1, progress=False)["failed"] == 0
+    (result,) = campaign_report.load_runs(tmp_path / "out")[0]
+    assert [p["payload_true"] for p in result["passes"]] == [spec["passes"][k]["payload_kg"] for k in range(2)]
+    rows = campaign_report.rows_of([result])
+    assert {r["conditions"]["plant.dipper_mass"] for r in rows} == {51500.0}
+    # the dipper 3 % heavier than the estimator's model: Method II reads high (the plant got the parameter)
+    assert all(r["error"] > 0.5 for r in rows if r["method"] == "method_ii")
+    stats = campaign_report.statistics(rows, 4)
+    assert stats["method_ii.all"]["trucks"] == 1  # the run is the truck
+
+
+@pytest.mark.skipif(shutil.which("chromium") is None, reason="needs Debian's chromium (.ci/run installs it)")
+def test_report_renders_in_headless_chromium_with_the_verdict_first(tmp_path):
+    path = write(tmp_path, limit=1e-6)
+    path.write_text(path.read_text().replace("runs = 3", "runs = 1").replace("[-5.0, 80000.0]", "[80000.0]"))
+    c = campaign.load(path)
+    campaign.run(c, tmp_path / "out", workers=1, progress=False)
+    campaign_report.write(tmp_path / "out", c.name, c.thresholds, c.passes_per_truck)
+    dom = subprocess.run(["chromium", "--headless", "--no-sandbox", "--disable-gpu", "--dump-dom",
+                          (tmp_path / "out" / "report.html").as_uri()], capture_output=True, text=True, timeout=120).stdout
+    verdict = re.search(r'<p id="verdict"[^>]*><b>([^<]*)</b>', dom)
+    assert verdict, dom[:500]
+    assert verdict.group(1) == "0 of 1 thresholds hold; breached: method_ii.pass_p95"
+    assert dom.index('id="verdict"') < dom.index("<img")  # the verdict leads, the plots follow

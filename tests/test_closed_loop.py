@@ -86,7 +86,8 @@ def test_motor_current_with_the_brake_set_is_flagged_and_its_error_reported(defa
     rows = {r["pass"]: r for r in report_run.passes(default_noise)}
     for k in (2, 4):  # brake set in the loaded swing
         estimate = rows[k]["estimates"]["motor_current"]
-        assert estimate["flagged"] and estimate["status_max"] == 2
+        assert estimate["flagged"] and estimate["flags"] & 2  # hoist brake set with the drive torque as input
+        assert "hoist brake set with the drive torque as input" in estimate["flag_reasons"]
         assert abs(estimate["error_percent"]) > 5.0  # reported, not hidden: it is far off
     for k in (1, 3):
         estimate = rows[k]["estimates"]["motor_current"]

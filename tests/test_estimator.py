@@ -177,12 +177,13 @@ def test_every_method_recovers_20_to_110_t_within_half_a_percent_with_the_model_
 
 
 def test_probabilities_concentrate_next_to_the_truth(matched_runs):
-    hypotheses = np.linspace(0.0, 120000.0, 64)
+    with fmu("PayloadEstimator") as estimator:  # the default hypotheses
+        hypotheses = np.array([estimator.get(f"hypothesis[{i}]") for i in range(1, 65)])
     for payload, result in matched_runs.items():
         k = np.flatnonzero(result["operator.phase"] == 2)[-1]  # the end of the loaded swing
         mu = np.array([result[f"method_ii.probability[{i}]"][k] for i in range(1, 65)])
         assert mu.sum() == pytest.approx(1.0, abs=1e-9)
-        near = np.abs(hypotheses - payload) <= 120000.0 / 63  # the hypotheses next to the truth
+        near = np.abs(hypotheses - payload) <= hypotheses[1] - hypotheses[0]  # the hypotheses next to the truth
         assert mu[near].sum() > 0.99, (payload, hypotheses[np.argsort(mu)[-3:]])
 
 

@@ -124,12 +124,13 @@ def test_the_fmu_validates_and_keeps_the_rigid_plants_interface():
 
 
 def test_scenarios_differ_only_in_the_plant():
-    from shovelsim.scenario import default_scenario
-    rigid = default_scenario().read_text().splitlines()
-    exudyn = (default_scenario().parent / "truck-loading-exudyn.toml").read_text().splitlines()
-    changed = [b for a, b in zip([l for l in rigid if not l.startswith(("#", "name", "description"))],
-                                 [l for l in exudyn if not l.startswith(("#", "name", "description"))]) if a != b]
-    assert changed == ['fmu = "ShovelPlantExudyn"']
+    from shovelsim.scenario import default_scenario, read_document
+    rigid = read_document(default_scenario())
+    exudyn = read_document(default_scenario().parent / "truck-loading-exudyn.toml")
+    assert exudyn["fmus"]["plant"]["fmu"] == "ShovelPlantExudyn"
+    for doc in (rigid, exudyn):
+        del doc["fmus"]["plant"]["fmu"], doc["scenario"]["name"], doc["scenario"]["description"]
+    assert rigid == exudyn
 
 
 def test_closed_loop_brake_in_the_swing_on_the_exudyn_plant(tmp_path):

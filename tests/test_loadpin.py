@@ -168,7 +168,7 @@ def test_newton_raphson_on_grid_points_and_random_points_against_scipy_root():
     points += list(zip(rng.uniform(0.5e6, LOADS[-1], 1000), rng.uniform(BETAS[0], BETAS[-1], 1000)))
     results = {}
     for solver in (1, 2):
-        with fmu("LoadPinProcessor", solver=solver) as p:
+        with fmu("LoadPinProcessor", solver=solver, table_model=1) as p:
             its, failures, worst = [], 0, (0.0, 0.0)
             for P, b in points:
                 V = bilinear(P, b)
@@ -188,7 +188,7 @@ def test_newton_raphson_on_grid_points_and_random_points_against_scipy_root():
     print(f"\nAlgorithm 1: {failures1} failures, iterations mean {its1.mean():.2f} max {its1.max()}; "
           f"projected Newton: {failures2} failures, mean {its2.mean():.2f} max {its2.max()} ({len(points)} points)")
     # scipy on the same table, from the same least-squares seed, agrees with the FMU
-    with fmu("LoadPinProcessor") as p:
+    with fmu("LoadPinProcessor", table_model=1) as p:
         kx, ky = p.get("gain_x"), p.get("gain_y")
         for P, b in points[::25]:
             V = bilinear(P, b)
@@ -273,7 +273,7 @@ def test_noise_levels_after_processing():
 def test_alignment_sensitivity_follows_the_analytic_error():
     dphi = np.arange(-5.0, 5.01, 1.0)
     worst = 0.0
-    for alpha_deg in (56.5, 73.0, 85.0):
+    for alpha_deg in (56.5, 73.0, 84.0):  # 85 deg at -5 deg puts beta on the grid's edge (66 deg)
         ratio = tension_ratio(dphi, alpha_deg)
         half = math.radians(alpha_deg) / 2
         analytic = np.cos(half) / np.cos(half - np.radians(dphi))
@@ -281,7 +281,7 @@ def test_alignment_sensitivity_follows_the_analytic_error():
         slope = abs(ratio[-1] - ratio[0]) / 10 * 100  # % per deg
         assert 0.4 < slope < 2.0
         worst = max(worst, ratio[0] - 1)
-    assert worst > 0.085  # about 9 % at -5 deg in the worst calibrated case (report: over 10 %)
+    assert worst > 0.085  # about 9 % at -5 deg near the worst calibrated case (report: over 10 %)
 
 
 # ---- bad input ------------------------------------------------------------------------------------

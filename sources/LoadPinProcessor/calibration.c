@@ -84,3 +84,45 @@ bool calibration_load(const Instance *inst, const char *path, Grid2 *table)
         }
     return true;
 }
+
+/* Replaces each rotation's readings by its least-squares cubic in the load through zero,
+ * V(L) = c1 s + c2 s^2 + c3 s^3 with s = L / L_max (the calibration equation of ISO 376, at most
+ * third degree, here per rotation and bridge): the fit averages the rig's reading noise and
+ * hysteresis, which interpolating the raw readings would keep. Returns the rms residual [V/V], or
+ * a negative value when a rotation has fewer than 4 loads. */
+double calibration_fit_cubic(Grid2 *table)
+{
+    if (table->nx < 4) return -1.0;
+    double scale = table->x[table->nx - 1], sum_squares = 0.0;
+    for (int k = 0; k < 2; k++)
+        for (int j = 0; j < table->ny; j++) {
+            double normal[3][3] = {{0}}, rhs[3] = {0};
+            for (int i = 0; i < table->nx; i++) {
+                double s = table->x[i] / scale, basis[3] = {s, s * s, s * s * s};
+                for (int a = 0; a < 3; a++) {
+                    rhs[a] += basis[a] * table->f[k][j][i];
+                    for (int b = 0; b < 3; b++) normal[a][b] += basis[a] * basis[b];
+                }
+            }
+            /* Gaussian elimination on the 3 x 3 normal equations (symmetric positive definite). */
+            for (int a = 0; a < 3; a++)
+                for (int r = a + 1; r < 3; r++) {
+                    double factor = normal[r][a] / normal[a][a];
+                    for (int b = a; b < 3; b++) normal[r][b] -= factor * normal[a][b];
+                    rhs[r] -= factor * rhs[a];
+                }
+            double coefficient[3];
+            for (int a = 2; a >= 0; a--) {
+                double sum = rhs[a];
+                for (int b = a + 1; b < 3; b++) sum -= normal[a][b] * coefficient[b];
+                coefficient[a] = sum / normal[a][a];
+            }
+            for (int i = 0; i < table->nx; i++) {
+                double s = table->x[i] / scale;
+                double fitted = s * (coefficient[0] + s * (coefficient[1] + s * coefficient[2]));
+                sum_squares += pow(fitted - table->f[k][j][i], 2);
+                table->f[k][j][i] = fitted;
+            }
+        }
+    return sqrt(sum_squares / (2.0 * table->nx * table->ny));
+}

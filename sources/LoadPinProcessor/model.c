@@ -2,11 +2,16 @@
  *
  * Stage I    loop current i = Vm / R, classified by NAMUR NE 43; bridge output
  *            V = (i - i_min) / (i_max - i_min) * span_voltage / excitation  [V/V].
- * Stage II   solve Phi(P, beta) = V on the bilinear calibration table, seeded by the
- *            least-squares gains (P0 = |(Kx Vx, Ky Vy)|, beta0 = atan2(Ky Vy, Kx Vx)).
- * Stage III  alpha = 2 (beta - phi), phi = psi1 - psi2; wrap = pi - alpha; Tp = P / (2 cos(alpha/2)).
+ * Stage II   solve Phi(P, beta) = V on the calibration table (bilinear, or per-rotation cubic fits
+ *            interpolated by cubic Lagrange polynomials), seeded by the least-squares gains
+ *            (P0 = |(Kx Vx, Ky Vy)|, beta0 = atan2(Ky Vy, Kx Vx)).
+ * Stage III  the pin's force turned into the boom plane by the mounting angle psi2 + mount_offset, plus
+ *            the sheave's centripetal force: the rope resultant R at direction theta;
+ *            alpha = 2 (theta - psi1) (or the kinematic alpha); wrap = pi - alpha; Tp = |R| / (2 cos(alpha/2)).
  * Filter     Kaiser-window FIR, one sample per sample_period: on Tp and alpha (filter_position 1, the
  *            report), or on the two bridge outputs before stages II and III (filter_position 2).
+ * Self-calibration  the mounting offset from the filtered pin angle against the kinematic rope angle
+ *            (SPEC section 2: the resultant lies on the legs' bisector, at psi1 + alpha/2).
  *
  * The solvers work in scaled units: p = P / P_max and the residual in mV/V, so the Jacobian
  * entries are of order one and the report's singularity test |det J| < 1e-8 is meaningful.
@@ -21,6 +26,12 @@
 enum { STATUS_OK = 0, STATUS_OUT_OF_RANGE = 1, STATUS_LOOP_FAULT = 2, STATUS_NOT_CONVERGED = 3, STATUS_INVALID = 4 };
 enum { LOOP_OK = 0, LOOP_BELOW = 1, LOOP_ABOVE = 2, LOOP_FAIL_LOW = 3, LOOP_FAIL_HIGH = 4, LOOP_NAN = 5 };
 enum { SOLVER_ALGORITHM_1 = 1, SOLVER_PROJECTED_NEWTON = 2 };
+enum { TABLE_BILINEAR = 1, TABLE_CUBIC = 2 };
+enum { ANGLE_PIN = 1, ANGLE_KINEMATIC = 2 };
+enum { ALIGNMENT_CONVERGED = 0, ALIGNMENT_CONVERGING = 1, ALIGNMENT_NO_REFERENCE = 2, ALIGNMENT_TURNED = 3 };
+
+#define NOISE_TIME 10.0  /* [s] memory of the measured angle noise */
+#define NOISE_WARMUP 20  /* samples before the measured noise is trusted */
 
 /* NAMUR NE 43 band edges [A]; the edges belong to the better class. */
 #define NE43_FAIL_LOW 3.6e-3
@@ -43,6 +54,7 @@ static int classify_current(double current)
 
 typedef struct {
     const Grid2 *table;
+    bool cubic;        /* table_model 2 */
     double p_scale;    /* [N]: P = p * p_scale */
     double lo[2], hi[2]; /* grid box in (p, beta) */
     double target[2];  /* measured bridge outputs [mV/V] */
@@ -52,7 +64,8 @@ typedef struct {
 static void residual(const Problem *pb, const double x[2], double r[2], double jac[2][2])
 {
     double value[2], grad[2][2];
-    grid2_eval(pb->table, x[0] * pb->p_scale, x[1], value, jac ? grad : NULL);
+    if (pb->cubic) grid2_eval_cubic(pb->table, x[0] * pb->p_scale, x[1], value, jac ? grad : NULL);
+    else grid2_eval(pb->table, x[0] * pb->p_scale, x[1], value, jac ? grad : NULL);
     for (int k = 0; k < 2; k++) {
         r[k] = value[k] * RESIDUAL_SCALE - pb->target[k];
         if (jac) {
@@ -149,17 +162,18 @@ static int solve_projected_newton(const Problem *pb, double x[2], double tol, in
     return on_boundary(pb, x) ? STATUS_OUT_OF_RANGE : STATUS_NOT_CONVERGED;
 }
 
-/* Stages II and III: bridge outputs [V/V] to P, beta, Tp, alpha; returns the status. */
-static int solve_force(Instance *inst, const double bridge[2], double result[4], int *iterations)
+/* Stage II: bridge outputs [V/V] to the pin force P [N] and load angle beta [rad] in the pin frame. */
+static int solve_pin(const Instance *inst, const double bridge[2], double *force, double *beta, int *iterations)
 {
     const Variables *v = &inst->d.v;
     const ModelState *s = &inst->d.s;
     const Grid2 *g = &s->table;
     double px0 = s->gain[0] * bridge[0], py0 = s->gain[1] * bridge[1];
     double p0 = hypot(px0, py0), beta0 = atan2(py0, px0);
+    *iterations = 0;
     if (p0 < v->min_pin_force || p0 > 1.2 * v->max_pin_force) return STATUS_OUT_OF_RANGE;
-    Problem pb = {g, g->x[g->nx - 1], {g->x[0] / g->x[g->nx - 1], g->y[0]}, {1.0, g->y[g->ny - 1]},
-                  {bridge[0] * RESIDUAL_SCALE, bridge[1] * RESIDUAL_SCALE}};
+    Problem pb = {g, v->table_model == TABLE_CUBIC, g->x[g->nx - 1], {g->x[0] / g->x[g->nx - 1], g->y[0]},
+                  {1.0, g->y[g->ny - 1]}, {bridge[0] * RESIDUAL_SCALE, bridge[1] * RESIDUAL_SCALE}};
     /* The seed, pushed inside the grid by 2 % of its extent. */
     double x[2] = {p0 / pb.p_scale, beta0};
     for (int k = 0; k < 2; k++) {
@@ -169,21 +183,113 @@ static int solve_force(Instance *inst, const double bridge[2], double result[4],
     double tol = v->tolerance * RESIDUAL_SCALE;
     int status = v->solver == SOLVER_ALGORITHM_1 ? solve_algorithm_1(&pb, x, tol, v->max_iterations, iterations)
                                                  : solve_projected_newton(&pb, x, tol, v->max_iterations, iterations);
-    double phi = v->psi1 - v->psi2;
-    double p = x[0] * pb.p_scale, beta = x[1];
-    double alpha = 2.0 * (beta - phi);
-    double half_cos = cos(0.5 * alpha);
-    if (status == STATUS_OK && !(half_cos > 0.05)) status = STATUS_OUT_OF_RANGE; /* alpha near 180 deg */
-    if (status == STATUS_OK) {
-        result[0] = p;
-        result[1] = beta;
-        result[2] = p / (2.0 * half_cos);
-        result[3] = alpha;
-    }
+    *force = x[0] * pb.p_scale;
+    *beta = x[1];
     return status;
 }
 
-/* One sample: stage I to III, then the filters. */
+/* The rope legs' resultant in the boom-plane frame from the pin's reading: turned by the mounting angle
+ * in use, plus the sheave's centripetal force (the pin accelerates the sheave towards the swing axis,
+ * so it reads m w^2 r less towards the cabin than the ropes pull). Returns its direction [rad]. */
+static double rope_resultant(const Instance *inst, double force, double beta, double mounting, double *magnitude)
+{
+    const Variables *v = &inst->d.v;
+    double swing_rate = v->swing_motor_speed / v->swing_ratio;
+    double fx = force * cos(beta + mounting) + v->sheave_mass * swing_rate * swing_rate * v->sheave_swing_radius;
+    double fy = force * sin(beta + mounting);
+    *magnitude = hypot(fx, fy);
+    return atan2(fy, fx);
+}
+
+/* Stage III: result = (P, beta, Tp, alpha); alpha from the pin (mounting angle psi2 + offset) or,
+ * with rope_angle_source 2 and a valid kinematic angle, the given kinematic one. */
+static int force_balance(const Instance *inst, double force, double beta, double kinematic_alpha,
+                         bool kinematic_ok, double result[4])
+{
+    const Variables *v = &inst->d.v;
+    double magnitude, direction = rope_resultant(inst, force, beta, v->psi2 + inst->d.s.offset, &magnitude);
+    double alpha = v->rope_angle_source == ANGLE_KINEMATIC && kinematic_ok ? kinematic_alpha
+                                                                            : 2.0 * (direction - v->psi1);
+    double half_cos = cos(0.5 * alpha);
+    if (!(half_cos > 0.05)) return STATUS_OUT_OF_RANGE; /* alpha near 180 deg */
+    result[0] = force;
+    result[1] = beta;
+    result[2] = magnitude / (2.0 * half_cos);
+    result[3] = alpha;
+    return STATUS_OK;
+}
+
+/* The mounting offset a reading shows: the rope resultant's direction predicted by the kinematics,
+ * psi1 + alpha/2, minus the direction the pin reads with the nominal mounting angle psi2. */
+static double offset_sample(const Instance *inst, double force, double beta, double kinematic_alpha)
+{
+    double magnitude, direction = rope_resultant(inst, force, beta, inst->d.v.psi2, &magnitude);
+    return inst->d.v.psi1 + 0.5 * kinematic_alpha - direction;
+}
+
+/* Self-calibration: a Kalman filter on the mounting offset as a random walk. Its measurement is one
+ * block of samples (alignment_block_time): the bridges averaged over the block, solved once, against
+ * the block's mean kinematic angle. Averaging the bridges before the non-linear solve keeps the noise's
+ * curvature bias out (it shrinks with the averaged noise's variance); the block's variance is the
+ * per-sample one over the block's length, the per-sample one measured online from successive
+ * differences of single-sample offsets (independent of the offset and of slow trends). */
+static void self_calibrate(Instance *inst, const double bridge[2], double raw_force, double raw_beta)
+{
+    const Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
+    double dt = v->sample_period, y_raw = offset_sample(inst, raw_force, raw_beta, v->kinematic_rope_angle);
+    if (s->alignment_samples > 0) {
+        double difference = y_raw - s->last_raw_difference;
+        double weight = fmax(1.0 / (double)s->alignment_samples, dt / NOISE_TIME);
+        s->noise_var += weight * (0.5 * difference * difference - s->noise_var);
+    }
+    s->last_raw_difference = y_raw;
+    s->alignment_samples++;
+    double swing_rate = v->swing_motor_speed / v->swing_ratio;
+    const double values[4] = {bridge[0], bridge[1], v->kinematic_rope_angle, swing_rate * swing_rate};
+    for (int k = 0; k < 4; k++) s->block_sum[k] += values[k];
+    s->block_count++;
+    int block = (int)fmax(1.0, round(v->alignment_block_time / dt));
+    if (s->block_count < block) return;
+    double mean[4];
+    for (int k = 0; k < 4; k++) mean[k] = s->block_sum[k] / s->block_count;
+    memset(s->block_sum, 0, sizeof s->block_sum);
+    s->block_count = 0;
+    double force, beta;
+    int unused;
+    if (solve_pin(inst, mean, &force, &beta, &unused) != STATUS_OK) return;
+    /* the block's mean centripetal term: rope_resultant takes it from the swing speed */
+    Variables *vw = &inst->d.v;
+    double speed = vw->swing_motor_speed;
+    vw->swing_motor_speed = sqrt(mean[3]) * v->swing_ratio;
+    double y = offset_sample(inst, force, beta, mean[2]);
+    vw->swing_motor_speed = speed;
+    double floor = v->alignment_angle_floor, block_time = block * dt;
+    double r = (s->noise_var + floor * floor) / block;
+    if (s->alignment_samples < NOISE_WARMUP) r = fmax(r, pow(v->mount_offset_start_sigma, 2)); /* noise not known yet */
+    s->offset_var += v->alignment_drift * v->alignment_drift * block_time / 3600.0;
+    double gain = s->offset_var / (s->offset_var + r);
+    s->offset += gain * (y - s->offset);
+    s->offset_var *= 1.0 - gain;
+    /* Jump: the short mean leaves the estimate by more than alignment_jump and 5 sigma. */
+    double a = fmin(1.0, block_time / v->alignment_jump_time);
+    s->short_mean = s->alignment_blocks == 0 ? y : s->short_mean + a * (y - s->short_mean);
+    s->alignment_blocks++;
+    double short_var = r * a / (2.0 - a), deviation = fabs(s->short_mean - s->offset);
+    if (s->alignment_status != ALIGNMENT_TURNED && s->alignment_blocks > 2 &&
+        deviation > v->alignment_jump && deviation > 5.0 * sqrt(short_var + s->offset_var)) {
+        s->alignment_status = ALIGNMENT_TURNED;
+        s->alignment_jumps++;
+        s->offset = s->short_mean;
+        s->offset_var = pow(v->mount_offset_start_sigma, 2);
+    } else if (s->offset_var <= pow(v->alignment_converged, 2)) {
+        s->alignment_status = ALIGNMENT_CONVERGED;
+    } else if (s->alignment_status != ALIGNMENT_TURNED) {
+        s->alignment_status = ALIGNMENT_CONVERGING;
+    }
+}
+
+/* One sample: stage I to III, the filters, the self-calibration. */
 static void process_sample(Instance *inst)
 {
     Variables *v = &inst->d.v;
@@ -215,9 +321,28 @@ static void process_sample(Instance *inst)
     v->bridge_x = bridge[0];
     v->bridge_y = bridge[1];
 
+    /* The kinematic angle now and as old as the FIR's delay (half its order, linear phase). */
+    bool kinematic_ok = v->kinematic_valid && isfinite(v->kinematic_rope_angle);
+    if (kinematic_ok) {
+        s->kinematic_head = (s->kinematic_head + 1) % FIR_MAX_TAPS;
+        s->kinematic_history[s->kinematic_head] = v->kinematic_rope_angle;
+        if (s->kinematic_count < FIR_MAX_TAPS) s->kinematic_count++;
+    } else {
+        s->kinematic_count = 0;
+    }
+    int delay = (int)v->fir_order / 2;
+    bool delayed_ok = kinematic_ok && s->kinematic_count > delay;
+    double kinematic_delayed = delayed_ok ? s->kinematic_history[(s->kinematic_head - delay + FIR_MAX_TAPS) % FIR_MAX_TAPS]
+                                          : 0.0;
+
     int iterations = 0;
     double result[4] = {0};
-    if (status == STATUS_OK) status = solve_force(inst, bridge, result, &iterations);
+    double raw_force = 0.0, raw_beta = 0.0;
+    if (status == STATUS_OK) {
+        status = solve_pin(inst, bridge, &raw_force, &raw_beta, &iterations);
+        if (status == STATUS_OK)
+            status = force_balance(inst, raw_force, raw_beta, v->kinematic_rope_angle, kinematic_ok, result);
+    }
     v->iterations = iterations;
     v->status = status;
     if (status == STATUS_OK) {
@@ -234,18 +359,33 @@ static void process_sample(Instance *inst)
         v->rope_tension_filtered = fir_filter(&s->fir_tension, s->good[2]);
         v->rope_angle_filtered = fir_filter(&s->fir_angle, s->good[3]);
     } else {
-        /* The last good bridge outputs are filtered, then solved again. */
-        double filtered[2] = {fir_filter(&s->fir_bridge[0], s->good_bridge[0]),
-                              fir_filter(&s->fir_bridge[1], s->good_bridge[1])};
-        double again[4];
+        /* The last good bridge outputs filtered, then solved again. */
+        double filtered_bridge[2] = {fir_filter(&s->fir_bridge[0], s->good_bridge[0]),
+                                     fir_filter(&s->fir_bridge[1], s->good_bridge[1])};
+        double filtered_force, filtered_beta, again[4];
         int unused;
-        if (solve_force(inst, filtered, again, &unused) == STATUS_OK) {
+        if (solve_pin(inst, filtered_bridge, &filtered_force, &filtered_beta, &unused) == STATUS_OK &&
+            force_balance(inst, filtered_force, filtered_beta, kinematic_delayed, delayed_ok, again) == STATUS_OK) {
             s->good_filtered[0] = again[2];
             s->good_filtered[1] = again[3];
         }
         v->rope_tension_filtered = s->good_filtered[0];
         v->rope_angle_filtered = s->good_filtered[1];
     }
+    if (v->self_calibration && status == STATUS_OK && kinematic_ok && raw_force >= v->alignment_min_force) {
+        self_calibrate(inst, bridge, raw_force, raw_beta);
+    } else { /* a block holds consecutive good samples only */
+        memset(s->block_sum, 0, sizeof s->block_sum);
+        s->block_count = 0;
+    }
+    v->mount_offset = s->offset;
+    v->mount_offset_sigma = sqrt(s->offset_var);
+    v->mount_angle = v->psi2 + s->offset;
+    v->alignment_status = s->alignment_status;
+    v->alignment_jumps = s->alignment_jumps;
+    v->alignment_samples = (int32_t)fmin((double)s->alignment_samples, 2147483647.0);
+    bool kinematic_tension = v->rope_angle_source == ANGLE_KINEMATIC && kinematic_ok;
+    v->rope_tension_bias_sigma = kinematic_tension ? 0.0 : fabs(tan(0.5 * s->good[3])) * v->mount_offset_sigma;
 }
 
 void model_reset(Instance *inst)
@@ -284,6 +424,15 @@ FmuStatus model_initialize(Instance *inst)
     s->gain[1] = sxy[1] / sxx[1];
     v->gain_x = s->gain[0];
     v->gain_y = s->gain[1];
+    v->calibration_fit_residual = 0.0;
+    if (v->table_model == TABLE_CUBIC) {
+        if (g->nx < 4 || g->ny < 4) {
+            fmu_error(inst, "%s: table_model 2 needs at least 4 loads and 4 rotations, found %d and %d.", path, g->nx,
+                      g->ny);
+            return FMU_ERROR;
+        }
+        v->calibration_fit_residual = calibration_fit_cubic(&s->table);
+    }
     v->max_pin_force = g->x[g->nx - 1];
     v->grid_loads = g->nx;
     v->grid_angles = g->ny;
@@ -297,6 +446,9 @@ FmuStatus model_initialize(Instance *inst)
     s->fir_bridge[0] = s->fir_bridge[1] = s->fir_tension;
     fmu_event(inst, "calibration table %s: %d loads x %d angles, Kx = %g N, Ky = %g N per V/V.", path, g->nx, g->ny,
               s->gain[0], s->gain[1]);
+    s->offset = v->mount_offset_start;
+    s->offset_var = v->mount_offset_start_sigma * v->mount_offset_start_sigma;
+    s->alignment_status = ALIGNMENT_NO_REFERENCE;
     s->start_time = inst->d.time;
     s->next_sample = 1;
     process_sample(inst); /* the sample at the start time */

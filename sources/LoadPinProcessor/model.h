@@ -17,6 +17,17 @@ typedef struct {
     bool have_good;     /* a good sample has been seen */
     double good[4];     /* last good P [N], beta [rad], Tp [N], alpha [rad] */
     double good_bridge[2];
+    double kinematic_history[FIR_MAX_TAPS]; /* kinematic_rope_angle [rad], newest at kinematic_head */
+    int kinematic_head, kinematic_count;
+    /* Self-calibration of the mounting offset: a Kalman filter on a random walk. */
+    double offset, offset_var;      /* [rad], [rad^2] */
+    double noise_var;               /* per-sample variance of the angle difference [rad^2], measured */
+    double last_raw_difference;     /* [rad], for the noise from successive differences */
+    double short_mean;              /* [rad], the jump detector's short mean */
+    double block_sum[4];            /* the running block's sums: bridge x, y [V/V], kinematic alpha [rad], w^2 */
+    int block_count;
+    int64_t alignment_samples, alignment_blocks;
+    int alignment_status, alignment_jumps;
     double start_time;  /* [s] */
     int64_t next_sample; /* index of the next sample instant start_time + k * sample_period */
 } ModelState;

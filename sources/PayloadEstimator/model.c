@@ -26,7 +26,19 @@
 #include "lib/linalg.h"
 
 enum { METHOD_MOTOR_CURRENT = 1, METHOD_II = 2, METHOD_III = 3 };
-enum { STATUS_OK = 0, STATUS_HELD = 1, STATUS_BRAKE = 2, STATUS_INVALID = 3, STATUS_NUMERIC = 4, STATUS_FALLBACK = 5 };
+enum { STATUS_OK = 0, STATUS_HELD = 1, STATUS_BRAKE = 2, STATUS_INVALID = 3, STATUS_NUMERIC = 4, STATUS_FALLBACK = 5,
+       STATUS_EDGE = 6 };
+/* pass_flags: what happened in a loaded swing; PASS_UNTRUSTED ones keep the pass out of the truck total. */
+enum { PASS_HELD = 1, PASS_BRAKE = 2, PASS_INVALID = 4, PASS_NUMERIC = 8, PASS_FALLBACK = 16, PASS_EDGE = 32 };
+#define PASS_UNTRUSTED (PASS_BRAKE | PASS_EDGE)
+static const int STATUS_FLAG[] = {0, PASS_HELD, PASS_BRAKE, PASS_INVALID, PASS_NUMERIC, PASS_FALLBACK, PASS_EDGE};
+
+/* The sample's status, remembered in the running swing's flags. */
+static void set_status(Instance *inst, int status)
+{
+    inst->d.v.status = status;
+    inst->d.s.swing_flags |= STATUS_FLAG[status];
+}
 
 typedef struct {
     double swing, crowd, hoist; /* motor torques [N m] (hoist: both motors) */
@@ -120,6 +132,8 @@ static bool measure(Instance *inst, double tension, double z[7], double r_diag[7
     if (!converged || !isfinite(q[1])) return false;
     s->theta2_guess = q[1];
     shovel_rope(&s->p, q, zero, rope);
+    v->rope_angle_kinematic = rope[SHOVEL_ROPE_ALPHA];
+    v->kinematic_valid = true;
     double g2 = rope[SHOVEL_ROPE_GRAD_THETA2], g3 = rope[SHOVEL_ROPE_GRAD_D3];
     double w1 = v->swing_speed / v->swing_ratio, v3 = v->crowd_speed / v->crowd_ratio;
     double w2 = (-v->hoist_speed / k - g3 * v3) / g2;
@@ -147,6 +161,8 @@ static void reset_bank(Instance *inst, const double z[7], const double r_diag[7]
         f->log_mu = -log((double)s->n);
     }
     s->bank_running = true;
+    s->nis_sum = 0.0;
+    s->nis_count = 0;
 }
 
 /* One predict-update cycle of filter j; returns false on a numerical failure. */
@@ -299,9 +315,6 @@ static void estimate(Instance *inst)
             sigma = sqrt(-1.0 / (2.0 * a));
         }
     }
-    s->payload = payload;
-    s->sigma = sigma;
-    s->mean = mean;
     double nis = 0.0;
     int likeliest = 0;
     for (int j = 0; j < n; j++) {
@@ -310,7 +323,29 @@ static void estimate(Instance *inst)
         if (s->filter[j].log_mu > s->filter[likeliest].log_mu) likeliest = j;
     }
     v->nis = nis;
+    s->nis_sum += nis;
+    s->nis_count++;
     memcpy(v->state, s->filter[likeliest].x, sizeof v->state);
+    /* The equivalent attachment mass: gravity on the handle is affine in the payload, h2(M) = h2(0) + M dh2/dM,
+     * and the rope tension holds it, so T is proportional to M + M0 with M0 = h2(0) / (dh2/dM). */
+    double zero[3] = {0, 0, 0}, h0[3], h1[3], probe = 1000.0;
+    shovel_bias(&s->p, s->filter[likeliest].x, zero, 0.0, h0);
+    shovel_bias(&s->p, s->filter[likeliest].x, zero, probe, h1);
+    s->attachment_mass = fabs(h1[1] - h0[1]) > 0.0 ? h0[1] / ((h1[1] - h0[1]) / probe) : 0.0;
+    /* The statistical spread, widened when the innovations are larger than the filters expect (NIS above
+     * its expectation m), and the systematic errors on the equivalent suspended mass. */
+    double nis_ratio = s->nis_count > 0 ? s->nis_sum / (double)s->nis_count / (double)v->measurements : 1.0;
+    double suspended = fmax(payload + s->attachment_mass, 0.0);
+    double bias = v->method_used == METHOD_MOTOR_CURRENT ? 0.0 : v->rope_tension_bias_sigma;
+    double systematic = hypot(bias, v->model_error) * suspended;
+    s->sigma_statistical = sigma;
+    s->payload = payload;
+    s->sigma = sqrt(sigma * sigma * fmax(1.0, nis_ratio) + systematic * systematic);
+    s->mean = mean;
+    if (best == 0 || best == n - 1) { /* the likelihood still rises at the range's end: the payload lies beyond it */
+        s->swing_flags |= PASS_EDGE;
+        if (v->status == STATUS_OK) v->status = STATUS_EDGE;
+    }
 }
 
 static void update_bank(Instance *inst, const Inputs *u, const double z[7], const double r_diag[7], int m, double dt)
@@ -327,7 +362,7 @@ static void update_bank(Instance *inst, const Inputs *u, const double z[7], cons
             memset(f->P, 0, sizeof f->P);
             for (int i = 0; i < NX; i++) f->P[i * NX + i] = 4.0 * r_diag[i];
             ll = -1e6;
-            v->status = STATUS_NUMERIC;
+            set_status(inst, STATUS_NUMERIC);
         }
         s->filter[j].loglik += ll;
         s->filter[j].log_mu += ll;
@@ -386,6 +421,12 @@ static void write_outputs(Instance *inst)
     ModelState *s = &inst->d.s;
     v->payload = s->payload;
     v->payload_sigma = s->sigma;
+    v->payload_sigma_statistical = s->sigma_statistical;
+    v->attachment_mass = s->attachment_mass;
+    v->pass_flags = s->pass_flags;
+    v->pass_trusted = s->pass_trusted;
+    v->pass_method = s->pass_method;
+    v->truck_untrusted_passes = s->truck_untrusted;
     v->payload_mean = s->mean;
     v->pass_payload = s->pass_payload;
     v->pass_payload_sigma = s->pass_sigma;
@@ -402,16 +443,18 @@ static void process_sample(Instance *inst, double dt)
     Variables *v = &inst->d.v;
     ModelState *s = &inst->d.s;
     v->status = STATUS_OK;
+    v->kinematic_valid = false;
     if (v->truck_change && !s->last_truck_change) {
         s->truck_payload = 0.0;
         s->pass_count = 0;
+        s->truck_untrusted = 0;
     }
     s->last_truck_change = v->truck_change;
     const double inputs[] = {v->swing_speed, v->crowd_speed, v->hoist_speed, v->swing_current, v->crowd_current,
                              v->hoist_current, v->swing_field, v->crowd_field, v->hoist_field};
     for (size_t i = 0; i < sizeof inputs / sizeof inputs[0]; i++)
         if (!isfinite(inputs[i])) {
-            v->status = STATUS_INVALID;
+            set_status(inst, STATUS_INVALID);
             write_outputs(inst);
             return;
         }
@@ -444,13 +487,13 @@ static void process_sample(Instance *inst, double dt)
     if (u.method != METHOD_MOTOR_CURRENT && !loadpin_ok) {
         if (s->loadpin_bad_time <= v->loadpin_grace && s->held_tension > 0.0) {
             u.tension = s->held_tension; /* a short dropout: the last good value */
-            v->status = STATUS_HELD;
+            set_status(inst, STATUS_HELD);
         } else {
             u.method = METHOD_MOTOR_CURRENT;
-            v->status = STATUS_FALLBACK;
+            set_status(inst, STATUS_FALLBACK);
         }
     }
-    if (u.method != METHOD_II && v->hoist_brake) v->status = STATUS_BRAKE; /* the drive torque is not the rope's */
+    if (u.method != METHOD_II && v->hoist_brake) set_status(inst, STATUS_BRAKE); /* the drive torque is not the rope's */
     v->method_used = u.method;
     int m = u.method == METHOD_III ? 7 : 6;
     v->measurements = m;
@@ -458,7 +501,7 @@ static void process_sample(Instance *inst, double dt)
                                 : (s->loadpin_bad_time <= v->loadpin_grace ? s->held_tension : v->hoist_ratio * u.hoist);
     double z[7], r_diag[7];
     if (!measure(inst, tension, z, r_diag)) {
-        v->status = STATUS_INVALID;
+        set_status(inst, STATUS_INVALID);
         write_outputs(inst);
         return;
     }
@@ -466,14 +509,28 @@ static void process_sample(Instance *inst, double dt)
     r_diag[6] = pow(v->tension_noise * fmax(fabs(u.tension), 1e5), 2);
     bool started, ended;
     detect(inst, z[3], tension, dt, &started, &ended);
-    if (started) reset_bank(inst, z, r_diag); /* from this measurement: the next sample predicts and updates */
-    else if (s->bank_running) update_bank(inst, &u, z, r_diag, m, dt);
+    if (started) {
+        reset_bank(inst, z, r_diag); /* from this measurement: the next sample predicts and updates */
+        s->bank_method = u.method;
+        s->swing_flags = 0;
+    } else if (s->bank_running && u.method != s->bank_method) {
+        /* The input changed (the load pin failed for good): likelihoods under another input model do not
+         * compare, so the bank restarts on the new one; the pass's estimate comes from the rest of the swing. */
+        reset_bank(inst, z, r_diag);
+        s->bank_method = u.method;
+    } else if (s->bank_running) {
+        update_bank(inst, &u, z, r_diag, m, dt);
+    }
     if (ended) {
         s->bank_running = false;
         s->pass_payload = s->payload;
         s->pass_sigma = s->sigma;
         s->pass_count++;
-        s->truck_payload += s->payload;
+        s->pass_flags = s->swing_flags;
+        s->pass_method = s->bank_method;
+        s->pass_trusted = (s->swing_flags & PASS_UNTRUSTED) == 0;
+        if (s->pass_trusted) s->truck_payload += s->payload;
+        else s->truck_untrusted++;
     }
     write_outputs(inst);
 }

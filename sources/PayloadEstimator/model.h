@@ -32,6 +32,13 @@ typedef struct {
     double moved;            /* largest swing speed in the running phase [rad/s] */
     double tension_at_stop;  /* [N] */
     bool bank_running;
+    int bank_method;         /* input method the bank runs on */
+    int swing_flags;         /* PASS_* flags of the running loaded swing */
+    double nis_sum;          /* sum of the weighted NIS over the running swing, and its count */
+    int64_t nis_count;
+    double sigma_statistical, attachment_mass; /* [kg] */
+    int pass_flags, pass_method, truck_untrusted;
+    bool pass_trusted;
     double payload, sigma, mean; /* [kg] */
     double pass_payload, pass_sigma, truck_payload; /* [kg] */
     int pass_count;

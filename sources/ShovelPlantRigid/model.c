@@ -124,7 +124,9 @@ static void update_outputs(Instance *inst, const Evaluation *e)
     v->dipper_z = points[SHOVEL_POINT_DIPPER_Z];
     v->rope_tension = e->tension;
     v->rope_angle = e->rope[SHOVEL_ROPE_ALPHA];
-    v->pin_force_x = e->tension * e->rope[SHOVEL_ROPE_PIN_X];
+    /* The pin also carries the sheave, which turns with the house: it pulls the sheave towards the swing
+     * axis (m w^2 r), so it reads that much less towards the cabin (as the Exudyn plant's joint does). */
+    v->pin_force_x = e->tension * e->rope[SHOVEL_ROPE_PIN_X] - v->sheave_mass * qd[0] * qd[0] * v->sheave_x;
     v->pin_force_y = e->tension * e->rope[SHOVEL_ROPE_PIN_Y];
     v->payload_true = isfinite(v->payload_mass) ? fmax(0.0, v->payload_mass) : 0.0;
     v->brake_holding = s->locked;

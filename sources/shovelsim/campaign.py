@@ -1,35 +1,47 @@
-"""Regression campaigns: many single-pass runs of a scenario over sampled conditions.
+"""Regression campaigns: many runs of a scenario over sampled conditions.
 
     [campaign]
     name = "default"
     scenario = "../truck-loading.toml"   # relative to the campaign file
     runs = 100                            # (sampling = "grid": every combination of the [vary] lists)
     seed = 2026
-    stop_time = 24.0                      # [s] per run: one pass
-    passes_per_truck = 4                  # consecutive runs make a truck for the per-truck figures
+    passes_per_run = 4                    # a run loads this many passes: 4 = a whole truck
+    stop_time = 100.0                     # [s] per run (default 24 s per pass)
+    passes_per_truck = 4                  # single-pass runs only: consecutive runs make a truck
 
     [vary]                                # a list: uniform choice; a table {min, max}: uniform range
-    payload_kg = { min = 20000, max = 115000 }
-    swing_deg = { min = 60, max = 120 }
-    brake_in_swing = [false, true]
-    dig_resistance_N = [100000, 150000]
-    mount_error_deg = [0.0, 0.5, -0.5]
+    payload_kg = { min = 20000, max = 130000 }     # per pass
+    swing_deg = { min = 45, max = 150 }            # per pass
+    brake_in_swing = [false, true]                 # per pass
+    dig_resistance_N = [100000, 150000]            # per pass
+    mount_error_deg = { min = -2.0, max = 2.0 }    # per run, as every key below
     noise_seed = { min = 1, max = 1000000 }
-    plant = ["ShovelPlantRigid", "ShovelPlantExudyn"]  # the scenario's plant line swapped
+    plant = ["ShovelPlantRigid", "ShovelPlantExudyn"]  # the scenario's plant swapped (scenario extends)
     noise_rms = [0.05, 0.09]              # load-pin bridge noise (default: the sensor's)
+    "plant.rope_damping_ratio" = [0.02, 0.05, 0.1]  # any parameter of any FMU of the scenario
+    "plant.dipper_mass" = { min = 48500.0, max = 51500.0 }
 
-    [thresholds]                          # "<method>[@<plant>][.<condition>].<statistic>" = limit [%]
-    "method_ii@ShovelPlantExudyn.pass_p95" = 1.0
+    [thresholds]    # "<method>[@<plant>][.<condition>].<statistic>" = limit [%], or [low, high]
+    "reported@ShovelPlantExudyn.pass_p95" = 1.0
+    "reported.coverage" = [90.0, 98.0]
+
+``method`` is an estimator instance of the scenario or ``reported`` (the scenario's reported payload);
+``condition`` is ``all``, ``brake``, ``nobrake``; statistics are listed in
+:data:`shovelsim.campaign_report.STATISTICS`.
 
 ``shovelsim campaign FILE [--out DIR] [--workers N] [--dask ADDRESS]`` runs it on all local cores
-(or on an existing Dask cluster) with a progress bar; finished runs (``runs/<id>/result.json``) are not run again; a failing run writes
-``runs/<id>/error.txt`` and the others go on. Then it writes the report and exits non-zero when
-a threshold is breached, naming it.
+(or on an existing Dask cluster) with a progress bar. A run's identity is a hash of everything it
+depends on (its conditions, the scenario documents, the FMU binaries, the stop time), so a changed
+campaign never reuses a stale result; a finished run (a readable ``runs/<id>/result.json``, written
+atomically) is not run again; a failing run writes ``runs/<id>/error.txt`` and the others go on.
+Then it writes the report and exits non-zero when a threshold is breached, naming it and the
+condition that breaks it.
 """
 
 from __future__ import annotations
 
 import concurrent.futures
+import hashlib
 import json
 import math
 import os
@@ -40,11 +52,14 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-VARIABLES = ("payload_kg", "swing_deg", "brake_in_swing", "dig_resistance_N", "mount_error_deg", "noise_seed", "plant",
-             "noise_rms")
+PASS_VARIABLES = ("payload_kg", "swing_deg", "brake_in_swing", "dig_resistance_N")
+RUN_VARIABLES = ("mount_error_deg", "noise_seed", "plant", "noise_rms")
+VARIABLES = PASS_VARIABLES + RUN_VARIABLES
 DEFAULTS = {"payload_kg": 100000.0, "swing_deg": 90.0, "brake_in_swing": False, "dig_resistance_N": 150000.0,
             "mount_error_deg": 0.0, "noise_seed": 1, "plant": None, "noise_rms": None}
 PLANTS = ("ShovelPlantRigid", "ShovelPlantExudyn")
+STOP_TIME_PER_PASS = 24.0  # [s] dig, loaded swing, dump, return and a margin
+CYCLE_HEADER = "pass,payload_kg,dig_s,dig_resistance_N,swing_deg,brake_in_swing,dump_s,new_truck"
 
 
 @dataclass
@@ -57,12 +72,83 @@ class Campaign:
     stop_time: float
     passes_per_truck: int
     vary: dict
-    thresholds: dict[str, float]
+    thresholds: dict[str, object]  # key -> limit (|value| <= limit) or (low, high)
     sampling: str = "random"  # or "grid": every combination of the lists in [vary]
+    passes_per_run: int = 1
+
+    @property
+    def parameters(self) -> list[str]:
+        """The varied FMU parameters ("instance.variable")."""
+        return [k for k in self.vary if "." in k]
 
 
 class CampaignError(ValueError):
     """A broken campaign file: one line naming the file and the key."""
+
+
+def _check_vary(path: Path, vary: dict, scenario_path: Path) -> None:
+    from .scenario import ScenarioError, load as load_scenario
+
+    parameters = [k for k in vary if "." in k]
+    sc = None
+    if parameters:
+        try:
+            sc = load_scenario(scenario_path)
+        except ScenarioError as err:
+            raise CampaignError(f"{path}: campaign.scenario: {err}") from err
+    for key, spec in vary.items():
+        if key not in VARIABLES and "." not in key:
+            raise CampaignError(f"{path}: vary.{key}: unknown variable (known: {', '.join(VARIABLES)}, or "
+                                "\"instance.parameter\" of the scenario)")
+        ok = (isinstance(spec, list) and spec) or (isinstance(spec, dict) and set(spec) == {"min", "max"}
+                                                    and all(isinstance(spec[k], (int, float)) for k in spec)
+                                                    and spec["min"] <= spec["max"])
+        if not ok:
+            raise CampaignError(f"{path}: vary.{key}: give a non-empty list or {{ min = ..., max = ... }}")
+        if key == "plant" and (not isinstance(spec, list) or any(v not in PLANTS for v in spec)):
+            raise CampaignError(f"{path}: vary.plant: a list of {', '.join(PLANTS)}")
+        if "." in key:
+            instance, name = key.split(".", 1)
+            if instance not in sc.fmus:
+                raise CampaignError(f"{path}: vary.{key}: the scenario has no FMU {instance!r} "
+                                    f"(known: {', '.join(sc.fmus)})")
+            var = sc.fmus[instance].variables.get(name)
+            if var is None or var.causality not in ("parameter", "input"):
+                raise CampaignError(f"{path}: vary.{key}: {instance} has no parameter {name!r}")
+            values = spec if isinstance(spec, list) else [spec["min"], spec["max"]]
+            kind = {"Float64": "Real", "Int32": "Integer"}.get(var.type, var.type)
+            expected = {"Real": (int, float), "Integer": int, "Boolean": bool, "String": str}[kind]
+            for value in values:
+                if not isinstance(value, expected) or (isinstance(value, bool) and kind != "Boolean"):
+                    raise CampaignError(f"{path}: vary.{key}: {value!r} is not a {kind}")
+                if isinstance(value, (int, float)) and not isinstance(value, bool) and not math.isfinite(value):
+                    raise CampaignError(f"{path}: vary.{key}: {value!r} is not finite")
+
+
+def _check_thresholds(path: Path, thresholds: dict, scenario_path: Path) -> dict:
+    from .campaign_report import CONDITIONS, STATISTICS
+
+    out = {}
+    for key, value in thresholds.items():
+        parts = key.split(".")
+        ok_value = (isinstance(value, (int, float)) and not isinstance(value, bool)) or (
+            isinstance(value, list) and len(value) == 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                                 for v in value) and value[0] <= value[1])
+        if not ok_value or len(parts) not in (2, 3):
+            raise CampaignError(f"{path}: thresholds.{key}: expected \"method[.condition].statistic\" = number "
+                                "or [low, high]")
+        statistic = parts[-1]
+        if statistic not in STATISTICS:
+            raise CampaignError(f"{path}: thresholds.{key}: unknown statistic {statistic!r} "
+                                f"(known: {', '.join(STATISTICS)})")
+        if len(parts) == 3 and parts[1] not in CONDITIONS:
+            raise CampaignError(f"{path}: thresholds.{key}: unknown condition {parts[1]!r} "
+                                f"(known: {', '.join(CONDITIONS)})")
+        method, _, plant = parts[0].partition("@")
+        if plant and plant not in PLANTS:
+            raise CampaignError(f"{path}: thresholds.{key}: unknown plant {plant!r} (known: {', '.join(PLANTS)})")
+        out[key] = tuple(float(v) for v in value) if isinstance(value, list) else float(value)
+    return out
 
 
 def load(path: str | Path) -> Campaign:
@@ -87,12 +173,14 @@ def load(path: str | Path) -> Campaign:
 
     name = need("name", str)
     scenario = path.parent / need("scenario", str)
-    if not scenario.exists():
+    if not scenario.is_file():
         raise CampaignError(f"{path}: campaign.scenario: no such scenario {scenario}")
     sampling = head.get("sampling", "random")
     if sampling not in ("random", "grid"):
         raise CampaignError(f"{path}: campaign.sampling must be \"random\" or \"grid\", not {sampling!r}")
     vary = doc.get("vary", {})
+    if not isinstance(vary, dict):
+        raise CampaignError(f"{path}: vary must be a table")
     if sampling == "grid":
         ranges = [k for k, v in vary.items() if not isinstance(v, list)]
         if ranges:
@@ -102,56 +190,107 @@ def load(path: str | Path) -> Campaign:
         runs = need("runs", int)
     if runs < 1:
         raise CampaignError(f"{path}: campaign.runs must be at least 1")
-    for key, spec in vary.items():
-        if key not in VARIABLES:
-            raise CampaignError(f"{path}: vary.{key}: unknown variable (known: {', '.join(VARIABLES)})")
-        ok = (isinstance(spec, list) and spec) or (isinstance(spec, dict) and set(spec) == {"min", "max"}
-                                                    and all(isinstance(spec[k], (int, float)) for k in spec)
-                                                    and spec["min"] <= spec["max"])
-        if not ok:
-            raise CampaignError(f"{path}: vary.{key}: give a non-empty list or {{ min = ..., max = ... }}")
-        if key == "plant" and (not isinstance(spec, list) or any(v not in PLANTS for v in spec)):
-            raise CampaignError(f"{path}: vary.plant: a list of {', '.join(PLANTS)}")
+    passes_per_run = need("passes_per_run", int, 1)
+    if passes_per_run < 1:
+        raise CampaignError(f"{path}: campaign.passes_per_run must be at least 1")
+    stop_time = float(need("stop_time", (int, float), STOP_TIME_PER_PASS * passes_per_run))
+    if not (math.isfinite(stop_time) and stop_time > 0):
+        raise CampaignError(f"{path}: campaign.stop_time must be a positive number of seconds, not {stop_time!r}")
+    _check_vary(path, vary, scenario)
     thresholds = doc.get("thresholds", {})
-    for key, value in thresholds.items():
-        if not isinstance(value, (int, float)) or isinstance(value, bool) or len(key.split(".")) not in (2, 3):
-            raise CampaignError(f"{path}: thresholds.{key}: expected \"method[.condition].statistic\" = number")
-    return Campaign(path, name, scenario, runs, need("seed", int, 1), float(need("stop_time", (int, float), 24.0)),
-                    need("passes_per_truck", int, 4), vary, {k: float(v) for k, v in thresholds.items()}, sampling)
+    if not isinstance(thresholds, dict):
+        raise CampaignError(f"{path}: thresholds must be a table")
+    return Campaign(path, name, scenario, runs, need("seed", int, 1), stop_time, need("passes_per_truck", int, 4), vary,
+                    _check_thresholds(path, thresholds, scenario), sampling, passes_per_run)
+
+
+def _draw(rng, choice):
+    if isinstance(choice, list):
+        return choice[int(rng.integers(len(choice)))]
+    return float(rng.uniform(choice["min"], choice["max"]))
+
+
+def _normalise(spec: dict) -> dict:
+    spec["noise_seed"] = int(spec["noise_seed"])
+    for p in spec["passes"]:
+        p["brake_in_swing"] = bool(p["brake_in_swing"])
+    return spec
 
 
 def run_specs(campaign: Campaign) -> list[dict]:
-    """The runs' conditions, drawn from the campaign's seed (the same file gives the same runs)."""
+    """The runs' conditions, drawn from the campaign's seed (the same file gives the same runs).
+
+    Each spec: the per-run variables, the varied FMU parameters under "parameters", and "passes", a
+    list of the per-pass variables; "id" is the run's number and the hash of what it depends on."""
     rng = np.random.default_rng(campaign.seed)
     specs = []
     if campaign.sampling == "grid":
         import itertools
-        keys = [k for k in VARIABLES if k in campaign.vary]
+        keys = [k for k in VARIABLES if k in campaign.vary] + campaign.parameters
         for i, values in enumerate(itertools.product(*(campaign.vary[k] for k in keys))):
-            spec = {"id": f"{i:04d}", **DEFAULTS, **dict(zip(keys, values))}
-            spec["noise_seed"] = int(spec["noise_seed"])
-            spec["brake_in_swing"] = bool(spec["brake_in_swing"])
-            specs.append(spec)
-        return specs
-    for i in range(campaign.runs):
-        spec = {"id": f"{i:04d}", **DEFAULTS}
-        for key in VARIABLES:  # a fixed order, so adding a variable does not reshuffle the others
-            choice = campaign.vary.get(key)
-            if choice is None:
-                continue
-            if isinstance(choice, list):
-                value = choice[int(rng.integers(len(choice)))]
-            else:
-                value = float(rng.uniform(choice["min"], choice["max"]))
-            spec[key] = value
-        spec["noise_seed"] = int(spec["noise_seed"])
-        spec["brake_in_swing"] = bool(spec["brake_in_swing"])
-        specs.append(spec)
+            chosen = dict(zip(keys, values))
+            spec = {"number": i, **{k: chosen.get(k, DEFAULTS[k]) for k in RUN_VARIABLES},
+                    "parameters": {k: chosen[k] for k in campaign.parameters},
+                    "passes": [{k: chosen.get(k, DEFAULTS[k]) for k in PASS_VARIABLES}
+                               for _ in range(campaign.passes_per_run)]}
+            specs.append(_normalise(spec))
+    else:
+        for i in range(campaign.runs):
+            spec = {"number": i, **{k: DEFAULTS[k] for k in RUN_VARIABLES}, "parameters": {}, "passes": []}
+            for _ in range(campaign.passes_per_run):  # a fixed order, so adding a variable does not reshuffle
+                spec["passes"].append({k: _draw(rng, campaign.vary[k]) if k in campaign.vary else DEFAULTS[k]
+                                       for k in PASS_VARIABLES})
+            for key in RUN_VARIABLES:
+                if key in campaign.vary:
+                    spec[key] = _draw(rng, campaign.vary[key])
+            for key in campaign.parameters:
+                spec["parameters"][key] = _draw(rng, campaign.vary[key])
+            specs.append(_normalise(spec))
+    fingerprint = _fingerprint(campaign)
+    for spec in specs:
+        digest = hashlib.sha256(json.dumps([spec, fingerprint], sort_keys=True).encode()).hexdigest()[:10]
+        spec["id"] = f"{spec['number']:04d}-{digest}"
     return specs
 
 
+def _fingerprint(campaign: Campaign) -> dict:
+    """What every run depends on besides its own conditions: the scenario documents, the FMU binaries."""
+    from .scenario import read_document
+    from .build import fmu_path
+
+    doc = read_document(campaign.scenario)
+    names = {spec.get("fmu") for spec in doc.get("fmus", {}).values()} | set(PLANTS)
+    binaries = {}
+    for name in sorted(n for n in names if isinstance(n, str)):
+        path = fmu_path(name, 2) if not name.endswith(".fmu") else campaign.scenario.parent / name
+        binaries[name] = hashlib.sha256(path.read_bytes()).hexdigest() if path.exists() else None
+    return {"scenario": doc, "binaries": binaries, "stop_time": campaign.stop_time}
+
+
+def _cycle_text(spec: dict) -> str:
+    lines = [CYCLE_HEADER]
+    for k, p in enumerate(spec["passes"]):
+        lines.append(f"{k + 1},{p['payload_kg']!r},6.0,{p['dig_resistance_N']!r},{p['swing_deg']!r},"
+                     f"{int(p['brake_in_swing'])},2.5,{1 if k == 0 else 0}")
+    return "\n".join(lines) + "\n"
+
+
+def _write_atomically(path: Path, text: str) -> None:
+    temporary = path.with_name(path.name + ".tmp")
+    temporary.write_text(text)
+    os.replace(temporary, path)
+
+
+def read_result(run_dir: Path) -> dict | None:
+    """A run's result.json, or None when it is missing or unreadable (then the run is run again)."""
+    try:
+        return json.loads((Path(run_dir) / "result.json").read_text())
+    except (OSError, ValueError):
+        return None
+
+
 def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: str) -> dict:
-    """One single-pass run; writes result.json (or error.txt) in run_dir."""
+    """One run; writes result.json (or error.txt) in run_dir."""
     from . import master, report_run, scenario as scenario_mod
     from .loadpin_chain import PSI2
 
@@ -159,36 +298,37 @@ def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: str) -> d
     run_dir.mkdir(parents=True, exist_ok=True)
     try:
         cycle = run_dir / "cycle.csv"
-        cycle.write_text("pass,payload_kg,dig_s,dig_resistance_N,swing_deg,brake_in_swing,dump_s,new_truck\n"
-                         f"1,{spec['payload_kg']!r},6.0,{spec['dig_resistance_N']!r},{spec['swing_deg']!r},"
-                         f"{int(spec['brake_in_swing'])},2.5,1\n")
-        if spec.get("plant"):  # the same scenario with another plant: its one line changed
-            text = Path(scenario_path).read_text()
-            for plant in PLANTS:
-                text = text.replace(f'fmu = "{plant}"', f'fmu = "{spec["plant"]}"')
-            scenario_path = str(run_dir / "scenario.toml")
-            Path(scenario_path).write_text(text)
+        cycle.write_text(_cycle_text(spec))
+        if spec.get("plant"):  # the same scenario with another plant
+            derived = run_dir / "scenario.toml"
+            derived.write_text(f"extends = {json.dumps(str(Path(scenario_path).resolve()))}\n"
+                               f"[fmus.plant]\nfmu = {json.dumps(spec['plant'])}\n")
+            scenario_path = str(derived)
         overrides = {"operator.cycle_file": str(cycle), "loadpin.seed": spec["noise_seed"],
                      "drives.seed": spec["noise_seed"] % 2147483647,
                      "loadpin.mount_angle": PSI2 + math.radians(spec["mount_error_deg"])}
         if spec.get("noise_rms") is not None:
             overrides["loadpin.noise_rms"] = float(spec["noise_rms"])
+        overrides.update(spec.get("parameters", {}))
         sc = scenario_mod.load(scenario_path, overrides)
         sc.stop_time = stop_time
         result = master.run(sc, progress=False)
         rows = report_run.passes(result)
-        if len(rows) != 1:
-            raise RuntimeError(f"expected one loaded swing, found {len(rows)}")
-        row = rows[0]
-        history = {}
+        if len(rows) != len(spec["passes"]):
+            raise RuntimeError(f"expected {len(spec['passes'])} loaded swing(s), found {len(rows)}")
         t = result.time
-        sel = (t >= row["swing_start_s"]) & (t <= row["swing_end_s"])
-        for name in report_run.estimators(result):
-            history[name] = {"time": (t[sel] - row["swing_start_s"]).round(3).tolist(),
-                             "payload": result[f"{name}.payload"][sel].round(1).tolist()}
-        out = {"spec": spec, "pass": row, "history": history, "wall_time_s": result.wall_time,
-               "plant": sc.fmus["plant"].path.stem}
-        (run_dir / "result.json").write_text(json.dumps(out) + "\n")
+        for row in rows:
+            sel = (t >= row["swing_start_s"]) & (t <= row["swing_end_s"])
+            row["history"] = {name: {"time": (t[sel] - row["swing_start_s"]).round(3).tolist(),
+                                     "payload": result[f"{name}.payload"][sel].round(1).tolist()}
+                              for name in report_run.estimators(result)}
+        extra = {}
+        if "processor.mount_offset" in result.columns:
+            extra = {"mount_offset_deg": math.degrees(float(result["processor.mount_offset"][-1])),
+                     "mount_offset_sigma_deg": math.degrees(float(result["processor.mount_offset_sigma"][-1]))}
+        out = {"spec": spec, "passes": rows, "wall_time_s": result.wall_time, "plant": sc.fmus["plant"].path.stem,
+               "reported": sc.raw["scenario"].get("reported"), **extra}
+        _write_atomically(run_dir / "result.json", json.dumps(out) + "\n")
         (run_dir / "error.txt").unlink(missing_ok=True)
         return out
     except Exception as err:  # one failing run is reported, the others go on
@@ -203,9 +343,9 @@ def run(campaign: Campaign, out_dir: Path, workers: int | None = None, progress:
     out_dir = Path(out_dir)
     specs = run_specs(campaign)
     (out_dir / "runs").mkdir(parents=True, exist_ok=True)
-    (out_dir / "campaign.json").write_text(json.dumps({"name": campaign.name, "file": str(campaign.path),
-                                                       "runs": specs}, indent=1) + "\n")
-    todo = [s for s in specs if not (out_dir / "runs" / s["id"] / "result.json").exists()]
+    _write_atomically(out_dir / "campaign.json", json.dumps(
+        {"name": campaign.name, "file": str(Path(campaign.path).resolve()), "runs": specs}, indent=1) + "\n")
+    todo = [s for s in specs if read_result(out_dir / "runs" / s["id"]) is None]
     failed = 0
     args = [(str(campaign.scenario), campaign.stop_time, s, str((out_dir / "runs" / s["id"]).resolve())) for s in todo]
 
@@ -218,11 +358,16 @@ def run(campaign: Campaign, out_dir: Path, workers: int | None = None, progress:
 
     if dask_address is not None:
         from distributed import Client, as_completed
-        with Client(dask_address) as client:
+        with Client(dask_address, timeout="10s") as client:
             futures = [client.submit(run_one, *a, pure=False) for a in args]
             collect(f.result() for f in as_completed(futures))
     else:
         with concurrent.futures.ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
             futures = [pool.submit(run_one, *a) for a in args]
-            collect(f.result() for f in concurrent.futures.as_completed(futures))
+            try:
+                collect(f.result() for f in concurrent.futures.as_completed(futures))
+            except KeyboardInterrupt:  # queued runs are cancelled at once; finished results stay
+                for f in futures:
+                    f.cancel()
+                raise
     return {"runs": len(specs), "ran": len(todo), "skipped": len(specs) - len(todo), "failed": failed}

@@ -1,34 +1,65 @@
-"""``shovelsim report DIR``: the accuracy report of a campaign's runs (Markdown, HTML, JSON, plots).
+"""``shovelsim report DIR [--baseline OLD_DIR]``: the accuracy report of a campaign's runs.
 
-Per method (and per method and plant, when the campaign varies the plant) and condition (all, brake
-set in the swing or not, each pin mounting error and each noise level the campaign samples): the per-pass error in % of truth
-(mean, std, p95 and max of its magnitude); per-truck figures over consecutive runs; the time into the
-swing at which each estimate settles within 1 % of its final value; the load-pin rope-force error
-against the pin mounting error. The 10/10/20 policy figures assume the operator loads each truck to
-the target as the estimator reports it, so a truck's true load against target is sum(truth)/sum(estimate).
+The report (``report.html``, ``report.md``, ``report.json``, ``accuracy.png``, ``coverage.png``) leads
+with the verdict: each threshold with its figure, its limit, whether it holds and, when it does not,
+the varied condition that breaks it. Then the reported payload per plant, the plots (per-pass error
+against each varied condition; the 2-sigma coverage per condition), then the drill-down tables per
+method.
 
-Thresholds (from the campaign file) are checked here; the breached ones are returned, named.
+Per method (each PayloadEstimator instance, and ``reported``, the scenario's reported payload), per
+plant when the campaign varies it, and per condition (all passes, brake set in the swing or not):
+
+- ``pass_mean``, ``pass_std``, ``pass_p95``, ``pass_max``: the per-pass error in % of truth (signed mean,
+  std; p95 and max of its magnitude), over the **trusted** estimates only: a flagged estimate (the
+  estimator said it could not trust its input) is counted in ``flagged_share``, never averaged in;
+- ``coverage``: the share of trusted estimates with |error| <= 2 sigma [%] (90-98 % for an honest sigma);
+- ``truck_p95``: p95 of |truck total / truth - 1| [%] over the trucks whose passes are all trusted (a
+  run of several passes is a truck; single-pass runs make trucks of ``passes_per_truck`` consecutive
+  runs); trucks with an untrusted pass are counted (``incomplete_trucks``), not summed. The 10/10/20
+  policy shares assume the operator loads each truck to target as the estimator reports it.
 """
 
 from __future__ import annotations
 
 import html
 import json
+import math
 from pathlib import Path
 
 import numpy as np
 
-STATISTICS = ("pass_mean", "pass_std", "pass_p95", "pass_max", "truck_p95")
+STATISTICS = ("pass_mean", "pass_std", "pass_p95", "pass_max", "truck_p95", "coverage", "flagged_share")
 CONDITIONS = {"all": lambda r: True, "brake": lambda r: r["brake"], "nobrake": lambda r: not r["brake"]}
+REPORTED = "reported"
+BASELINE_STATISTICS = ("pass_mean", "pass_p95", "coverage")
+BASELINE_Z = 3.0         # a change beyond 3 combined standard errors is significant
+BASELINE_RESAMPLES = 400
+
+
+class ReportError(ValueError):
+    """A campaign folder that cannot be reported: one line naming it."""
 
 
 def load_runs(out_dir: Path) -> tuple[list[dict], list[str]]:
+    """The results of the runs campaign.json lists (older runs in the folder are ignored) and the
+    first line of each failed run's error."""
+    from .campaign import read_result
+
+    out_dir = Path(out_dir)
+    try:
+        info = json.loads((out_dir / "campaign.json").read_text())
+    except (OSError, ValueError) as err:
+        raise ReportError(f"{out_dir}: no readable campaign.json ({err})") from err
     results, errors = [], []
-    for run_dir in sorted((Path(out_dir) / "runs").iterdir()):
-        if (run_dir / "result.json").exists():
-            results.append(json.loads((run_dir / "result.json").read_text()))
+    for spec in info["runs"]:
+        run_dir = out_dir / "runs" / spec["id"]
+        result = read_result(run_dir)
+        if result is not None:
+            results.append(result)
         elif (run_dir / "error.txt").exists():
-            errors.append(f"{run_dir.name}: {(run_dir / 'error.txt').read_text().splitlines()[0]}")
+            errors.append(f"{spec['id']}: {(run_dir / 'error.txt').read_text().splitlines()[0]}")
+        else:
+            errors.append(f"{spec['id']}: not run (interrupted: run the campaign again to finish it)")
     return results, errors
 
 
@@ -44,190 +75,424 @@ def settle_time(history: dict, band: float = 0.01) -> float | None:
 
 
 def rows_of(results: list[dict]) -> list[dict]:
+    """One row per run, pass and method (each estimator, and "reported"), with the run's conditions."""
     rows = []
     for res in results:
-        for method, est in res["pass"]["estimates"].items():
-            if est.get("payload_estimate") is None:
-                continue
-            rows.append({"run": res["spec"]["id"], "method": method, "plant": res.get("plant", "?"),
-                         "truth": res["pass"]["payload_true"], "estimate": est["payload_estimate"],
-                         "error": est["error_percent"], "flagged": est["flagged"],
-                         "brake": res["spec"]["brake_in_swing"], "mount_error_deg": res["spec"]["mount_error_deg"],
-                         "noise_rms": res["spec"].get("noise_rms"),
-                         "settle_s": settle_time(res["history"][method]) if method in res["history"] else None,
-                         "rope_error": res["pass"].get("rope_tension_error_percent")})
+        spec = res["spec"]
+        for k, (row, pass_spec) in enumerate(zip(res["passes"], spec["passes"])):
+            conditions = {"payload_kg": pass_spec["payload_kg"], "swing_deg": pass_spec["swing_deg"],
+                          "dig_resistance_N": pass_spec["dig_resistance_N"],
+                          "mount_error_deg": spec["mount_error_deg"], "noise_rms": spec.get("noise_rms"),
+                          "plant": res.get("plant", "?"), **spec.get("parameters", {})}
+            estimates = dict(row["estimates"])
+            if "reported" in row:
+                estimates[REPORTED] = row["reported"]
+            for method, est in estimates.items():
+                if est.get("payload_estimate") is None:
+                    continue
+                history = row.get("history", {}).get(est.get("from", method))
+                rows.append({"run": spec["id"], "pass": k, "method": method, "plant": res.get("plant", "?"),
+                             "truth": row["payload_true"], "estimate": est["payload_estimate"],
+                             "sigma": est.get("payload_sigma"), "error": est["error_percent"],
+                             "flagged": est["flagged"], "brake": pass_spec["brake_in_swing"],
+                             "conditions": conditions, "mount_error_deg": spec["mount_error_deg"],
+                             "noise_rms": spec.get("noise_rms"),
+                             "settle_s": settle_time(history) if history else None,
+                             "rope_error": row.get("rope_tension_error_percent"),
+                             "truck": spec["id"] if len(res["passes"]) > 1 else None})
     return rows
+
+
+def _trucks(sel: list[dict], passes_per_truck: int) -> list[list[dict]]:
+    if sel and sel[0]["truck"] is not None:  # whole-truck runs
+        by_run = {}
+        for r in sel:
+            by_run.setdefault(r["truck"], []).append(r)
+        return list(by_run.values())
+    ordered = sorted(sel, key=lambda r: r["run"])
+    return [ordered[i:i + passes_per_truck] for i in range(0, len(ordered) - passes_per_truck + 1, passes_per_truck)]
+
+
+def _pass_statistics(sel: list[dict]) -> dict:
+    trusted = [r for r in sel if not r["flagged"]]
+    stats = {"n": len(sel), "flagged": len(sel) - len(trusted), "flagged_share": 100.0 * (len(sel) - len(trusted)) / len(sel)}
+    if trusted:
+        err = np.array([r["error"] for r in trusted])
+        stats.update({"pass_mean": float(err.mean()), "pass_std": float(err.std()),
+                      "pass_p95": float(np.percentile(np.abs(err), 95)), "pass_max": float(np.abs(err).max())})
+        with_sigma = [r for r in trusted if r["sigma"]]
+        if with_sigma:
+            stats["coverage"] = 100.0 * float(np.mean([abs(r["estimate"] - r["truth"]) <= 2.0 * r["sigma"]
+                                                       for r in with_sigma]))
+        settles = [r["settle_s"] for r in trusted if r["settle_s"] is not None]
+        stats["settle_p95_s"] = float(np.percentile(settles, 95)) if settles else None
+    return stats
+
+
+def _truck_statistics(sel: list[dict], passes_per_truck: int) -> dict:
+    trucks = _trucks(sel, passes_per_truck)
+    complete = [t for t in trucks if not any(r["flagged"] for r in t)]
+    out = {"trucks": len(trucks), "incomplete_trucks": len(trucks) - len(complete)}
+    if complete:
+        error = np.array([(sum(r["estimate"] for r in t) / sum(r["truth"] for r in t) - 1) * 100 for t in complete])
+        ratio = np.array([sum(r["truth"] for r in t) / sum(r["estimate"] for r in t) for t in complete])
+        out.update({"truck_p95": float(np.percentile(np.abs(error), 95)),
+                    "trucks_above_110_percent": float(np.mean(ratio > 1.10)),
+                    "trucks_above_120_percent": int(np.sum(ratio > 1.20)),
+                    "truck_mean_against_target_percent": float((ratio.mean() - 1) * 100)})
+    return out
+
+
+def _groups(rows: list[dict]) -> list[tuple[str, str | None]]:
+    methods = sorted({r["method"] for r in rows}, key=lambda m: (m != REPORTED, m))
+    groups = [(m, None) for m in methods]
+    plants = sorted({r["plant"] for r in rows})
+    if len(plants) > 1:
+        groups += [(m, plant) for m in methods for plant in plants]
+    return groups
 
 
 def statistics(rows: list[dict], passes_per_truck: int) -> dict:
     """Keyed "method.condition" over all plants and "method@plant.condition" per plant."""
     out = {}
-    groups = [(m, None) for m in sorted({r["method"] for r in rows})]
-    plants = sorted({r["plant"] for r in rows})
-    if len(plants) > 1:
-        groups += [(m, plant) for m, _ in groups for plant in plants]
-    conditions = dict(CONDITIONS)
-    for m in sorted({r["mount_error_deg"] for r in rows}):  # mounting error and noise level, when varied
-        if len({r["mount_error_deg"] for r in rows}) > 1:
-            conditions[f"mount{m:+g}deg"] = lambda r, m=m: r["mount_error_deg"] == m
-    for n in sorted({r["noise_rms"] for r in rows if r["noise_rms"] is not None}):
-        if len({r["noise_rms"] for r in rows}) > 1:
-            conditions[f"noise{n:g}"] = lambda r, n=n: r["noise_rms"] == n
-    for method, plant in groups:
+    for method, plant in _groups(rows):
         label = method if plant is None else f"{method}@{plant}"
-        for condition, keep in conditions.items():
+        for condition, keep in CONDITIONS.items():
             sel = [r for r in rows if r["method"] == method and keep(r) and (plant is None or r["plant"] == plant)]
             if not sel:
                 continue
-            err = np.array([r["error"] for r in sel])
-            stats = {"n": len(sel), "pass_mean": float(err.mean()), "pass_std": float(err.std()),
-                     "pass_p95": float(np.percentile(np.abs(err), 95)), "pass_max": float(np.abs(err).max()),
-                     "flagged_share": float(np.mean([r["flagged"] for r in sel]))}
-            settles = [r["settle_s"] for r in sel if r["settle_s"] is not None]
-            stats["settle_p95_s"] = float(np.percentile(settles, 95)) if settles else None
+            stats = _pass_statistics(sel)
             if condition == "all":
-                ordered = sorted(sel, key=lambda r: r["run"])
-                trucks = [ordered[i:i + passes_per_truck] for i in range(0, len(ordered) - passes_per_truck + 1,
-                                                                          passes_per_truck)]
-                if trucks:
-                    # a truck the estimator saw as empty would be loaded without bound: an infinite ratio
-                    ratio = np.array([sum(r["truth"] for r in t) / sum(r["estimate"] for r in t)
-                                      if sum(r["estimate"] for r in t) > 0 else np.inf for t in trucks])
-                    # no interpolation between order statistics, so an infinite ratio stays infinite
-                    stats.update({"trucks": len(trucks),
-                                  "truck_p95": float(np.percentile(np.abs(ratio - 1) * 100, 95, method="higher")),
-                                  "trucks_above_110_percent": float(np.mean(ratio > 1.10)),
-                                  "trucks_above_120_percent": int(np.sum(ratio > 1.20)),
-                                  "truck_mean_against_target_percent": float((ratio.mean() - 1) * 100)})
+                stats.update(_truck_statistics(sel, passes_per_truck))
             out[f"{label}.{condition}"] = stats
     return out
 
 
-def explain(rows: list[dict], key: str, limit: float, passes_per_truck: int) -> str:
-    """Why a threshold misses: does it hold without the pin mounting error, or at the lower noise level?"""
+def _split_key(key: str) -> tuple[str, str, str]:
     parts = key.split(".")
-    method, condition, statistic = (parts[0], "all", parts[1]) if len(parts) == 2 else parts
-    reasons = []
-    noise_levels = sorted({r["noise_rms"] for r in rows if r["noise_rms"] is not None})
-    candidates = []
-    if len({r["mount_error_deg"] for r in rows}) > 1:
-        candidates.append(("without pin mounting error", lambda r: r["mount_error_deg"] == 0.0))
-    if len(noise_levels) > 1:
-        candidates.append((f"at the lowest noise level ({noise_levels[0]:g})", lambda r: r["noise_rms"] == noise_levels[0]))
-    for label, keep in candidates:
-        subset = [r for r in rows if keep(r)]
-        value = statistics(subset, passes_per_truck).get(f"{method}.{condition}", {}).get(statistic) if subset else None
-        if value is not None:
-            reasons.append(f"{label} {value:.2f} ({'holds' if abs(value) <= limit else 'misses too'})")
-    return "; ".join(reasons)
+    return (parts[0], "all", parts[1]) if len(parts) == 2 else (parts[0], parts[1], parts[2])
 
 
-def check_thresholds(stats: dict, thresholds: dict[str, float]) -> list[str]:
-    breached = []
-    for key, limit in thresholds.items():
-        parts = key.split(".")
-        method, condition, statistic = (parts[0], "all", parts[1]) if len(parts) == 2 else parts  # method may be m@plant
-        value = stats.get(f"{method}.{condition}", {}).get(statistic)
-        if value is None:
-            breached.append(f"{key}: no data (no {method} runs under condition {condition})")
-        elif abs(value) > limit:
-            breached.append(f"{key} = {value:.3f} exceeds {limit:g}")
-    return breached
+def _holds(value: float | None, limit) -> bool | None:
+    if value is None:
+        return None
+    if isinstance(limit, tuple):
+        return limit[0] <= value <= limit[1]
+    return abs(value) <= limit
 
 
-def _table(stats: dict) -> list[list[str]]:
-    head = ["method.condition", "n", "mean %", "std %", "p95 |err| %", "max |err| %", "flagged", "settle p95 s",
-            "truck p95 %", ">110 %", ">120 %"]
-    body = []
-    for key, s in stats.items():
-        fmt = lambda v, f="{:.2f}": "" if v is None else f.format(v)
-        body.append([key, str(s["n"]), fmt(s["pass_mean"]), fmt(s["pass_std"]), fmt(s["pass_p95"]), fmt(s["pass_max"]),
-                     fmt(s["flagged_share"], "{:.0%}"), fmt(s.get("settle_p95_s")), fmt(s.get("truck_p95")),
-                     fmt(s.get("trucks_above_110_percent"), "{:.0%}"), fmt(s.get("trucks_above_120_percent"), "{}")])
-    return [head] + body
+def _limit_text(limit) -> str:
+    return f"{limit[0]:g}..{limit[1]:g}" if isinstance(limit, tuple) else f"<= {limit:g}"
 
 
-def _mount_table(rows: list[dict]) -> list[list[str]]:
-    out = [["mount error deg", "runs", "rope-force error mean %", "Method II payload error mean %"]]
-    for m in sorted({r["mount_error_deg"] for r in rows}):
-        sel = [r for r in rows if r["mount_error_deg"] == m]
-        rope = [r["rope_error"] for r in sel if r["rope_error"] is not None]
-        m2 = [r["error"] for r in sel if r["method"] == "method_ii"]
-        out.append([f"{m:+.2f}", str(len({r['run'] for r in sel})), f"{np.mean(rope):+.2f}" if rope else "",
-                    f"{np.mean(m2):+.2f}" if m2 else ""])
+def varied_keys(rows: list[dict]) -> list[str]:
+    """The conditions that take more than one value in the rows (plant excluded: it has its own groups)."""
+    keys = []
+    for key in rows[0]["conditions"] if rows else []:
+        values = {r["conditions"].get(key) for r in rows}
+        if key != "plant" and len(values - {None}) > 1:
+            keys.append(key)
+    return keys
+
+
+def bins(rows: list[dict], key: str) -> list[tuple[str, callable]]:
+    """Up to 4 bins of a varied condition: each value of a short list, quartiles of a range."""
+    values = sorted({r["conditions"][key] for r in rows if r["conditions"].get(key) is not None})
+    if len(values) <= 6:
+        return [(f"{key} = {v:g}" if isinstance(v, float) else f"{key} = {v}", lambda r, v=v: r["conditions"][key] == v)
+                for v in values]
+    edges = np.quantile(values, [0.0, 0.25, 0.5, 0.75, 1.0])
+    out = []
+    for i in range(4):
+        lo, hi = edges[i], edges[i + 1]
+        out.append((f"{key} in {lo:.4g}..{hi:.4g}",
+                    lambda r, lo=lo, hi=hi, last=(i == 3): lo <= r["conditions"][key] < hi or (last and r["conditions"][key] == hi)))
     return out
 
 
-def _plot(rows: list[dict], path: Path) -> Path:
+def explain(rows: list[dict], key: str, limit, passes_per_truck: int) -> str:
+    """Which varied condition breaks a threshold: the bins of each condition where it misses, where it
+    holds; the condition whose bins differ most comes first."""
+    method, condition, statistic = _split_key(key)
+    found = []
+    for name in varied_keys(rows):
+        figures = []
+        for label, keep in bins(rows, name):
+            subset = [r for r in rows if keep(r)]
+            value = statistics(subset, passes_per_truck).get(f"{method}.{condition}", {}).get(statistic)
+            if value is not None:
+                figures.append((label, value, _holds(value, limit)))
+        missing = [f for f in figures if f[2] is False]
+        holding = [f for f in figures if f[2]]
+        if missing and holding:
+            spread = max(abs(f[1]) for f in missing) - min(abs(f[1]) for f in holding)
+            found.append((spread, f"breaks at {', '.join(f'{l} ({v:.2f})' for l, v, _ in missing)}; holds at "
+                                  f"{', '.join(f'{l} ({v:.2f})' for l, v, _ in holding)}"))
+    if not found:
+        return "misses under every varied condition alone"
+    found.sort(key=lambda f: -f[0])
+    return " | ".join(text for _, text in found[:2])
+
+
+def verdict(rows: list[dict], stats: dict, thresholds: dict, passes_per_truck: int) -> list[dict]:
+    """Each threshold: its figure, limit, whether it holds, and the condition that breaks it."""
+    out = []
+    for key, limit in thresholds.items():
+        method, condition, statistic = _split_key(key)
+        value = stats.get(f"{method}.{condition}", {}).get(statistic)
+        holds = _holds(value, limit)
+        entry = {"threshold": key, "value": value, "limit": list(limit) if isinstance(limit, tuple) else limit,
+                 "holds": holds}
+        if value is None:
+            entry["why"] = f"no data: no {method} estimates under condition {condition}"
+        elif not holds:
+            entry["why"] = explain(rows, key, limit, passes_per_truck)
+        out.append(entry)
+    return out
+
+
+def breached_lines(verdicts: list[dict]) -> list[str]:
+    lines = []
+    for v in verdicts:
+        if v["holds"]:
+            continue
+        limit = tuple(v["limit"]) if isinstance(v["limit"], list) else v["limit"]
+        figure = "no data" if v["value"] is None else f"{v['value']:.3f} misses {_limit_text(limit)}"
+        lines.append(f"{v['threshold']} = {figure} - {v['why']}")
+    return lines
+
+
+def check_thresholds(stats: dict, thresholds: dict) -> list[str]:
+    """The breached thresholds, one line each (without the explanation)."""
+    lines = []
+    for key, limit in thresholds.items():
+        method, condition, statistic = _split_key(key)
+        value = stats.get(f"{method}.{condition}", {}).get(statistic)
+        if value is None:
+            lines.append(f"{key}: no data (no {method} estimates under condition {condition})")
+        elif not _holds(value, limit):
+            lines.append(f"{key} = {value:.3f} misses {_limit_text(limit)}")
+    return lines
+
+
+def coverage_by_condition(rows: list[dict], method: str) -> list[tuple[str, float, int]]:
+    out = []
+    for name in varied_keys(rows):
+        for label, keep in bins(rows, name):
+            sel = [r for r in rows if r["method"] == method and keep(r)]
+            stats = _pass_statistics(sel) if sel else {}
+            if "coverage" in stats:
+                out.append((label, stats["coverage"], stats["n"]))
+    return out
+
+
+# ---- baseline ---------------------------------------------------------------------------------
+
+def _bootstrap_se(values: np.ndarray, statistic, rng) -> float:
+    if values.size < 2:
+        return math.inf
+    draws = [statistic(values[rng.integers(0, values.size, values.size)]) for _ in range(BASELINE_RESAMPLES)]
+    return float(np.std(draws))
+
+
+def compare(rows: list[dict], baseline_rows: list[dict]) -> list[dict]:
+    """Each statistic's change against the baseline, significant when |change| exceeds BASELINE_Z
+    combined bootstrap standard errors (the runs of each campaign resampled with replacement)."""
+    rng = np.random.default_rng(0)
+    functions = {"pass_mean": np.mean, "pass_p95": lambda e: np.percentile(np.abs(e), 95),
+                 "coverage": lambda c: 100.0 * np.mean(c)}
+    out = []
+    for method, plant in _groups(rows):
+        label = method if plant is None else f"{method}@{plant}"
+
+        def values(src, statistic):
+            sel = [r for r in src if r["method"] == method and not r["flagged"] and (plant is None or r["plant"] == plant)]
+            if statistic == "coverage":
+                return np.array([abs(r["estimate"] - r["truth"]) <= 2 * r["sigma"] for r in sel if r["sigma"]], float)
+            return np.array([r["error"] for r in sel])
+        for statistic in BASELINE_STATISTICS:
+            new, old = values(rows, statistic), values(baseline_rows, statistic)
+            if new.size < 2 or old.size < 2:
+                continue
+            f = functions[statistic]
+            change = float(f(new) - f(old))
+            se = math.hypot(_bootstrap_se(new, f, rng), _bootstrap_se(old, f, rng))
+            out.append({"statistic": f"{label}.{statistic}", "baseline": float(f(old)), "now": float(f(new)),
+                        "change": change, "z": change / se if se > 0 else (0.0 if change == 0 else math.inf),
+                        "significant": bool(se == 0 and change != 0 or se > 0 and abs(change) > BASELINE_Z * se)})
+    return out
+
+
+# ---- output -----------------------------------------------------------------------------------
+
+def _fmt(v, f="{:.2f}") -> str:
+    return "" if v is None else f.format(v)
+
+
+def _method_table(stats: dict, method: str) -> list[list[str]]:
+    head = ["plant.condition", "passes", "flagged", "mean %", "std %", "p95 |err| %", "max |err| %", "2-sigma coverage %",
+            "settle p95 s", "trucks", "incomplete", "truck p95 %", ">110 %", ">120 %"]
+    body = []
+    for key, s in stats.items():
+        label, condition = key.rsplit(".", 1)
+        if label.split("@")[0] != method:
+            continue
+        where = (label.split("@")[1] if "@" in label else "all plants") + "." + condition
+        body.append([where, str(s["n"]), str(s["flagged"]), _fmt(s.get("pass_mean")), _fmt(s.get("pass_std")),
+                     _fmt(s.get("pass_p95")), _fmt(s.get("pass_max")), _fmt(s.get("coverage"), "{:.0f}"),
+                     _fmt(s.get("settle_p95_s")), _fmt(s.get("trucks"), "{}"), _fmt(s.get("incomplete_trucks"), "{}"),
+                     _fmt(s.get("truck_p95")), _fmt(s.get("trucks_above_110_percent"), "{:.0%}"),
+                     _fmt(s.get("trucks_above_120_percent"), "{}")])
+    return [head] + body
+
+
+def _reported_table(stats: dict) -> list[list[str]]:
+    head = ["plant", "passes", "flagged", "p95 |err| %", "max |err| %", "mean %", "2-sigma coverage %", "truck p95 %",
+            "incomplete trucks"]
+    body = []
+    for key, s in stats.items():
+        label, condition = key.rsplit(".", 1)
+        if label.split("@")[0] != REPORTED or condition != "all":
+            continue
+        body.append([label.split("@")[1] if "@" in label else "all plants", str(s["n"]), str(s["flagged"]),
+                     _fmt(s.get("pass_p95")), _fmt(s.get("pass_max")), _fmt(s.get("pass_mean")),
+                     _fmt(s.get("coverage"), "{:.0f}"), _fmt(s.get("truck_p95")), _fmt(s.get("incomplete_trucks"), "{}")])
+    return [head] + body
+
+
+def _verdict_table(verdicts: list[dict]) -> list[list[str]]:
+    body = [["threshold", "figure", "limit", "verdict", "what breaks it"]]
+    for v in verdicts:
+        limit = tuple(v["limit"]) if isinstance(v["limit"], list) else v["limit"]
+        body.append([v["threshold"], _fmt(v["value"], "{:.3f}"), _limit_text(limit),
+                     "holds" if v["holds"] else "BREACHED", v.get("why", "")])
+    return body
+
+
+def _plots(rows: list[dict], out_dir: Path) -> list[Path]:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4.5))
-    for method in sorted({r["method"] for r in rows}):
-        sel = [r for r in rows if r["method"] == method]
-        ax1.scatter([r["truth"] / 1e3 for r in sel], [r["error"] for r in sel], s=12, label=method,
-                    marker="x" if method == "motor_current" else "o")
-    ax1.axhline(0, color="k", lw=0.8)
-    ax1.set_ylim(-5, 5)
-    ax1.set_xlabel("true payload [t]")
-    ax1.set_ylabel("per-pass error [% of truth] (clipped at +-5)")
-    ax1.grid(alpha=0.3)
-    ax1.legend(fontsize=8)
-    mounts = sorted({r["mount_error_deg"] for r in rows})
-    ax2.plot(mounts, [np.mean([r["rope_error"] for r in rows if r["mount_error_deg"] == m and r["rope_error"] is not None])
-                      for m in mounts], "o-")
-    ax2.set_xlabel("pin mounting error [deg]")
-    ax2.set_ylabel("load-pin rope-force error [%]")
-    ax2.grid(alpha=0.3)
+    keys = ["payload_kg"] + [k for k in varied_keys(rows) if k != "payload_kg"]
+    methods = [m for m in (REPORTED, "method_ii", "motor_current") if any(r["method"] == m for r in rows)]
+    ncols = min(3, len(keys))
+    nrows = math.ceil(len(keys) / ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(5 * ncols, 3.6 * nrows), squeeze=False)
+    for ax, key in zip(axes.flat, keys):
+        for method in methods:
+            sel = [r for r in rows if r["method"] == method and not r["flagged"] and r["conditions"].get(key) is not None]
+            x = [r["conditions"][key] / (1e3 if key == "payload_kg" else 1) for r in sel]
+            ax.scatter(x, [float(np.clip(r["error"], -5, 5)) for r in sel], s=10, label=method,
+                       marker="x" if method == "motor_current" else "o", alpha=0.7)
+        ax.axhline(0, color="k", lw=0.8)
+        for y in (-1, 1):
+            ax.axhline(y, color="r", lw=0.6, ls="--")
+        ax.set_ylim(-5, 5)
+        ax.set_xlabel("payload [t]" if key == "payload_kg" else key)
+        ax.set_ylabel("per-pass error [%] (clipped at +-5)")
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(keys):]:
+        ax.axis("off")
+    axes[0][0].legend(fontsize=8)
+    fig.suptitle("Per-pass error of the trusted estimates against each varied condition")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    paths = [out_dir / "accuracy.png"]
+    fig.savefig(paths[0], dpi=90)
     plt.close(fig)
-    return path
+    coverage = coverage_by_condition(rows, REPORTED if any(r["method"] == REPORTED for r in rows) else "method_ii")
+    if coverage:
+        fig, ax = plt.subplots(figsize=(10, 0.3 * len(coverage) + 1.5))
+        ax.barh([c[0] for c in coverage], [c[1] for c in coverage], color="#4c72b0")
+        ax.axvspan(90, 98, color="g", alpha=0.15, label="target 90-98 %")
+        ax.set_xlim(0, 100)
+        ax.set_xlabel("share of passes with |error| <= 2 sigma [%]")
+        ax.invert_yaxis()
+        ax.legend(fontsize=8, loc="lower left")
+        ax.set_title("2-sigma coverage of the reported payload per condition")
+        fig.tight_layout()
+        paths.append(out_dir / "coverage.png")
+        fig.savefig(paths[-1], dpi=90)
+        plt.close(fig)
+    return paths
 
 
-def write(out_dir: Path, campaign_name: str, thresholds: dict[str, float], passes_per_truck: int) -> tuple[dict, list[str]]:
+def _md_table(table: list[list[str]]) -> list[str]:
+    return ["| " + " | ".join(table[0]) + " |", "|" + "---|" * len(table[0])] + \
+           ["| " + " | ".join(row) + " |" for row in table[1:]] + [""]
+
+
+def _html_table(table: list[list[str]], cls: str = "") -> str:
+    rows = "".join("<tr>" + "".join(f"<td class={'bad' if c == 'BREACHED' else 'good' if c == 'holds' else ''}>"
+                                    f"{html.escape(c)}</td>" for c in row) + "</tr>" for row in table[1:])
+    return (f"<table class='{cls}'><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in table[0]) + "</tr>"
+            + rows + "</table>")
+
+
+def write(out_dir: Path, campaign_name: str, thresholds: dict, passes_per_truck: int,
+          baseline: Path | None = None) -> tuple[dict, list[str]]:
+    """Write the report; returns its summary and the breached thresholds, one line each (with why)."""
     out_dir = Path(out_dir)
     results, errors = load_runs(out_dir)
     rows = rows_of(results)
     stats = statistics(rows, passes_per_truck)
-    breached = check_thresholds(stats, thresholds)
-    explained = []
-    for line in breached:
-        key = line.split(" ")[0].rstrip(":")
-        why = explain(rows, key, thresholds[key], passes_per_truck) if key in thresholds else ""
-        explained.append(f"{line}{' - ' + why if why else ''}")
-    breached = explained
-    plot = _plot(rows, out_dir / "accuracy.png") if rows else None
-    summary = {"campaign": campaign_name, "runs": len(results), "failed_runs": errors, "statistics": stats,
-               "thresholds": thresholds, "breached": breached}
+    verdicts = verdict(rows, stats, thresholds, passes_per_truck)
+    breached = breached_lines(verdicts)
+    changes = None
+    if baseline is not None:
+        baseline_results, _ = load_runs(baseline)
+        changes = compare(rows, rows_of(baseline_results))
+    plots = _plots(rows, out_dir) if rows else []
+    methods = sorted({r["method"] for r in rows}, key=lambda m: (m != REPORTED, m))
+    offsets = [(r["spec"]["mount_error_deg"], r["mount_offset_deg"], r["mount_offset_sigma_deg"]) for r in results
+               if "mount_offset_deg" in r]
+    summary = {"campaign": campaign_name, "runs": len(results), "failed_runs": errors, "verdict": verdicts,
+               "breached": breached, "statistics": stats,
+               "thresholds": {k: list(v) if isinstance(v, tuple) else v for k, v in thresholds.items()},
+               "self_calibration": {"runs": len(offsets),
+                                    "error_p95_deg": float(np.percentile([abs(o - m) for m, o, _ in offsets], 95)) if offsets else None,
+                                    "within_2_sigma_percent": 100.0 * float(np.mean([abs(o - m) <= 2 * s for m, o, s in offsets])) if offsets else None},
+               "baseline": {"dir": str(baseline), "changes": changes} if changes is not None else None}
     (out_dir / "report.json").write_text(json.dumps(summary, indent=2) + "\n")
-    tables = [("Per-pass error by method and condition", _table(stats)),
-              ("Rope-force error against pin mounting error", _mount_table(rows))]
-    md = [f"# Campaign {campaign_name}", "", f"{len(results)} runs, {len(errors)} failed.", ""]
-    for title, table in tables:
-        md += [f"## {title}", "", "| " + " | ".join(table[0]) + " |", "|" + "---|" * len(table[0])]
-        md += ["| " + " | ".join(row) + " |" for row in table[1:]] + [""]
-    md += ["## Thresholds", ""] + [f"- {k} <= {v:g}" for k, v in thresholds.items()] + [""]
-    md += ["**Breached:** " + "; ".join(breached) if breached else "All thresholds hold.", ""]
+
+    verdict_line = (f"{len(verdicts) - len(breached)} of {len(verdicts)} thresholds hold"
+                    + (f"; breached: {', '.join(v['threshold'] for v in verdicts if not v['holds'])}" if breached else "."))
+    sections = [("Verdict", _verdict_table(verdicts)), ("Reported payload per plant", _reported_table(stats))]
+    if changes is not None:
+        sections.append((f"Against the baseline {baseline}", [["statistic", "baseline", "now", "change", "z", "significant"]]
+                         + [[c["statistic"], f"{c['baseline']:.3f}", f"{c['now']:.3f}", f"{c['change']:+.3f}",
+                             f"{c['z']:+.1f}", "yes" if c["significant"] else ""] for c in changes]))
+    details = [(f"Method {m}", _method_table(stats, m)) for m in methods]
+    cal = summary["self_calibration"]
+    cal_text = (f"Pin-mounting self-calibration at the end of each run: |offset error| p95 {cal['error_p95_deg']:.3f} deg, "
+                f"{cal['within_2_sigma_percent']:.0f} % within 2 sigma ({cal['runs']} runs)." if cal["runs"] else "")
+
+    md = [f"# Campaign {campaign_name}", "", f"**{verdict_line}**", "", f"{len(results)} runs, {len(errors)} failed. "
+          "Error statistics are over trusted estimates only; flagged ones are counted.", ""]
+    for title, table in sections:
+        md += [f"## {title}", ""] + _md_table(table)
+    md += [f"![{p.stem}]({p.name})" for p in plots] + ["", cal_text, ""]
+    for title, table in details:
+        md += [f"## {title}", ""] + _md_table(table)
     if errors:
         md += ["## Failed runs", ""] + [f"- {e}" for e in errors] + [""]
-    if plot:
-        md += [f"![accuracy]({plot.name})", ""]
     (out_dir / "report.md").write_text("\n".join(md))
-    body = [f"<h1>Campaign {html.escape(campaign_name)}</h1><p>{len(results)} runs, {len(errors)} failed.</p>"]
-    for title, table in tables:
-        body.append(f"<h2>{html.escape(title)}</h2><table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in table[0])
-                    + "</tr>" + "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>"
-                                        for row in table[1:]) + "</table>")
-    body.append("<h2>Thresholds</h2><ul>" + "".join(f"<li>{html.escape(k)} &le; {v:g}</li>" for k, v in thresholds.items())
-                + "</ul>" + (f"<p class=bad>Breached: {html.escape('; '.join(breached))}</p>" if breached
-                             else "<p class=good>All thresholds hold.</p>"))
-    if plot:
-        body.append(f'<img src="{plot.name}" alt="accuracy">')
+
+    body = [f"<h1>Campaign {html.escape(campaign_name)}</h1>",
+            f"<p id=verdict class={'bad' if breached else 'good'}><b>{html.escape(verdict_line)}</b></p>"]
+    for title, table in sections:
+        body.append(f"<h2>{html.escape(title)}</h2>" + _html_table(table, "verdict" if title == "Verdict" else ""))
+    body += [f'<p><img src="{p.name}" alt="{p.stem}"></p>' for p in plots]
+    body.append(f"<p>{html.escape(cal_text)}</p><p>{len(results)} runs, {len(errors)} failed. Error statistics are "
+                "over trusted estimates only; flagged ones are counted, never averaged in.</p>")
+    for title, table in details:
+        body.append(f"<details><summary>{html.escape(title)}</summary>{_html_table(table)}</details>")
+    if errors:
+        body.append("<h2>Failed runs</h2><ul>" + "".join(f"<li>{html.escape(e)}</li>" for e in errors) + "</ul>")
     (out_dir / "report.html").write_text(
         "<!doctype html><html><head><meta charset=utf-8><title>Campaign report</title><style>"
-        "body{font-family:sans-serif;margin:2em}table{border-collapse:collapse}td,th{border:1px solid #ccc;"
-        "padding:3px 8px;text-align:right}.bad{color:#b00}.good{color:#070}</style></head><body>"
+        "body{font-family:sans-serif;margin:2em}table{border-collapse:collapse;margin-bottom:1em}td,th{border:1px solid #ccc;"
+        "padding:3px 8px;text-align:right}table.verdict td:last-child{text-align:left}.bad{color:#b00}.good{color:#070}"
+        "summary{font-size:1.2em;margin:0.5em 0;cursor:pointer}</style></head><body>"
         + "".join(body) + "</body></html>\n")
     return summary, breached

@@ -41,12 +41,14 @@ def main(argv: list[str] | None = None) -> int:
 
     p = sub.add_parser("report", help="write the accuracy report of a campaign folder")
     p.add_argument("dir", type=Path)
+    p.add_argument("--baseline", type=Path, default=None, metavar="OLD_DIR",
+                   help="compare against an earlier campaign folder of the same file; exit 1 on a significant change")
 
     p = sub.add_parser("export-ssp", help="write a scenario as SSP (SystemStructure.ssd, FMUs, parameter bindings)")
     p.add_argument("scenario", type=Path)
     p.add_argument("out", type=Path, help="the .ssp file to write")
 
-    p = sub.add_parser("loadpin-demo", help="run the load-pin chain over a scripted rope force (make run)")
+    p = sub.add_parser("loadpin-demo", help="run the load-pin chain over a scripted rope force (make loadpin-demo)")
     p.add_argument("--out", type=Path, default=Path("out/loadpin-chain"), help="output folder")
 
     p = sub.add_parser("calibrate", help="regenerate the synthetic calibration table from the true pin")
@@ -75,13 +77,27 @@ def main(argv: list[str] | None = None) -> int:
             return 1 if breached or counts["failed"] else 0
         elif args.command == "report":
             from . import campaign, campaign_report
-            info = json.loads((args.dir / "campaign.json").read_text())
+            info = _campaign_info(args.dir)
+            if args.baseline is not None:
+                old = _campaign_info(args.baseline)
+                if old["name"] != info["name"]:
+                    raise campaign_report.ReportError(f"{args.baseline}: a campaign {old['name']!r}, not {info['name']!r}: "
+                                                      "a baseline must be an earlier run of the same campaign")
             c = campaign.load(info["file"])
-            _, breached = campaign_report.write(args.dir, c.name, c.thresholds, c.passes_per_truck)
+            summary, breached = campaign_report.write(args.dir, c.name, c.thresholds, c.passes_per_truck, args.baseline)
             print(f"wrote {args.dir / 'report.html'}, {args.dir / 'report.md'}")
             for line in breached:
                 print(f"threshold breached: {line}", file=sys.stderr)
-            return 1 if breached else 0
+            changed = []
+            if summary["baseline"] is not None:
+                changed = [c for c in summary["baseline"]["changes"] if c["significant"]]
+                for c in changed:
+                    print(f"changed against the baseline: {c['statistic']} {c['baseline']:.3f} -> {c['now']:.3f} "
+                          f"({c['z']:+.1f} standard errors)", file=sys.stderr)
+                if not changed:
+                    print(f"no significant change against {args.baseline} "
+                          f"({len(summary['baseline']['changes'])} statistics compared)")
+            return 1 if breached or changed else 0
         elif args.command == "export-ssp":
             from . import scenario, ssp
             path = ssp.export(scenario.load(args.scenario), args.out)
@@ -109,6 +125,14 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         raise
     return 0
+
+
+def _campaign_info(folder: Path) -> dict:
+    from .campaign_report import ReportError
+    try:
+        return json.loads((Path(folder) / "campaign.json").read_text())
+    except (OSError, ValueError) as err:
+        raise ReportError(f"{folder}: not a campaign folder (no readable campaign.json)") from err
 
 
 if __name__ == "__main__":

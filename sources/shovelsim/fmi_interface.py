@@ -47,6 +47,7 @@ UNITS: dict[str, dict] = {
     "V/V": {"base": {}, "display": {"mV/V": 1e3}},
     "V/V/s": {"base": {"s": -1}, "display": {"mV/V/s": 1e3}},
     "1": {"base": {}, "display": {"%": 100.0}},
+    "rad/s": {"base": {"rad": 1, "s": -1}, "display": {"rpm": 30.0 / math.pi}},
 }
 
 

@@ -1,6 +1,6 @@
 """The load-pin chain in fmpy: LoadPinSensor (1 ms) into LoadPinProcessor (10 ms).
 
-Until the closed loop exists this is the main job (``make run``): a scripted rope-force
+``make loadpin-demo``: a scripted rope-force
 profile (hoist up, carry, a rope bounce, a change of rope angle, dump) drives the sensor;
 the processor recovers rope tension and included rope angle; the run reports the
 rope-tension error against truth and writes a plot like the report's Figure 2.10.
@@ -68,12 +68,19 @@ class ChainRun:
 
 
 def run_chain(stop_time: float = PROFILE[-1][0], sensor_parameters: dict | None = None,
-              processor_parameters: dict | None = None, fmi_version: int = 2, progress: bool = True) -> ChainRun:
-    """Run sensor and processor over the profile; returns the processor-rate record."""
+              processor_parameters: dict | None = None, fmi_version: int = 2, progress: bool = True,
+              kinematic: bool = False, pin_turn: tuple[float, float] | None = None) -> ChainRun:
+    """Run sensor and processor over the profile; returns the processor-rate record.
+
+    kinematic: feed the processor the profile's true included rope angle as its kinematic reference
+    (what the estimator's resolver kinematics give in closed loop), so it self-calibrates.
+    pin_turn: (time [s], angle [rad]): the pin turns in its bore by angle at time (the load it sees
+    turns the other way)."""
     n_out = int(round(stop_time / PROCESSOR_STEP))
     ratio = int(round(PROCESSOR_STEP / SENSOR_STEP))
     names = ["rope_tension", "rope_angle", "rope_tension_filtered", "rope_angle_filtered", "pin_force",
-             "load_angle", "status", "iterations"]
+             "load_angle", "status", "iterations", "mount_offset", "mount_offset_sigma", "alignment_status",
+             "alignment_jumps"]
     rec = {k: np.zeros(n_out + 1) for k in ["tension_true", "alpha_true", "Vm_x", "Vm_y", *names]}
     fx0, fy0 = pin_force(*rope_profile(0.0))
     sensor_start = {**(sensor_parameters or {}), "force_x": float(fx0), "force_y": float(fy0)}
@@ -89,11 +96,16 @@ def run_chain(stop_time: float = PROFILE[-1][0], sensor_parameters: dict | None 
 
         def drive(t):
             fx, fy = pin_force(*rope_profile(t))
+            if pin_turn is not None and t >= pin_turn[0]:
+                c, s = math.cos(-pin_turn[1]), math.sin(-pin_turn[1])
+                fx, fy = c * fx - s * fy, s * fx + c * fy
             sensor.set(force_x=float(fx), force_y=float(fy))
 
         for k in tqdm(range(n_out), desc="load-pin chain", unit="sample", disable=not progress, leave=False):
             t0 = k * PROCESSOR_STEP
             processor.set(Vm_x=sensor.get("Vm_x"), Vm_y=sensor.get("Vm_y"))
+            if kinematic:
+                processor.set(kinematic_rope_angle=float(rope_profile(t0)[1]), kinematic_valid=True)
             if k == 0:
                 sample(0, 0.0)
             processor.step(PROCESSOR_STEP)

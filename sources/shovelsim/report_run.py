@@ -18,6 +18,12 @@ import numpy as np
 from . import master, scenario as scenario_mod
 
 PHASE_NAMES = {0: "start", 1: "dig", 2: "loaded swing", 3: "dump", 4: "return", 5: "done"}
+METHODS = {1: "motor current", 2: "Method II", 3: "Method III"}
+# The PayloadEstimator's pass_flags bits (interface description).
+PASS_FLAGS = {1: "held load-pin value used", 2: "hoist brake set with the drive torque as input",
+              4: "invalid measurements skipped", 8: "a filter restarted", 16: "load pin failed: motor current",
+              32: "at the edge of the hypothesis range"}
+UNTRUSTED_REASONS = (PASS_FLAGS[2], PASS_FLAGS[32], "untrusted input")
 LOADED_SWING = 2
 EDGE = 0.5  # [s] left out at both ends of a swing when comparing tensions (FIR delay, transients)
 
@@ -80,14 +86,24 @@ def passes(result: master.Result) -> list[dict]:
             estimate, sigma = float(result[f"{name}.pass_payload"][k]), float(result[f"{name}.pass_payload_sigma"][k])
             swing = (t >= row["swing_start_s"]) & (t <= t[k])
             status = result[f"{name}.status"][swing].astype(int)
-            row["estimates"][name] = {
+            entry = {
                 "payload_estimate": estimate, "payload_sigma": sigma,
                 "error_percent": (estimate / row["payload_true"] - 1) * 100 if row["payload_true"] else None,
                 "detected": True, "detected_swing_end_s": float(t[k]),
-                # flagged: an input the estimate cannot trust (brake, invalid, numerical, fallback); a held
-                # load-pin sample (status 1) is counted, not flagged
-                "flagged": bool(np.any(status >= 2)), "status_max": int(status.max(initial=0)),
+                "status_max": int(status.max(initial=0)),
                 "loadpin_held_samples": int(np.count_nonzero(status == 1))}
+            if f"{name}.pass_flags" in result.columns:  # the estimator's own verdict on the pass
+                flags = int(result[f"{name}.pass_flags"][k])
+                entry.update({"flags": flags, "flag_reasons": [text for bit, text in PASS_FLAGS.items() if flags & bit],
+                              "flagged": not bool(result[f"{name}.pass_trusted"][k]),
+                              "method": METHODS.get(int(result[f"{name}.pass_method"][k]), "?")})
+            else:  # an input the estimate cannot trust (brake, invalid, numerical, fallback); held is not flagged
+                entry["flagged"] = bool(np.any(status >= 2))
+            row["estimates"][name] = entry
+    reported = result.scenario.raw["scenario"].get("reported")
+    for row in out:
+        if reported in row["estimates"]:
+            row["reported"] = {"from": reported, **row["estimates"][reported]}
     return out
 
 
@@ -96,12 +112,22 @@ def summary(result: master.Result) -> dict:
     target = float(result.scenario.raw["scenario"].get("truck_target", 363000.0))
     truth = float(sum(r["payload_true"] for r in rows))
     truck = {"target": target, "payload_true": truth, "estimates": {}}
+
+    def total(entries):
+        """The sum of the trusted estimates; the others are counted, never summed in."""
+        trusted = [e for e in entries if e.get("payload_estimate") is not None and not e["flagged"]]
+        value = float(sum(e["payload_estimate"] for e in trusted))
+        truth_trusted = float(sum(r["payload_true"] for r, e in zip(rows, entries) if e in trusted))
+        return {"payload_estimate": value, "untrusted_passes": len(entries) - len(trusted),
+                "error_percent": (value / truth - 1) * 100 if truth else None,
+                "error_of_trusted_percent": (value / truth_trusted - 1) * 100 if truth_trusted else None,
+                "against_target_percent": (value / target - 1) * 100}
+
+    if rows and all("reported" in r for r in rows):
+        truck["reported"] = {"from": rows[0]["reported"]["from"], **total([r["reported"] for r in rows])}
     for name in estimators(result):
-        values = [r["estimates"][name].get("payload_estimate") for r in rows]
-        if values and all(v is not None for v in values):
-            total = float(sum(values))
-            truck["estimates"][name] = {"payload_estimate": total, "error_percent": (total / truth - 1) * 100,
-                                        "against_target_percent": (total / target - 1) * 100}
+        if rows:
+            truck["estimates"][name] = total([r["estimates"][name] for r in rows])
     return {"scenario": result.scenario.name,
             "stop_time_s": result.scenario.stop_time,
             "real_time_factor": result.scenario.stop_time / result.wall_time,
@@ -219,32 +245,42 @@ def plot(result: master.Result, out_dir: Path) -> list[Path]:
     return paths
 
 
+def _cell(e: dict) -> str:
+    if e.get("payload_estimate") is None:
+        return f" {'not detected':>34} |"
+    flag = " !" if e["flagged"] else "  "
+    return f" {e['payload_estimate'] / 1e3:17.2f} t {e['error_percent']:+6.2f}% {e['payload_sigma'] / 1e3:5.2f} t{flag}|"
+
+
 def print_table(s: dict) -> None:
     print(f"{s['scenario']}: {len(s['passes'])} passes, real-time factor {s['real_time_factor']:.1f}")
     methods = list(s["passes"][0]["estimates"]) if s["passes"] else []
+    reported = s["truck"].get("reported")
     head = f"{'pass':>4} {'payload':>8} {'brake':>5} {'Tp load pin':>11} |"
+    if reported:
+        head += f" {'REPORTED: estimate  error  sigma':>34} | {'from':<14}|"
     for m in methods:
         head += f" {m + ': estimate  error  sigma':>34} |"
     print(head)
     for r in s["passes"]:
         line = (f"{r['pass']:>4} {r['payload_true'] / 1e3:6.1f} t {'set' if r['hoist_brake_in_swing'] else '-':>5} "
                 + (f"{r['rope_tension_error_percent']:+10.2f}%" if "rope_tension_error_percent" in r else " " * 11) + " |")
+        if reported:
+            line += _cell(r["reported"]) + f" {r['reported'].get('method', ''):<14}|"
         for m in methods:
-            e = r["estimates"][m]
-            if e.get("payload_estimate") is None:
-                line += f" {'not detected':>34} |"
-            else:
-                flag = " !" if e["flagged"] else "  "
-                line += f" {e['payload_estimate'] / 1e3:17.2f} t {e['error_percent']:+6.2f}% {e['payload_sigma'] / 1e3:5.2f} t{flag}|"
+            line += _cell(r["estimates"][m])
         print(line)
     truck = s["truck"]
     print(f"truck: {truck['payload_true'] / 1e3:.1f} t loaded (truth) against a target of {truck['target'] / 1e3:.0f} t")
-    for m, e in truck["estimates"].items():
+    for m, e in ([("REPORTED", reported)] if reported else []) + list(truck["estimates"].items()):
+        missing = (f"; {e['untrusted_passes']} untrusted pass(es) not summed, the trusted ones "
+                   f"{e['error_of_trusted_percent']:+.2f} % of their truth" if e["untrusted_passes"] else "")
         print(f"  {m}: {e['payload_estimate'] / 1e3:.1f} t ({e['error_percent']:+.2f} % of truth, "
-              f"{e['against_target_percent']:+.2f} % against target)")
-    if any(e.get("flagged") for r in s["passes"] for e in r["estimates"].values()):
-        print("! flagged: the estimator could not trust its input in this swing (hoist brake set with the drive "
-              "torque as input, invalid measurements, or a load-pin fault beyond its grace time)")
+              f"{e['against_target_percent']:+.2f} % against target{missing})")
+    reasons = sorted({why for r in s["passes"] for e in r["estimates"].values() if e.get("flagged")
+                      for why in e.get("flag_reasons", ["untrusted input"]) if why in UNTRUSTED_REASONS})
+    if reasons:
+        print("! flagged, untrusted: " + "; ".join(reasons))
 
 
 def run(path: Path, out_dir: Path | None = None, overrides: dict | None = None, progress: bool | None = None) -> dict:

@@ -1,10 +1,13 @@
 """Scenario files: which FMUs, their parameters, connections, rates, stop time, what to record.
 
+    extends = "truck-loading.toml"   # optional: start from that scenario (relative to this file); the
+                                     # tables here merge into its tables, any other value replaces
     [scenario]
     name = "truck-loading"
     stop_time = 120.0        # [s]
     base_step = 0.001        # [s]; every FMU's step is an integer multiple of it
     record_interval = 0.01   # [s]
+    reported = "method_ii"   # optional: the PayloadEstimator whose pass estimates are the reported payload
 
     [fmus.plant]
     fmu = "ShovelPlantRigid"  # a built FMU (fmus/fmi<N>/<name>.fmu) or a path relative to the scenario
@@ -115,14 +118,39 @@ def read_toml(path: Path, error: type[ValueError], what: str) -> dict:
         raise error(f"{path}: not valid TOML: {err}") from None
 
 
+def merge(base: dict, override: dict) -> dict:
+    """``override`` laid over ``base``: tables merge key by key, anything else (lists too) replaces."""
+    out = dict(base)
+    for key, value in override.items():
+        out[key] = merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def read_document(path: Path, seen: tuple = ()) -> dict:
+    """The scenario document with its ``extends = "other.toml"`` chain resolved (relative to the file)."""
+    doc = read_toml(path, ScenarioError, "scenario")
+    parent = doc.pop("extends", None)
+    if parent is None:
+        return doc
+    if not isinstance(parent, str):
+        raise ScenarioError(f"{path}: extends must be a file name, not {parent!r}")
+    base_path = (path.parent / parent).resolve()
+    if base_path in seen:
+        raise ScenarioError(f"{path}: extends {parent}: the chain of extends comes back to {base_path.name}")
+    if not base_path.is_file():
+        raise ScenarioError(f"{path}: extends: no such scenario {base_path}")
+    return merge(read_document(base_path, seen + (Path(path).resolve(),)), doc)
+
+
 def load(path: str | Path, overrides: dict | None = None) -> Scenario:
     """Read and check a scenario; ``overrides`` maps ``fmu.parameter`` to a value."""
     path = Path(path)
-    doc = read_toml(path, ScenarioError, "scenario")
+    doc = read_document(path)
     _known_keys(doc, {"scenario", "fmus", "wiring", "record"}, "", path)
     head = _require(doc, "scenario", dict, "", path)
     name = _require(head, "name", str, "scenario.", path)
-    _known_keys(head, {"name", "description", "stop_time", "base_step", "record_interval", "truck_target"}, "scenario.", path)
+    _known_keys(head, {"name", "description", "stop_time", "base_step", "record_interval", "truck_target", "reported"},
+                "scenario.", path)
     stop_time = float(_require(head, "stop_time", (int, float), "scenario.", path))
     base = float(_require(head, "base_step", (int, float), "scenario.", path))
     record_interval = float(head.get("record_interval", base))
@@ -201,6 +229,12 @@ def load(path: str | Path, overrides: dict | None = None) -> Scenario:
                     and var.start is None:
                 raise ScenarioError(f"{path}: fmus.{instance}: input {var.name} is neither connected nor given "
                                     "a start value")
+
+    reported = head.get("reported")
+    if reported is not None and (not isinstance(reported, str) or reported not in fmus
+                                 or fmus[reported].path.stem != "PayloadEstimator"):
+        raise ScenarioError(f"{path}: scenario.reported: {reported!r} is not a PayloadEstimator of the scenario "
+                            f"(known: {', '.join(n for n, f in fmus.items() if f.path.stem == 'PayloadEstimator')})")
 
     record_doc = doc.get("record", {})
     _known_keys(record_doc, {"variables"}, "record.", path)
