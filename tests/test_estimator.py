@@ -28,7 +28,7 @@ def friction(w, coulomb, viscous, smoothing=0.5):
 
 
 def f_method_ii(x, u, M):
-    """Method II dynamics written here from SPEC.md: A q'' + h = tau, tau from swing, crowd and rope tension."""
+    """Method II dynamics written here from docs/theory.md: A q'' + h = tau, tau from swing, crowd and rope tension."""
     q, qd = x[:3], x[3:]
     A = np.array(model.mass_matrix(P, q, M)).reshape(3, 3)
     h = np.array(model.bias(P, q, qd, M))
@@ -41,7 +41,7 @@ def f_method_ii(x, u, M):
 
 
 def measurement(counts, speeds, theta2_guess=0.0):
-    """z from resolver counts and motor speeds, as SPEC.md says: q through the kinematics, q' through the Jacobian."""
+    """z from resolver counts and motor speeds, as docs/theory.md says: q through the kinematics, q' through the Jacobian."""
     psi = [c * 2 * math.pi / COUNTS for c in counts]
     q = kinematics.q_from_motors(P, psi, K, theta2_guess=theta2_guess, tol=1e-12)
     g = model.rope(P, q, (0, 0, 0))[1:4]
@@ -273,3 +273,41 @@ def test_fmu_state_restore_continues_bit_identically_inside_a_swing(tmp_path):
         est.time = t_saved
         assert np.array_equal(first, run(20, 5))
         assert np.ptp(first[:, 1]) > 0 and np.ptp(first[:, 2]) > 0  # the bank is at work
+
+
+# ---- overloads and the reported payload ----------------------------------------------------------------
+
+def test_a_125_t_overload_is_estimated_within_one_percent_and_the_range_edge_is_flagged(tmp_path):
+    result = master.run(single_pass_scenario(tmp_path, 125000.0), progress=False)  # rigid plant, model matching
+    (row,) = report_run.passes(result)
+    estimate = row["estimates"]["method_ii"]
+    assert abs(estimate["error_percent"]) < 1.0, estimate
+    assert not estimate["flagged"] and not estimate["flags"] & 32
+    # hypotheses that stop below the payload: the estimate sits on the edge, and says so
+    sc = single_pass_scenario(tmp_path, 125000.0)
+    sc.fmus["method_ii"].parameters["payload_max"] = 100000.0
+    (row,) = report_run.passes(master.run(sc, progress=False))
+    estimate = row["estimates"]["method_ii"]
+    assert estimate["flags"] & 32 and estimate["flagged"]
+    assert "at the edge of the hypothesis range" in estimate["flag_reasons"]
+    assert estimate["payload_estimate"] == pytest.approx(100000.0, rel=1e-3)
+
+
+@pytest.mark.parametrize("brake", [False, True])
+def test_the_reported_payload_falls_back_to_motor_current_on_a_wire_break(tmp_path, brake):
+    """The x loop's wire breaks in the loaded swing: the reported payload (Method II's estimator) restarts its
+    bank on motor current; with the brake free that is trusted, with the brake set it is flagged."""
+    sc = single_pass_scenario(tmp_path, 80000.0, brake=brake)
+    sc.fmus["loadpin"].parameters["wire_break_time_x"] = 11.0  # about 2 s into the loaded swing
+    result = master.run(sc, progress=False)
+    (row,) = report_run.passes(result)
+    assert row["swing_start_s"] < 11.0 < row["swing_end_s"] - 3.0
+    reported = row["reported"]
+    assert reported["from"] == "method_ii" and reported["method"] == "motor current"
+    assert reported["flags"] & 16  # the load pin failed: motor current
+    if brake:
+        assert reported["flagged"] and reported["flags"] & 2
+        assert report_run.summary(result)["truck"]["reported"]["untrusted_passes"] == 1
+    else:
+        assert not reported["flagged"] and abs(reported["error_percent"]) < 2.0, reported
+        assert report_run.summary(result)["truck"]["reported"]["untrusted_passes"] == 0

@@ -13,7 +13,7 @@ from scipy.signal import firwin, lfilter
 
 from shovelsim import calibration
 from shovelsim.alignment import tension_ratio
-from shovelsim.loadpin_chain import pin_force, run_chain, steady_statistics
+from shovelsim.loadpin_chain import pin_force, run_chain, static_error, steady_statistics
 
 from conftest import PHI, PSI1, PSI2, fmu, vm_from_bridge
 
@@ -247,9 +247,13 @@ def test_fir_taps_and_output_equal_scipy():
 # ---- sensor to processor --------------------------------------------------------------------------
 
 def test_round_trip_over_the_working_range_noise_off():
+    """The chain's own error: the cubic calibration surface within 0.2 % over the working range (the
+    report's bilinear one within 0.5 %), against the force balance of the truth."""
+    assert static_error({"table_model": 2})["max_percent"] < 0.2
+    assert static_error({"table_model": 1})["max_percent"] < 0.5
     rng = np.random.default_rng(5)
     worst = 0.0
-    with fmu("LoadPinProcessor") as p:
+    with fmu("LoadPinProcessor", table_model=1) as p:
         for P, beta in zip(rng.uniform(0.5e6, 9e6, 300), np.radians(rng.uniform(24.5, 65.5, 300))):
             theta = beta + PSI2
             with fmu("LoadPinSensor", noise_rms=0.0, force_x=P * math.cos(theta), force_y=P * math.sin(theta)) as s:
@@ -326,3 +330,90 @@ def test_filtering_the_bridges_removes_the_noise_bias_of_the_force_balance():
     assert after - clean > 0.5                            # biased high by the noise
     assert abs(before - clean) < 0.25                     # filtered first: unbiased within the noise of the mean
     assert noise_before < 1.1 * noise_after               # and as quiet
+
+
+def test_the_cubic_calibration_surface_is_each_rotations_least_squares_cubic_through_zero():
+    """Oracle: numpy's least squares on the same averaged grid, then cubic Lagrange polynomials over the 4 x 4
+    nearest grid points (numpy.polyfit through 4 points)."""
+    s = LOADS / LOADS[-1]
+    basis = np.stack([s, s ** 2, s ** 3], axis=1)
+    fitted = [np.array([basis @ np.linalg.lstsq(basis, row, rcond=None)[0] for row in V]) for V in (VX, VY)]
+    residual = math.sqrt(np.mean([np.mean((F - V) ** 2) for F, V in zip(fitted, (VX, VY))]))
+
+    def lagrange(P, beta, F):
+        i = min(max(np.searchsorted(LOADS, P, side="right") - 2, 0), len(LOADS) - 4)
+        j = min(max(np.searchsorted(BETAS, beta, side="right") - 2, 0), len(BETAS) - 4)
+        along = [np.polyval(np.polyfit(LOADS[i:i + 4] / 1e7, F[jj, i:i + 4], 3), P / 1e7) for jj in range(j, j + 4)]
+        return np.polyval(np.polyfit(BETAS[j:j + 4], along, 3), beta)
+
+    with fmu("LoadPinProcessor") as p:
+        assert p.get("calibration_fit_residual") == pytest.approx(residual, rel=1e-9)
+        for P, beta in ((3.1e6, math.radians(53.0)), (1.2e6, math.radians(44.5)), (8.7e6, math.radians(27.0))):
+            V = [lagrange(P, beta, F) for F in fitted]
+            r = process(p, vm_from_bridge(V[0]), vm_from_bridge(V[1]))
+            assert r["status"] == 0
+            assert r["P"] == pytest.approx(P, rel=1e-6) and r["beta"] == pytest.approx(beta, abs=1e-6)
+
+
+def test_the_sheave_centripetal_force_is_taken_off_the_pin_force():
+    """The pin carries the sheave: under swing it reads m w^2 r less towards the cabin than the ropes pull
+    (the plants' pin force, tested there); the processor adds it back from the swing motor speed."""
+    tension, alpha = 2.0e6, math.radians(72.0)
+    mass, radius, ratio, speed = 5362.0, 17.64, 245.0, 90.0  # top swing speed at the motor
+    fx, fy = pin_force(tension, alpha)
+    fx -= mass * (speed / ratio) ** 2 * radius
+    results = {}
+    for sheave_mass in (mass, 0.0):
+        with fmu("LoadPinProcessor", sheave_mass=sheave_mass, sheave_swing_radius=radius, swing_ratio=ratio) as p:
+            with fmu("LoadPinSensor", noise_rms=0.0, conditioner_accuracy=0.0, force_x=fx, force_y=fy) as s:
+                vm = s.get("Vm_x", "Vm_y")
+            p.set(swing_motor_speed=speed)
+            results[sheave_mass] = process(p, *vm)
+    assert results[mass]["T"] == pytest.approx(tension, rel=2e-3)
+    assert results[mass]["alpha"] == pytest.approx(alpha, abs=math.radians(0.05))
+    assert abs(results[0.0]["alpha"] - alpha) > math.radians(0.3)  # uncorrected: the angle is off by ~0.3 deg
+
+
+@pytest.mark.parametrize("offset_deg", [-3.0, 3.0])
+def test_self_calibration_recovers_an_injected_mounting_offset(offset_deg):
+    sensor = {"mount_angle": PSI2 + math.radians(offset_deg)}
+    quiet = run_chain(progress=False, kinematic=True, sensor_parameters={**sensor, "noise_rms": 0.0},
+                      processor_parameters={"filter_position": 2})
+    offset, sigma = np.degrees(quiet.columns["mount_offset"]), np.degrees(quiet.columns["mount_offset_sigma"])
+    loaded = quiet.time > 7.0  # from the first loaded second on (the profile loads the pin at 4..7 s)
+    assert np.all(np.abs(offset[loaded] - offset_deg) < 0.1)
+    assert quiet.columns["alignment_status"][-1] == 0 and quiet.columns["alignment_jumps"][-1] == 0
+    carry = (quiet.time > 28) & (quiet.time < 34)  # steady, right-angled: the rope tension is right again
+    error = quiet.columns["rope_tension_filtered"][carry] / quiet.columns["tension_true"][carry] - 1
+    assert np.max(np.abs(error)) < 0.003
+    # without the self-calibration, the analytic alignment error remains
+    fixed = run_chain(progress=False, kinematic=True, sensor_parameters={**sensor, "noise_rms": 0.0},
+                      processor_parameters={"filter_position": 2, "self_calibration": False})
+    assert abs(fixed.columns["rope_tension_filtered"][carry].mean() / quiet.columns["tension_true"][carry].mean() - 1) > 0.02
+    # with the default noise: within 3 of its own sigmas, and that sigma within 0.12 deg after the profile
+    noisy = run_chain(progress=False, kinematic=True, sensor_parameters=sensor, processor_parameters={"filter_position": 2})
+    offset, sigma = np.degrees(noisy.columns["mount_offset"][-1]), np.degrees(noisy.columns["mount_offset_sigma"][-1])
+    assert abs(offset - offset_deg) < 3 * sigma and sigma < 0.12
+
+
+def test_self_calibration_flags_a_pin_turning_in_its_bore_and_converges_again():
+    run = run_chain(progress=False, kinematic=True, pin_turn=(20.0, math.radians(1.5)),
+                    sensor_parameters={"noise_rms": 0.05}, processor_parameters={"filter_position": 2})
+    c, t = run.columns, run.time
+    assert np.all(c["alignment_jumps"][t < 20.0] == 0)
+    turned = np.flatnonzero(c["alignment_jumps"] > 0)
+    assert turned.size and 20.0 < t[turned[0]] < 23.0  # seen within 3 s
+    assert c["alignment_status"][turned[0]] == 3 and c["alignment_jumps"][-1] == 1
+    assert abs(math.degrees(c["mount_offset"][-1]) - 1.5) < 3 * math.degrees(c["mount_offset_sigma"][-1])
+
+
+def test_self_calibration_starts_from_the_previous_shift_and_holds_it_without_a_reference():
+    offset = math.radians(2.0)
+    run = run_chain(stop_time=20.0, progress=False, kinematic=False,
+                    sensor_parameters={"noise_rms": 0.0, "mount_angle": PSI2 + offset},
+                    processor_parameters={"filter_position": 2, "mount_offset_start": offset,
+                                          "mount_offset_start_sigma": math.radians(0.05)})
+    c = run.columns
+    assert np.all(c["mount_offset"] == offset) and np.all(c["alignment_status"] == 2)  # no reference: held
+    carry = (run.time > 14) & (run.time < 20)  # the carry, with a rope bounce: its mean (the FIR delays it)
+    assert abs(c["rope_tension_filtered"][carry].mean() / c["tension_true"][carry].mean() - 1) < 0.003

@@ -11,7 +11,7 @@
  * Filter     Kaiser-window FIR, one sample per sample_period: on Tp and alpha (filter_position 1, the
  *            report), or on the two bridge outputs before stages II and III (filter_position 2).
  * Self-calibration  the mounting offset from the filtered pin angle against the kinematic rope angle
- *            (SPEC section 2: the resultant lies on the legs' bisector, at psi1 + alpha/2).
+ *            (docs/theory.md section 2: the resultant lies on the legs' bisector, at psi1 + alpha/2).
  *
  * The solvers work in scaled units: p = P / P_max and the residual in mV/V, so the Jacobian
  * entries are of order one and the report's singularity test |det J| < 1e-8 is meaningful.
@@ -32,6 +32,7 @@ enum { ALIGNMENT_CONVERGED = 0, ALIGNMENT_CONVERGING = 1, ALIGNMENT_NO_REFERENCE
 
 #define NOISE_TIME 10.0  /* [s] memory of the measured angle noise */
 #define NOISE_WARMUP 20  /* samples before the measured noise is trusted */
+#define ALIGNMENT_REFERENCE_FORCE 1.0e6 /* [N]: the zero-offset angle is given at this pin force */
 
 /* NAMUR NE 43 band edges [A]; the edges belong to the better class. */
 #define NE43_FAIL_LOW 3.6e-3
@@ -188,17 +189,36 @@ static int solve_pin(const Instance *inst, const double bridge[2], double *force
     return status;
 }
 
+/* The house's swing rate squared [rad^2/s^2], from the measured swing motor speed. */
+static double swing_rate_squared(const Variables *v)
+{
+    double rate = v->swing_motor_speed / v->swing_ratio;
+    return isfinite(rate) ? rate * rate : 0.0;
+}
+
 /* The rope legs' resultant in the boom-plane frame from the pin's reading: turned by the mounting angle
  * in use, plus the sheave's centripetal force (the pin accelerates the sheave towards the swing axis,
- * so it reads m w^2 r less towards the cabin than the ropes pull). Returns its direction [rad]. */
-static double rope_resultant(const Instance *inst, double force, double beta, double mounting, double *magnitude)
+ * so it reads m w^2 r less towards the cabin than the ropes pull; w2 = w^2 [rad^2/s^2]). Returns its
+ * direction [rad]. */
+static double rope_resultant(const Instance *inst, double force, double beta, double mounting, double w2,
+                             double *magnitude)
 {
     const Variables *v = &inst->d.v;
-    double swing_rate = v->swing_motor_speed / v->swing_ratio;
-    double fx = force * cos(beta + mounting) + v->sheave_mass * swing_rate * swing_rate * v->sheave_swing_radius;
+    double fx = force * cos(beta + mounting) + v->sheave_mass * w2 * v->sheave_swing_radius;
     double fy = force * sin(beta + mounting);
     *magnitude = hypot(fx, fy);
     return atan2(fy, fx);
+}
+
+/* The angle correction at pin force P: the mounting offset plus the zero-offset term c F_ref / P (a constant
+ * zero error of the bridges turns the measured angle by an amount inversely proportional to the load);
+ * P is taken no lower than alignment_min_force. */
+static double angle_correction(const Instance *inst, double force, double *variance)
+{
+    const ModelState *s = &inst->d.s;
+    double k = ALIGNMENT_REFERENCE_FORCE / fmax(force, fmax(inst->d.v.alignment_min_force, 1.0));
+    if (variance) *variance = s->align_var[0][0] + 2.0 * k * s->align_var[0][1] + k * k * s->align_var[1][1];
+    return s->offset + k * s->zero_angle;
 }
 
 /* Stage III: result = (P, beta, Tp, alpha); alpha from the pin (mounting angle psi2 + offset) or,
@@ -207,7 +227,8 @@ static int force_balance(const Instance *inst, double force, double beta, double
                          bool kinematic_ok, double result[4])
 {
     const Variables *v = &inst->d.v;
-    double magnitude, direction = rope_resultant(inst, force, beta, v->psi2 + inst->d.s.offset, &magnitude);
+    double magnitude, direction = rope_resultant(inst, force, beta, v->psi2 + angle_correction(inst, force, NULL),
+                                                 swing_rate_squared(v), &magnitude);
     double alpha = v->rope_angle_source == ANGLE_KINEMATIC && kinematic_ok ? kinematic_alpha
                                                                             : 2.0 * (direction - v->psi1);
     double half_cos = cos(0.5 * alpha);
@@ -221,23 +242,27 @@ static int force_balance(const Instance *inst, double force, double beta, double
 
 /* The mounting offset a reading shows: the rope resultant's direction predicted by the kinematics,
  * psi1 + alpha/2, minus the direction the pin reads with the nominal mounting angle psi2. */
-static double offset_sample(const Instance *inst, double force, double beta, double kinematic_alpha)
+static double offset_sample(const Instance *inst, double force, double beta, double kinematic_alpha, double w2)
 {
-    double magnitude, direction = rope_resultant(inst, force, beta, inst->d.v.psi2, &magnitude);
+    double magnitude, direction = rope_resultant(inst, force, beta, inst->d.v.psi2, w2, &magnitude);
     return inst->d.v.psi1 + 0.5 * kinematic_alpha - direction;
 }
 
-/* Self-calibration: a Kalman filter on the mounting offset as a random walk. Its measurement is one
- * block of samples (alignment_block_time): the bridges averaged over the block, solved once, against
- * the block's mean kinematic angle. Averaging the bridges before the non-linear solve keeps the noise's
- * curvature bias out (it shrinks with the averaged noise's variance); the block's variance is the
- * per-sample one over the block's length, the per-sample one measured online from successive
- * differences of single-sample offsets (independent of the offset and of slow trends). */
+/* Self-calibration: a Kalman filter on x = (mounting offset o, zero-offset angle c at F_ref), the offset a
+ * random walk, c constant. Its measurement is one block of samples (alignment_block_time): the bridges
+ * averaged over the block, solved once, against the block's mean kinematic angle, y = o + c F_ref / P.
+ * Averaging the bridges before the non-linear solve keeps the noise's curvature bias out (it shrinks with
+ * the averaged noise's variance); the block's variance is the per-sample one over the block's length, the
+ * per-sample one measured online from successive differences of single-sample offsets (independent of the
+ * offset and of slow trends). With loads that differ (the empty dipper and the loaded swing) the filter
+ * tells the mounting, which turns every load's angle alike, from a zero error, which turns light loads
+ * most. */
 static void self_calibrate(Instance *inst, const double bridge[2], double raw_force, double raw_beta)
 {
     const Variables *v = &inst->d.v;
     ModelState *s = &inst->d.s;
-    double dt = v->sample_period, y_raw = offset_sample(inst, raw_force, raw_beta, v->kinematic_rope_angle);
+    double w2 = swing_rate_squared(v);
+    double dt = v->sample_period, y_raw = offset_sample(inst, raw_force, raw_beta, v->kinematic_rope_angle, w2);
     if (s->alignment_samples > 0) {
         double difference = y_raw - s->last_raw_difference;
         double weight = fmax(1.0 / (double)s->alignment_samples, dt / NOISE_TIME);
@@ -245,8 +270,7 @@ static void self_calibrate(Instance *inst, const double bridge[2], double raw_fo
     }
     s->last_raw_difference = y_raw;
     s->alignment_samples++;
-    double swing_rate = v->swing_motor_speed / v->swing_ratio;
-    const double values[4] = {bridge[0], bridge[1], v->kinematic_rope_angle, swing_rate * swing_rate};
+    const double values[4] = {bridge[0], bridge[1], v->kinematic_rope_angle, w2};
     for (int k = 0; k < 4; k++) s->block_sum[k] += values[k];
     s->block_count++;
     int block = (int)fmax(1.0, round(v->alignment_block_time / dt));
@@ -258,31 +282,34 @@ static void self_calibrate(Instance *inst, const double bridge[2], double raw_fo
     double force, beta;
     int unused;
     if (solve_pin(inst, mean, &force, &beta, &unused) != STATUS_OK) return;
-    /* the block's mean centripetal term: rope_resultant takes it from the swing speed */
-    Variables *vw = &inst->d.v;
-    double speed = vw->swing_motor_speed;
-    vw->swing_motor_speed = sqrt(mean[3]) * v->swing_ratio;
-    double y = offset_sample(inst, force, beta, mean[2]);
-    vw->swing_motor_speed = speed;
+    double y = offset_sample(inst, force, beta, mean[2], mean[3]);
     double floor = v->alignment_angle_floor, block_time = block * dt;
     double r = (s->noise_var + floor * floor) / block;
     if (s->alignment_samples < NOISE_WARMUP) r = fmax(r, pow(v->mount_offset_start_sigma, 2)); /* noise not known yet */
-    s->offset_var += v->alignment_drift * v->alignment_drift * block_time / 3600.0;
-    double gain = s->offset_var / (s->offset_var + r);
-    s->offset += gain * (y - s->offset);
-    s->offset_var *= 1.0 - gain;
-    /* Jump: the short mean leaves the estimate by more than alignment_jump and 5 sigma. */
+    s->align_var[0][0] += v->alignment_drift * v->alignment_drift * block_time / 3600.0;
+    double (*P)[2] = s->align_var;
+    double h[2] = {1.0, ALIGNMENT_REFERENCE_FORCE / fmax(force, 1.0)};
+    double ph[2] = {P[0][0] * h[0] + P[0][1] * h[1], P[1][0] * h[0] + P[1][1] * h[1]};
+    double innovation_var = h[0] * ph[0] + h[1] * ph[1] + r, innovation = y - (s->offset + h[1] * s->zero_angle);
+    double gain[2] = {ph[0] / innovation_var, ph[1] / innovation_var};
+    s->offset += gain[0] * innovation;
+    s->zero_angle += gain[1] * innovation;
+    for (int i = 0; i < 2; i++)
+        for (int j = 0; j < 2; j++) P[i][j] -= gain[i] * ph[j];
+    P[0][1] = P[1][0] = 0.5 * (P[0][1] + P[1][0]);
+    /* Jump, once converged: the short mean of the innovations leaves zero by more than alignment_jump and
+     * 5 sigma (before that, a large innovation is the start's uncertainty, which the filter absorbs). */
     double a = fmin(1.0, block_time / v->alignment_jump_time);
-    s->short_mean = s->alignment_blocks == 0 ? y : s->short_mean + a * (y - s->short_mean);
+    s->short_mean = s->alignment_status == ALIGNMENT_CONVERGED ? s->short_mean + a * (innovation - s->short_mean) : 0.0;
     s->alignment_blocks++;
-    double short_var = r * a / (2.0 - a), deviation = fabs(s->short_mean - s->offset);
-    if (s->alignment_status != ALIGNMENT_TURNED && s->alignment_blocks > 2 &&
-        deviation > v->alignment_jump && deviation > 5.0 * sqrt(short_var + s->offset_var)) {
+    double short_var = innovation_var * a / (2.0 - a), deviation = fabs(s->short_mean);
+    if (s->alignment_status == ALIGNMENT_CONVERGED && deviation > v->alignment_jump && deviation > 5.0 * sqrt(short_var)) {
         s->alignment_status = ALIGNMENT_TURNED;
         s->alignment_jumps++;
-        s->offset = s->short_mean;
-        s->offset_var = pow(v->mount_offset_start_sigma, 2);
-    } else if (s->offset_var <= pow(v->alignment_converged, 2)) {
+        s->offset += s->short_mean;
+        P[0][0] = pow(v->mount_offset_start_sigma, 2);
+        P[0][1] = P[1][0] = 0.0;
+    } else if (P[0][0] <= pow(v->alignment_converged, 2)) {
         s->alignment_status = ALIGNMENT_CONVERGED;
     } else if (s->alignment_status != ALIGNMENT_TURNED) {
         s->alignment_status = ALIGNMENT_CONVERGING;
@@ -379,13 +406,16 @@ static void process_sample(Instance *inst)
         s->block_count = 0;
     }
     v->mount_offset = s->offset;
-    v->mount_offset_sigma = sqrt(s->offset_var);
+    v->mount_offset_sigma = sqrt(s->align_var[0][0]);
     v->mount_angle = v->psi2 + s->offset;
+    v->zero_offset_angle = s->zero_angle;
+    double correction_var;
+    angle_correction(inst, s->good[0], &correction_var);
     v->alignment_status = s->alignment_status;
     v->alignment_jumps = s->alignment_jumps;
     v->alignment_samples = (int32_t)fmin((double)s->alignment_samples, 2147483647.0);
     bool kinematic_tension = v->rope_angle_source == ANGLE_KINEMATIC && kinematic_ok;
-    v->rope_tension_bias_sigma = kinematic_tension ? 0.0 : fabs(tan(0.5 * s->good[3])) * v->mount_offset_sigma;
+    v->rope_tension_bias_sigma = kinematic_tension ? 0.0 : fabs(tan(0.5 * s->good[3])) * sqrt(fmax(correction_var, 0.0));
 }
 
 void model_reset(Instance *inst)
@@ -447,7 +477,8 @@ FmuStatus model_initialize(Instance *inst)
     fmu_event(inst, "calibration table %s: %d loads x %d angles, Kx = %g N, Ky = %g N per V/V.", path, g->nx, g->ny,
               s->gain[0], s->gain[1]);
     s->offset = v->mount_offset_start;
-    s->offset_var = v->mount_offset_start_sigma * v->mount_offset_start_sigma;
+    s->align_var[0][0] = v->mount_offset_start_sigma * v->mount_offset_start_sigma;
+    s->align_var[1][1] = v->zero_offset_sigma * v->zero_offset_sigma;
     s->alignment_status = ALIGNMENT_NO_REFERENCE;
     s->start_time = inst->d.time;
     s->next_sample = 1;

@@ -20,7 +20,8 @@ typedef struct {
     double kinematic_history[FIR_MAX_TAPS]; /* kinematic_rope_angle [rad], newest at kinematic_head */
     int kinematic_head, kinematic_count;
     /* Self-calibration of the mounting offset: a Kalman filter on a random walk. */
-    double offset, offset_var;      /* [rad], [rad^2] */
+    double offset, zero_angle;      /* mounting offset [rad]; zero-offset angle at 1 MN [rad] */
+    double align_var[2][2];         /* their covariance */
     double noise_var;               /* per-sample variance of the angle difference [rad^2], measured */
     double last_raw_difference;     /* [rad], for the noise from successive differences */
     double short_mean;              /* [rad], the jump detector's short mean */

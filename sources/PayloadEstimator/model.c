@@ -1,4 +1,4 @@
-/* PayloadEstimator: a bank of continuous-discrete EKFs, one per payload hypothesis (SPEC.md section 4).
+/* PayloadEstimator: a bank of continuous-discrete EKFs, one per payload hypothesis (docs/theory.md section 4).
  *
  * Measurements: q = (theta1, theta2, d3) from the resolvers through the kinematics (theta2 from the
  * rope length), q' from the measured motor speeds. Inputs: swing and crowd torque from the measured

@@ -2,7 +2,7 @@
 
 No real calibration data exist for this project. ``shovelsim calibrate`` puts the *true pin*
 (the LoadPinSensor FMU with its noise and conditioner error switched off) on a simulated rig:
-at each rotation beta of SPEC.md the vertical load is stepped from zero up to the maximum and
+at each rotation beta of docs/theory.md the vertical load is stepped from zero up to the maximum and
 back down in the same steps, and the two bridge outputs are read in mV/V. The rig adds what a
 real rig shows: a small hysteresis (the unloading branch reads higher, most at mid-load) and a
 small reading noise. The result, ``models/loadpin_calibration.csv``, is the table the
@@ -24,11 +24,11 @@ from .fmu import Fmu
 CALIBRATION_CSV = ROOT / "models" / "loadpin_calibration.csv"
 HEADER = "beta_deg,load_N,direction,Vx_mV_per_V,Vy_mV_per_V"
 
-# The rig (SPEC.md section 2): rotations and load steps.
+# The rig (docs/theory.md section 2): rotations and load steps.
 BETAS_DEG = (24, 30, 36, 40, 42, 44, 46, 48, 50, 52, 54, 56, 60, 66)
 MAX_LOAD = 1.0e7   # [N]
 LOAD_STEPS = 10
-FULL_SCALE = 2.0    # [mV/V] bridge sensitivity 2 mV/V (SPEC.md)
+FULL_SCALE = 2.0    # [mV/V] bridge sensitivity 2 mV/V (docs/theory.md)
 HYSTERESIS = 0.0005 # unloading branch higher by this fraction of full scale at mid-load
 READING_NOISE = 2e-4  # [mV/V] standard deviation of a rig reading
 SEED = 2007

@@ -11,7 +11,8 @@ plant when the campaign varies it, and per condition (all passes, brake set in t
 
 - ``pass_mean``, ``pass_std``, ``pass_p95``, ``pass_max``: the per-pass error in % of truth (signed mean,
   std; p95 and max of its magnitude), over the **trusted** estimates only: a flagged estimate (the
-  estimator said it could not trust its input) is counted in ``flagged_share``, never averaged in;
+  estimator said it could not trust its input) or a missed one (the estimator did not see the swing)
+  is counted in ``flagged_share``, never averaged in;
 - ``coverage``: the share of trusted estimates with |error| <= 2 sigma [%] (90-98 % for an honest sigma);
 - ``truck_p95``: p95 of |truck total / truth - 1| [%] over the trucks whose passes are all trusted (a
   run of several passes is a truck; single-pass runs make trucks of ``passes_per_truck`` consecutive
@@ -88,16 +89,15 @@ def rows_of(results: list[dict]) -> list[dict]:
             if "reported" in row:
                 estimates[REPORTED] = row["reported"]
             for method, est in estimates.items():
-                if est.get("payload_estimate") is None:
-                    continue
+                missed = est.get("payload_estimate") is None  # the estimator did not see this swing
                 history = row.get("history", {}).get(est.get("from", method))
                 rows.append({"run": spec["id"], "pass": k, "method": method, "plant": res.get("plant", "?"),
-                             "truth": row["payload_true"], "estimate": est["payload_estimate"],
-                             "sigma": est.get("payload_sigma"), "error": est["error_percent"],
-                             "flagged": est["flagged"], "brake": pass_spec["brake_in_swing"],
+                             "truth": row["payload_true"], "estimate": est.get("payload_estimate"),
+                             "sigma": est.get("payload_sigma"), "error": est.get("error_percent"),
+                             "flagged": missed or est["flagged"], "missed": missed, "brake": pass_spec["brake_in_swing"],
                              "conditions": conditions, "mount_error_deg": spec["mount_error_deg"],
                              "noise_rms": spec.get("noise_rms"),
-                             "settle_s": settle_time(history) if history else None,
+                             "settle_s": settle_time(history) if history and not missed else None,
                              "rope_error": row.get("rope_tension_error_percent"),
                              "truck": spec["id"] if len(res["passes"]) > 1 else None})
     return rows
@@ -115,7 +115,8 @@ def _trucks(sel: list[dict], passes_per_truck: int) -> list[list[dict]]:
 
 def _pass_statistics(sel: list[dict]) -> dict:
     trusted = [r for r in sel if not r["flagged"]]
-    stats = {"n": len(sel), "flagged": len(sel) - len(trusted), "flagged_share": 100.0 * (len(sel) - len(trusted)) / len(sel)}
+    stats = {"n": len(sel), "flagged": len(sel) - len(trusted), "flagged_share": 100.0 * (len(sel) - len(trusted)) / len(sel),
+             "missed": sum(1 for r in sel if r.get("missed"))}
     if trusted:
         err = np.array([r["error"] for r in trusted])
         stats.update({"pass_mean": float(err.mean()), "pass_std": float(err.std()),
@@ -330,7 +331,7 @@ def _fmt(v, f="{:.2f}") -> str:
 
 
 def _method_table(stats: dict, method: str) -> list[list[str]]:
-    head = ["plant.condition", "passes", "flagged", "mean %", "std %", "p95 |err| %", "max |err| %", "2-sigma coverage %",
+    head = ["plant.condition", "passes", "flagged (missed)", "mean %", "std %", "p95 |err| %", "max |err| %", "2-sigma coverage %",
             "settle p95 s", "trucks", "incomplete", "truck p95 %", ">110 %", ">120 %"]
     body = []
     for key, s in stats.items():
@@ -338,7 +339,7 @@ def _method_table(stats: dict, method: str) -> list[list[str]]:
         if label.split("@")[0] != method:
             continue
         where = (label.split("@")[1] if "@" in label else "all plants") + "." + condition
-        body.append([where, str(s["n"]), str(s["flagged"]), _fmt(s.get("pass_mean")), _fmt(s.get("pass_std")),
+        body.append([where, str(s["n"]), f"{s['flagged']} ({s['missed']})", _fmt(s.get("pass_mean")), _fmt(s.get("pass_std")),
                      _fmt(s.get("pass_p95")), _fmt(s.get("pass_max")), _fmt(s.get("coverage"), "{:.0f}"),
                      _fmt(s.get("settle_p95_s")), _fmt(s.get("trucks"), "{}"), _fmt(s.get("incomplete_trucks"), "{}"),
                      _fmt(s.get("truck_p95")), _fmt(s.get("trucks_above_110_percent"), "{:.0%}"),
@@ -347,14 +348,14 @@ def _method_table(stats: dict, method: str) -> list[list[str]]:
 
 
 def _reported_table(stats: dict) -> list[list[str]]:
-    head = ["plant", "passes", "flagged", "p95 |err| %", "max |err| %", "mean %", "2-sigma coverage %", "truck p95 %",
+    head = ["plant", "passes", "flagged (missed)", "p95 |err| %", "max |err| %", "mean %", "2-sigma coverage %", "truck p95 %",
             "incomplete trucks"]
     body = []
     for key, s in stats.items():
         label, condition = key.rsplit(".", 1)
         if label.split("@")[0] != REPORTED or condition != "all":
             continue
-        body.append([label.split("@")[1] if "@" in label else "all plants", str(s["n"]), str(s["flagged"]),
+        body.append([label.split("@")[1] if "@" in label else "all plants", str(s["n"]), f"{s['flagged']} ({s['missed']})",
                      _fmt(s.get("pass_p95")), _fmt(s.get("pass_max")), _fmt(s.get("pass_mean")),
                      _fmt(s.get("coverage"), "{:.0f}"), _fmt(s.get("truck_p95")), _fmt(s.get("incomplete_trucks"), "{}")])
     return [head] + body
@@ -462,7 +463,11 @@ def write(out_dir: Path, campaign_name: str, thresholds: dict, passes_per_truck:
         sections.append((f"Against the baseline {baseline}", [["statistic", "baseline", "now", "change", "z", "significant"]]
                          + [[c["statistic"], f"{c['baseline']:.3f}", f"{c['now']:.3f}", f"{c['change']:+.3f}",
                              f"{c['z']:+.1f}", "yes" if c["significant"] else ""] for c in changes]))
-    details = [(f"Method {m}", _method_table(stats, m)) for m in methods]
+    covered = REPORTED if REPORTED in methods else "method_ii"
+    coverage = [["condition", "passes", "2-sigma coverage %"]] + [[label, str(n), f"{c:.0f}"] for label, c, n in
+                                                                  coverage_by_condition(rows, covered)]
+    details = [(f"2-sigma coverage of {covered} per condition", coverage)]
+    details += [(f"Method {m}", _method_table(stats, m)) for m in methods]
     cal = summary["self_calibration"]
     cal_text = (f"Pin-mounting self-calibration at the end of each run: |offset error| p95 {cal['error_p95_deg']:.3f} deg, "
                 f"{cal['within_2_sigma_percent']:.0f} % within 2 sigma ({cal['runs']} runs)." if cal["runs"] else "")

@@ -51,6 +51,10 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("loadpin-demo", help="run the load-pin chain over a scripted rope force (make loadpin-demo)")
     p.add_argument("--out", type=Path, default=Path("out/loadpin-chain"), help="output folder")
 
+    p = sub.add_parser("chain-error", help="where the load pin's rope-tension error comes from (noise off)")
+    p.add_argument("--scenario", type=Path, default=Path("scenarios/truck-loading-exudyn.toml"))
+    p.add_argument("--out", type=Path, default=Path("out/chain-error"), help="output folder")
+
     p = sub.add_parser("calibrate", help="regenerate the synthetic calibration table from the true pin")
     p.add_argument("--out", type=Path, default=None, help="CSV to write (default models/loadpin_calibration.csv)")
 
@@ -105,6 +109,9 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "loadpin-demo":
             from .loadpin_chain import demo
             demo(args.out)
+        elif args.command == "chain-error":
+            from .loadpin_chain import error_budget
+            error_budget(args.scenario, args.out)
         elif args.command == "calibrate":
             from . import calibration
             path = calibration.write_csv(calibration.rig_readings(), args.out or calibration.CALIBRATION_CSV)

@@ -1,6 +1,6 @@
 """The hoist torque table Th(i_a, i_f) of one hoist motor, generated from the machine file.
 
-SPEC.md: the hoist force from the drives is ``Fh = 2 * 66.19 * Th(i_a, i_f)``, ``Th`` a bilinear
+docs/theory.md: the hoist force from the drives is ``Fh = 2 * 66.19 * Th(i_a, i_f)``, ``Th`` a bilinear
 table of motor torque over armature and field current. No vendor table exists here, so it is
 computed from a documented motor model (*assumed*): a torque constant that saturates with the
 field, ``K(i_f) = K_rated tanh(i_f / i_knee) / tanh(i_f_rated / i_knee)``, reduced at high armature

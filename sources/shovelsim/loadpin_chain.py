@@ -197,3 +197,98 @@ def demo(out_dir: Path) -> dict:
               f"{r['pin_force_noise_percent']:6.2f}% {r['load_angle_noise_percent']:9.2f}% | {r['samples_not_ok']}")
     print(f"wrote {out_dir / 'results.csv'}, {out_dir / 'summary.json'}, {plot}")
     return summary
+
+
+# ---- where the rope-tension error comes from -------------------------------------------------------
+
+WORKING_RANGE = {"pin_force_N": (1.0e6, 9.0e6), "load_angle_deg": (26.0, 64.0)}  # in service: loaded dig and swing
+
+
+def static_error(processor_parameters: dict | None = None, points: int = 300, seed: int = 5) -> dict:
+    """The chain's own rope-tension error with noise and conditioner error off [%]: random pin forces
+    over WORKING_RANGE through the true pin (LoadPinSensor) and back (LoadPinProcessor), against the
+    force balance of the truth."""
+    rng = np.random.default_rng(seed)
+    phi = PSI1 - PSI2
+    errors = []
+    with Fmu(fmu_path("LoadPinProcessor", 2), parameters=processor_parameters) as processor:
+        for force, beta in zip(rng.uniform(*WORKING_RANGE["pin_force_N"], points),
+                               np.radians(rng.uniform(*WORKING_RANGE["load_angle_deg"], points))):
+            theta = beta + PSI2
+            with Fmu(fmu_path("LoadPinSensor", 2), parameters={"noise_rms": 0.0, "conditioner_accuracy": 0.0,
+                                                               "force_x": force * math.cos(theta),
+                                                               "force_y": force * math.sin(theta)}) as sensor:
+                vm = sensor.get("Vm_x", "Vm_y")
+            processor.set(Vm_x=vm[0], Vm_y=vm[1])
+            processor.step(processor.get("sample_period"))
+            if processor.get("status") != 0:
+                raise RuntimeError(f"the processor refused a point of the working range: {force:.0f} N, "
+                                   f"{math.degrees(beta):.2f} deg")
+            truth = force / (2.0 * math.cos(beta - phi))
+            errors.append((processor.get("rope_tension") / truth - 1) * 100)
+    errors = np.abs(np.array(errors))
+    return {"max_percent": float(errors.max()), "p95_percent": float(np.percentile(errors, 95)), "points": points}
+
+
+def closed_loop_error(result, edge: float = 0.5) -> dict:
+    """Rope-tension error of the load-pin chain in a closed-loop run over the loaded swings [%], noise off
+    for a decomposition. The processor's output at t is computed from the voltages it sampled at the
+    start of its step (one sample period earlier) and the FIR delays by half its order more, so:
+    ``chain``: the unfiltered tension against the plant's one sample earlier (the chain's own error);
+    ``sampled``: the unfiltered against the plant's now (adds the sample-and-hold on a changing tension);
+    ``filtered``: the filtered against the plant's now (adds the FIR's delay);
+    ``filtered_delayed``: the filtered against the plant's as delayed as the FIR and the sampling delay it."""
+    t = result.time
+    swing = result["operator.phase"] == 2
+    core = np.zeros_like(swing)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], swing.astype(int), [0]])))
+    for a, b in zip(edges[::2], edges[1::2]):
+        core |= (t >= t[a] + edge) & (t <= t[b - 1] - edge)
+    truth = result["plant.rope_tension"]
+    record = t[1] - t[0]
+    processor = result.scenario.fmus["processor"]
+    order = int(processor.parameters.get("fir_order", processor.variables["fir_order"].start))
+    period = float(processor.parameters.get("sample_period", processor.variables["sample_period"].start))
+
+    def delayed(samples):
+        lag = int(round(samples * period / record))
+        return np.concatenate([np.full(lag, truth[0]), truth[:-lag]]) if lag else truth
+
+    def figures(x, ref):
+        e = (x[core] / ref[core] - 1) * 100
+        return {"mean_percent": float(e.mean()), "p95_percent": float(np.percentile(np.abs(e), 95)),
+                "max_percent": float(np.abs(e).max())}
+    unfiltered, filtered = result["processor.rope_tension"], result["processor.rope_tension_filtered"]
+    return {"chain": figures(unfiltered, delayed(1)), "sampled": figures(unfiltered, truth),
+            "filtered": figures(filtered, truth), "filtered_delayed": figures(filtered, delayed(1 + 0.5 * order))}
+
+
+def error_budget(scenario_path: Path, out: Path | None = None) -> dict:
+    """``shovelsim chain-error``: the static chain error per calibration-surface model, and the closed-loop
+    decomposition on the scenario with noise off, with and without the sheave's centripetal correction."""
+    from . import master, scenario as scenario_mod
+
+    budget = {"static": {"table_model_1_bilinear": static_error({"table_model": 1}),
+                         "table_model_2_cubic": static_error({"table_model": 2})}, "closed_loop": {}}
+    quiet = {"loadpin.noise_rms": 0.0, "loadpin.conditioner_accuracy": 0.0}
+    cases = [("as shipped", scenario_path, {}),
+             ("without the centripetal correction", scenario_path, {"processor.sheave_mass": 0.0}),
+             ("bilinear table", scenario_path, {"processor.table_model": 1})]
+    for label, path, extra in cases:
+        sc = scenario_mod.load(path, {**quiet, **extra})
+        sc.stop_time = min(sc.stop_time, 45.0)  # two passes
+        budget["closed_loop"][label] = closed_loop_error(master.run(sc, progress=False))
+    print(f"Load-pin chain error budget (noise and conditioner error off), {scenario_path}")
+    print("static, pin force 1..9 MN, load angle 26..64 deg, |rope tension error| max / p95:")
+    for name, e in budget["static"].items():
+        print(f"  {name:24s} {e['max_percent']:.3f} % / {e['p95_percent']:.3f} %")
+    print("closed loop, loaded swings, rope tension error p95 / max of |error|, mean [%]:")
+    print(f"  {'':36s} {'chain (1 sample aligned)':>26} {'+ sample-and-hold':>26} {'+ FIR delay':>26} "
+          f"{'FIR, delays aligned':>26}")
+    for label, e in budget["closed_loop"].items():
+        print(f"  {label:36s}" + "".join(f" {e[k]['p95_percent']:8.3f} /{e[k]['max_percent']:6.3f} /{e[k]['mean_percent']:+7.3f}"
+                                         for k in ("chain", "sampled", "filtered", "filtered_delayed")))
+    if out is not None:
+        Path(out).mkdir(parents=True, exist_ok=True)
+        (Path(out) / "chain_error.json").write_text(json.dumps(budget, indent=2) + "\n")
+    return budget

@@ -18,6 +18,9 @@ MACHINE_FILE = ROOT / "models" / "ph4100.toml"
 GRAVITY = 9.80665  # [m/s^2], standard gravity
 
 
+OVERLOAD_MARGIN = 1.3  # the hypothesis range over the rated maximum payload
+
+
 class MachineError(ValueError):
     pass
 
@@ -101,6 +104,8 @@ def fmu_defaults(v: dict[str, float] | None = None) -> dict[str, float]:
         "crowd_max": v["geometry.crowd_max"],
         "pin_mount_angle": v["geometry.pin_mount_angle"],
         "cabin_leg_length": derived_geometry(v)["cabin_leg_length"],
+        # the estimator's hypotheses reach 130 % of the rated maximum: overloads lie inside, not on the edge
+        "hypothesis_payload_max": OVERLOAD_MARGIN * v["masses.payload_max"],
     })
     from .kinematics import right_angled
     out["right_angled_d3"] = right_angled(out)[2]  # handle horizontal, bail pin under the sheave's front

@@ -13,7 +13,7 @@ Lagrange's equations give ``A(q, M) q'' + h(q, q', M) = tau`` with ``h`` the Cor
 and gravity terms. The hoist rope runs from the drum over the sheave (radius r, over the top)
 and leaves it tangentially towards the bail pin; its variable length is
 ``l(q) = r (pi - alpha) + sqrt(|B - S|^2 - r^2)`` and a rope tension ``Tp`` acts on the
-coordinates as ``-Tp grad l``. ``alpha`` is the included rope angle (SPEC.md section 2), and the
+coordinates as ``-Tp grad l``. ``alpha`` is the included rope angle (docs/theory.md section 2), and the
 pin force per unit tension, in the boom-plane frame (x to the cabin, y down), is
 ``(cos psi1 + cos(psi1 + alpha), sin psi1 + sin(psi1 + alpha))``.
 
