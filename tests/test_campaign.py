@@ -99,7 +99,8 @@ def test_broken_campaign_files_give_one_clear_line(tmp_path, change, message):
 def test_campaign_varies_the_plant_and_reports_per_plant(tmp_path):
     path = write(tmp_path)
     path.write_text(path.read_text().replace("runs = 3", "runs = 2").replace("[-5.0, 80000.0]", "[80000.0]")
-                    .replace("brake_in_swing = [false, true]", 'plant = ["ShovelPlantRigid", "ShovelPlantExudyn"]')
+                    .replace("brake_in_swing = [false, true]", 'plant = ["ShovelPlantRigid", "ShovelPlantExudyn"]\n'
+                             '"plant.rope_damping_ratio" = [0.1]')  # the Exudyn plant's only: the rigid rope has none
                     .replace("seed = 3", "seed = 1"))
     c = campaign.load(path)
     assert {s["plant"] for s in campaign.run_specs(c)} == {"ShovelPlantRigid", "ShovelPlantExudyn"}
@@ -109,6 +110,8 @@ def test_campaign_varies_the_plant_and_reports_per_plant(tmp_path):
     stats = summary["statistics"]
     assert stats["method_ii@ShovelPlantExudyn.all"]["n"] == 1 and stats["method_ii@ShovelPlantRigid.all"]["n"] == 1
     assert abs(stats["method_ii@ShovelPlantExudyn.all"]["pass_mean"]) < 2.0
+    applied = {r["plant"]: r["parameters_applied"] for r in campaign_report.load_runs(tmp_path / "out")[0]}
+    assert applied == {"ShovelPlantRigid": {}, "ShovelPlantExudyn": {"plant.rope_damping_ratio": 0.1}}
 
 
 def test_unknown_plant_is_refused(tmp_path):

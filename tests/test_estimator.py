@@ -311,3 +311,45 @@ def test_the_reported_payload_falls_back_to_motor_current_on_a_wire_break(tmp_pa
     else:
         assert not reported["flagged"] and abs(reported["error_percent"]) < 2.0, reported
         assert report_run.summary(result)["truck"]["reported"]["untrusted_passes"] == 0
+
+
+# ---- automatic tare ----------------------------------------------------------------------------------------
+
+def truck_scenario(tmp_path, payloads, overrides):
+    cycle = tmp_path / "truck.csv"
+    cycle.write_text("pass,payload_kg,dig_s,dig_resistance_N,swing_deg,brake_in_swing,dump_s,new_truck\n" + "".join(
+        f"{k + 1},{p},6.0,150000,90,0,2.5,{int(k == 0)}\n" for k, p in enumerate(payloads)))
+    frictionless = {f"{name}.{a}_{k}": 0.0 for name in ("method_ii", "method_iii", "motor_current")
+                    for a in ("swing", "crowd", "hoist") for k in ("coulomb", "viscous")}
+    sc = scenario.load(scenario.default_scenario(), {**MATCHED, **frictionless, "operator.cycle_file": str(cycle),
+                                                     **overrides})
+    sc.stop_time = 24.0 * len(payloads) + 15.0
+    return sc
+
+
+def payload_equivalent(dipper_error: float, q) -> float:
+    """Oracle: the payload whose gravity moment about the saddle equals a dipper-mass error's, at q."""
+    h = lambda p, M: model.bias(p, q, (0, 0, 0), M)[1]
+    heavier = {**P, "dipper_mass": P["dipper_mass"] + dipper_error}
+    return (h(heavier, 0.0) - h(P, 0.0)) / ((h(P, 1000.0) - h(P, 0.0)) / 1000.0)
+
+
+@pytest.mark.parametrize("error", [0.03, -0.03])
+def test_tare_recovers_an_injected_dipper_mass_error_within_three_return_swings(tmp_path, error):
+    """The plant's dipper 3 % off the estimator's model, everything else matching: after three empty return
+    swings the tare is the error's payload equivalent within 0.3 % of the dipper mass, and the next pass is
+    right again."""
+    dipper_error = error * P["dipper_mass"]
+    payloads = [90000.0, 70000.0, 100000.0, 80000.0]
+    result = master.run(truck_scenario(tmp_path, payloads, {"plant.dipper_mass": P["dipper_mass"] + dipper_error}),
+                        progress=False)
+    rows = report_run.passes(result)
+    assert len(rows) == 4
+    count, tare = result["method_ii.tare_count"], result["method_ii.tare"]
+    k = np.flatnonzero(count == 3)[0]  # right after the third empty swing
+    carry = [float(np.median(result[f"plant.{c}"][result["operator.phase"] == 2])) for c in ("theta1", "theta2", "d3")]
+    assert abs(tare[k] - payload_equivalent(dipper_error, carry)) < 0.003 * P["dipper_mass"]
+    first, last = rows[0]["estimates"]["method_ii"], rows[3]["estimates"]["method_ii"]
+    assert abs(first["error_percent"]) > 1.0  # untared, the error shows
+    assert abs(last["error_percent"]) < 0.3, last  # tared
+    assert result["method_ii.tare_status"][-1] in (1, 2)

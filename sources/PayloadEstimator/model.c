@@ -31,6 +31,9 @@ enum { STATUS_OK = 0, STATUS_HELD = 1, STATUS_BRAKE = 2, STATUS_INVALID = 3, STA
 /* pass_flags: what happened in a loaded swing; PASS_UNTRUSTED ones keep the pass out of the truck total. */
 enum { PASS_HELD = 1, PASS_BRAKE = 2, PASS_INVALID = 4, PASS_NUMERIC = 8, PASS_FALLBACK = 16, PASS_EDGE = 32 };
 #define PASS_UNTRUSTED (PASS_BRAKE | PASS_EDGE)
+enum { BANK_PASS = 0, BANK_TARE = 1 };
+enum { TARE_OFF = 0, TARE_OWN = 1, TARE_FROM_INPUT = 2 };
+enum { TARE_NONE = 0, TARE_CONVERGING = 1, TARE_CONVERGED = 2, TARE_DRIFTED = 3 };
 static const int STATUS_FLAG[] = {0, PASS_HELD, PASS_BRAKE, PASS_INVALID, PASS_NUMERIC, PASS_FALLBACK, PASS_EDGE};
 
 /* The sample's status, remembered in the running swing's flags. */
@@ -150,9 +153,11 @@ static bool measure(Instance *inst, double tension, double z[7], double r_diag[7
     return true; /* z[6], the rope tension, is set once the input method is chosen */
 }
 
-static void reset_bank(Instance *inst, const double z[7], const double r_diag[7])
+static void reset_bank(Instance *inst, const double z[7], const double r_diag[7], int mode)
 {
     ModelState *s = &inst->d.s;
+    s->bank_mode = mode;
+    memcpy(s->bank_hypothesis, mode == BANK_TARE ? s->tare_hypothesis : s->hypothesis, sizeof s->bank_hypothesis);
     for (int j = 0; j < s->n; j++) {
         Filter *f = &s->filter[j];
         memset(f, 0, sizeof *f);
@@ -172,7 +177,7 @@ static bool filter_step(Instance *inst, int j, const Inputs *u, const double z[7
     const Variables *v = &inst->d.v;
     ModelState *s = &inst->d.s;
     Filter *f = &s->filter[j];
-    double M = s->hypothesis[j];
+    double M = s->bank_hypothesis[j];
     /* Prediction. */
     double x_pred[NX], f0[NX], F[NX * NX], Fdt[NX * NX], Phi[NX * NX];
     if (!rk4(inst, f->x, u, M, dt, x_pred) || !dynamics(inst, f->x, u, M, f0, NULL)) return false;
@@ -200,7 +205,7 @@ static bool filter_step(Instance *inst, int j, const Inputs *u, const double z[7
          * hypothesis) for every filter. Were it each filter's own M, a heavier hypothesis would expect
          * less noise and win through log det S: a bias towards heavy payloads. */
         double A[9], rope[8], x3[3];
-        shovel_mass_matrix(&s->p, f->x, s->hypothesis[s->n / 2], A);
+        shovel_mass_matrix(&s->p, f->x, s->bank_hypothesis[s->n / 2], A);
         shovel_rope(&s->p, f->x, f->x + 3, rope);
         const double *grad = rope + SHOVEL_ROPE_GRAD_THETA1, k = v->hoist_ratio;
         if (u->method != METHOD_II)
@@ -299,14 +304,14 @@ static void estimate(Instance *inst)
     double mean = 0.0, spread = 0.0;
     for (int j = 0; j < n; j++) {
         double mu = exp(s->filter[j].log_mu);
-        mean += s->hypothesis[j] * mu;
+        mean += s->bank_hypothesis[j] * mu;
         if (s->filter[j].loglik > s->filter[best].loglik) best = j;
     }
-    for (int j = 0; j < n; j++) spread += exp(s->filter[j].log_mu) * pow(s->hypothesis[j] - mean, 2);
+    for (int j = 0; j < n; j++) spread += exp(s->filter[j].log_mu) * pow(s->bank_hypothesis[j] - mean, 2);
     spread = sqrt(spread);
-    double payload = s->hypothesis[best], sigma = spread;
+    double payload = s->bank_hypothesis[best], sigma = spread;
     if (best > 0 && best < n - 1) {
-        double m1 = s->hypothesis[best - 1], m2 = s->hypothesis[best], m3 = s->hypothesis[best + 1];
+        double m1 = s->bank_hypothesis[best - 1], m2 = s->bank_hypothesis[best], m3 = s->bank_hypothesis[best + 1];
         double l1 = s->filter[best - 1].loglik, l2 = s->filter[best].loglik, l3 = s->filter[best + 1].loglik;
         double a = ((l3 - l2) / (m3 - m2) - (l2 - l1) / (m2 - m1)) / (m3 - m1);
         double b = (l2 - l1) / (m2 - m1) - a * (m1 + m2);
@@ -322,7 +327,7 @@ static void estimate(Instance *inst)
         nis += v->probability[j] * s->filter[j].nis;
         if (s->filter[j].log_mu > s->filter[likeliest].log_mu) likeliest = j;
     }
-    v->nis = nis;
+    if (s->bank_mode == BANK_PASS) v->nis = nis;
     s->nis_sum += nis;
     s->nis_count++;
     memcpy(v->state, s->filter[likeliest].x, sizeof v->state);
@@ -338,11 +343,20 @@ static void estimate(Instance *inst)
     double suspended = fmax(payload + s->attachment_mass, 0.0);
     double bias = v->method_used == METHOD_MOTOR_CURRENT ? 0.0 : v->rope_tension_bias_sigma;
     double systematic = hypot(bias, v->model_error) * suspended;
+    double total = sqrt(sigma * sigma * fmax(1.0, nis_ratio) + systematic * systematic);
+    bool edge = best == 0 || best == n - 1; /* the likelihood still rises at the range's end: beyond it */
+    if (s->bank_mode == BANK_TARE) {
+        s->tare_estimate = payload;
+        s->tare_estimate_sigma = total;
+        s->tare_edge = edge;
+        return;
+    }
+    /* A loaded swing: less the tare (the empty attachment's difference from the model, in payload terms). */
     s->sigma_statistical = sigma;
-    s->payload = payload;
-    s->sigma = sqrt(sigma * sigma * fmax(1.0, nis_ratio) + systematic * systematic);
-    s->mean = mean;
-    if (best == 0 || best == n - 1) { /* the likelihood still rises at the range's end: the payload lies beyond it */
+    s->payload = payload - s->tare;
+    s->sigma = sqrt(total * total + s->tare_var);
+    s->mean = mean - s->tare;
+    if (edge) {
         s->swing_flags |= PASS_EDGE;
         if (v->status == STATUS_OK) v->status = STATUS_EDGE;
     }
@@ -381,12 +395,13 @@ static void update_bank(Instance *inst, const Inputs *u, const double z[7], cons
 }
 
 /* Swing phases from the measured swing speed and rope tension. */
-static void detect(Instance *inst, double swing_speed, double tension, double dt, bool *swing_started, bool *swing_ended)
+static void detect(Instance *inst, double swing_speed, double tension, double dt, bool *swing_started, bool *swing_ended,
+                   bool *return_started, bool *return_ended)
 {
     Variables *v = &inst->d.v;
     ModelState *s = &inst->d.s;
     double speed = fabs(swing_speed);
-    *swing_started = *swing_ended = false;
+    *swing_started = *swing_ended = *return_started = *return_ended = false;
     s->stop_timer = speed < v->swing_stop_speed ? s->stop_timer + dt : 0.0;
     s->moved = fmax(s->moved, speed);
     switch (s->phase) {
@@ -404,15 +419,40 @@ static void detect(Instance *inst, double swing_speed, double tension, double dt
             *swing_ended = true;
         }
         break;
-    case DETECT_AT_TRUCK:
-        if (tension < v->dump_fraction * s->tension_at_stop) {
+    case DETECT_AT_TRUCK: /* the dump, or (an empty dipper has nothing to dump) the swing back */
+        if (tension < v->dump_fraction * s->tension_at_stop || speed > v->swing_start_speed) {
             s->phase = DETECT_RETURNING;
             s->moved = 0.0;
         }
         break;
-    default:
-        if (s->stop_timer >= v->swing_stop_time && s->moved > v->swing_start_speed) s->phase = DETECT_WAITING;
+    default: /* returning: the dipper is empty */
+        if (!s->return_moving && speed > v->swing_start_speed) {
+            s->return_moving = true;
+            *return_started = true;
+        }
+        if (s->stop_timer >= v->swing_stop_time && s->moved > v->swing_start_speed) {
+            s->phase = DETECT_WAITING;
+            *return_ended = s->return_moving;
+            s->return_moving = false;
+        }
     }
+}
+
+/* The tare: a Kalman filter on the empty attachment's difference from the model, in payload terms, from
+ * the empty return swings' estimates (a random walk of tare_drift per swing: wear, carry-back). */
+static void update_tare(Instance *inst)
+{
+    const Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
+    if (s->tare_edge || (s->swing_flags & PASS_UNTRUSTED)) return; /* not a usable empty swing */
+    double r = s->tare_estimate_sigma * s->tare_estimate_sigma;
+    s->tare_var += v->tare_drift * v->tare_drift;
+    double gain = s->tare_var / (s->tare_var + r);
+    s->tare += gain * (s->tare_estimate - s->tare);
+    s->tare_var *= 1.0 - gain;
+    s->tare_count++;
+    if (fabs(s->tare - v->tare_start) > v->tare_drift_limit) s->tare_status = TARE_DRIFTED;
+    else s->tare_status = sqrt(s->tare_var) <= v->tare_converged ? TARE_CONVERGED : TARE_CONVERGING;
 }
 
 static void write_outputs(Instance *inst)
@@ -427,6 +467,10 @@ static void write_outputs(Instance *inst)
     v->pass_trusted = s->pass_trusted;
     v->pass_method = s->pass_method;
     v->truck_untrusted_passes = s->truck_untrusted;
+    v->tare = s->tare;
+    v->tare_sigma = sqrt(s->tare_var);
+    v->tare_count = s->tare_count;
+    v->tare_status = s->tare_status;
     v->payload_mean = s->mean;
     v->pass_payload = s->pass_payload;
     v->pass_payload_sigma = s->pass_sigma;
@@ -507,21 +551,29 @@ static void process_sample(Instance *inst, double dt)
     }
     z[6] = u.tension;
     r_diag[6] = pow(v->tension_noise * fmax(fabs(u.tension), 1e5), 2);
-    bool started, ended;
-    detect(inst, z[3], tension, dt, &started, &ended);
-    if (started) {
-        reset_bank(inst, z, r_diag); /* from this measurement: the next sample predicts and updates */
+    bool started, ended, return_started, return_ended;
+    detect(inst, z[3], tension, dt, &started, &ended, &return_started, &return_ended);
+    if (v->tare_mode == TARE_FROM_INPUT && isfinite(v->tare_input) && isfinite(v->tare_input_sigma)) {
+        s->tare = v->tare_input;
+        s->tare_var = v->tare_input_sigma * v->tare_input_sigma;
+    }
+    if (started || (return_started && v->tare_mode == TARE_OWN)) {
+        s->swing_flags = 0; /* from this measurement: the next sample predicts and updates */
+        reset_bank(inst, z, r_diag, started ? BANK_PASS : BANK_TARE);
         s->bank_method = u.method;
-        s->swing_flags = 0;
     } else if (s->bank_running && u.method != s->bank_method) {
         /* The input changed (the load pin failed for good): likelihoods under another input model do not
          * compare, so the bank restarts on the new one; the pass's estimate comes from the rest of the swing. */
-        reset_bank(inst, z, r_diag);
+        reset_bank(inst, z, r_diag, s->bank_mode);
         s->bank_method = u.method;
     } else if (s->bank_running) {
         update_bank(inst, &u, z, r_diag, m, dt);
     }
-    if (ended) {
+    if (return_ended && s->bank_running && s->bank_mode == BANK_TARE) {
+        s->bank_running = false;
+        update_tare(inst);
+    }
+    if (ended && s->bank_mode == BANK_PASS) {
         s->bank_running = false;
         s->pass_payload = s->payload;
         s->pass_sigma = s->sigma;
@@ -594,6 +646,10 @@ FmuStatus model_initialize(Instance *inst)
         v->hypothesis[j] = j < s->n ? s->hypothesis[j] : 0.0;
         v->probability[j] = j < s->n ? 1.0 / s->n : 0.0;
     }
+    for (int j = 0; j < s->n; j++) s->tare_hypothesis[j] = v->tare_range * (2.0 * j / (s->n - 1) - 1.0);
+    s->tare = v->tare_mode == TARE_OFF ? 0.0 : v->tare_start;
+    s->tare_var = v->tare_mode == TARE_OFF ? 0.0 : v->tare_start_sigma * v->tare_start_sigma;
+    s->tare_status = TARE_NONE;
     s->start_time = inst->d.time;
     s->next_sample = 1;
     s->phase = DETECT_WAITING;

@@ -24,7 +24,15 @@ typedef struct {
     ShovelParams p;
     double rope_reference;   /* rope length at hoist motor angle 0 [m] */
     int n;                   /* filters in use */
-    double hypothesis[MAX_FILTERS];
+    double hypothesis[MAX_FILTERS];       /* a loaded swing's payloads [kg] */
+    double tare_hypothesis[MAX_FILTERS];  /* an empty swing's: the attachment's difference in payload terms [kg] */
+    double bank_hypothesis[MAX_FILTERS];  /* the running bank's */
+    int bank_mode;                        /* BANK_PASS or BANK_TARE */
+    bool return_moving;                   /* the return swing has started */
+    double tare, tare_var;                /* [kg], [kg^2] */
+    double tare_estimate, tare_estimate_sigma; /* the latest empty swing's [kg] */
+    bool tare_edge;
+    int tare_count, tare_status;
     Filter filter[MAX_FILTERS];
     double theta2_guess;     /* warm start of the inverse kinematics [rad] */
     int phase;

@@ -90,12 +90,20 @@ def _check_vary(path: Path, vary: dict, scenario_path: Path) -> None:
     from .scenario import ScenarioError, load as load_scenario
 
     parameters = [k for k in vary if "." in k]
-    sc = None
+    variants = []  # the scenario with each plant the campaign runs: a parameter must exist in one of them
     if parameters:
+        from .build import fmu_path
         try:
             sc = load_scenario(scenario_path)
         except ScenarioError as err:
             raise CampaignError(f"{path}: campaign.scenario: {err}") from err
+        variants.append(sc.fmus)
+        for plant in vary.get("plant", []) if isinstance(vary.get("plant"), list) else []:
+            if plant in PLANTS and "plant" in sc.fmus:
+                from fmpy import read_model_description
+                md = read_model_description(str(fmu_path(plant, 2)), validate=False)
+                variants.append({**sc.fmus, "plant": type(sc.fmus["plant"])(
+                    "plant", fmu_path(plant, 2), 0.0, 1, {}, {v.name: v for v in md.modelVariables})})
     for key, spec in vary.items():
         if key not in VARIABLES and "." not in key:
             raise CampaignError(f"{path}: vary.{key}: unknown variable (known: {', '.join(VARIABLES)}, or "
@@ -109,12 +117,14 @@ def _check_vary(path: Path, vary: dict, scenario_path: Path) -> None:
             raise CampaignError(f"{path}: vary.plant: a list of {', '.join(PLANTS)}")
         if "." in key:
             instance, name = key.split(".", 1)
-            if instance not in sc.fmus:
+            if instance not in variants[0]:
                 raise CampaignError(f"{path}: vary.{key}: the scenario has no FMU {instance!r} "
-                                    f"(known: {', '.join(sc.fmus)})")
-            var = sc.fmus[instance].variables.get(name)
-            if var is None or var.causality not in ("parameter", "input"):
+                                    f"(known: {', '.join(variants[0])})")
+            found = [f[instance].variables[name] for f in variants if name in f[instance].variables
+                     and f[instance].variables[name].causality in ("parameter", "input")]
+            if not found:
                 raise CampaignError(f"{path}: vary.{key}: {instance} has no parameter {name!r}")
+            var = found[0]
             values = spec if isinstance(spec, list) else [spec["min"], spec["max"]]
             kind = {"Float64": "Real", "Int32": "Integer"}.get(var.type, var.type)
             expected = {"Real": (int, float), "Integer": int, "Boolean": bool, "String": str}[kind]
@@ -309,8 +319,13 @@ def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: str) -> d
                      "loadpin.mount_angle": PSI2 + math.radians(spec["mount_error_deg"])}
         if spec.get("noise_rms") is not None:
             overrides["loadpin.noise_rms"] = float(spec["noise_rms"])
-        overrides.update(spec.get("parameters", {}))
         sc = scenario_mod.load(scenario_path, overrides)
+        applied = {}  # a varied parameter applies where the run's FMU has it (the rigid plant has no rope EA)
+        for key, value in spec.get("parameters", {}).items():
+            instance, name = key.split(".", 1)
+            if name in sc.fmus[instance].variables:
+                sc.fmus[instance].parameters[name] = value
+                applied[key] = value
         sc.stop_time = stop_time
         result = master.run(sc, progress=False)
         rows = report_run.passes(result)
@@ -327,7 +342,7 @@ def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: str) -> d
             extra = {"mount_offset_deg": math.degrees(float(result["processor.mount_offset"][-1])),
                      "mount_offset_sigma_deg": math.degrees(float(result["processor.mount_offset_sigma"][-1]))}
         out = {"spec": spec, "passes": rows, "wall_time_s": result.wall_time, "plant": sc.fmus["plant"].path.stem,
-               "reported": sc.raw["scenario"].get("reported"), **extra}
+               "reported": sc.raw["scenario"].get("reported"), "parameters_applied": applied, **extra}
         _write_atomically(run_dir / "result.json", json.dumps(out) + "\n")
         (run_dir / "error.txt").unlink(missing_ok=True)
         return out

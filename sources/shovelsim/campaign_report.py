@@ -84,7 +84,9 @@ def rows_of(results: list[dict]) -> list[dict]:
             conditions = {"payload_kg": pass_spec["payload_kg"], "swing_deg": pass_spec["swing_deg"],
                           "dig_resistance_N": pass_spec["dig_resistance_N"],
                           "mount_error_deg": spec["mount_error_deg"], "noise_rms": spec.get("noise_rms"),
-                          "plant": res.get("plant", "?"), **spec.get("parameters", {})}
+                          "plant": res.get("plant", "?"),
+                          **{k: res.get("parameters_applied", spec.get("parameters", {})).get(k)
+                             for k in spec.get("parameters", {})}}
             estimates = dict(row["estimates"])
             if "reported" in row:
                 estimates[REPORTED] = row["reported"]
@@ -207,7 +209,8 @@ def bins(rows: list[dict], key: str) -> list[tuple[str, callable]]:
     for i in range(4):
         lo, hi = edges[i], edges[i + 1]
         out.append((f"{key} in {lo:.4g}..{hi:.4g}",
-                    lambda r, lo=lo, hi=hi, last=(i == 3): lo <= r["conditions"][key] < hi or (last and r["conditions"][key] == hi)))
+                    lambda r, lo=lo, hi=hi, last=(i == 3): r["conditions"].get(key) is not None and
+                    (lo <= r["conditions"][key] < hi or (last and r["conditions"][key] == hi))))
     return out
 
 

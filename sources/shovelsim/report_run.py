@@ -249,7 +249,8 @@ def _cell(e: dict) -> str:
     if e.get("payload_estimate") is None:
         return f" {'not detected':>34} |"
     flag = " !" if e["flagged"] else "  "
-    return f" {e['payload_estimate'] / 1e3:17.2f} t {e['error_percent']:+6.2f}% {e['payload_sigma'] / 1e3:5.2f} t{flag}|"
+    error = "    n/a" if e["error_percent"] is None else f"{e['error_percent']:+6.2f}%"  # an empty pass
+    return f" {e['payload_estimate'] / 1e3:17.2f} t {error} {e['payload_sigma'] / 1e3:5.2f} t{flag}|"
 
 
 def print_table(s: dict) -> None:
@@ -273,10 +274,12 @@ def print_table(s: dict) -> None:
     truck = s["truck"]
     print(f"truck: {truck['payload_true'] / 1e3:.1f} t loaded (truth) against a target of {truck['target'] / 1e3:.0f} t")
     for m, e in ([("REPORTED", reported)] if reported else []) + list(truck["estimates"].items()):
-        missing = (f"; {e['untrusted_passes']} untrusted pass(es) not summed, the trusted ones "
-                   f"{e['error_of_trusted_percent']:+.2f} % of their truth" if e["untrusted_passes"] else "")
-        print(f"  {m}: {e['payload_estimate'] / 1e3:.1f} t ({e['error_percent']:+.2f} % of truth, "
-              f"{e['against_target_percent']:+.2f} % against target{missing})")
+        missing = f"; {e['untrusted_passes']} untrusted pass(es) not summed" if e["untrusted_passes"] else ""
+        if e["untrusted_passes"] and e["error_of_trusted_percent"] is not None:
+            missing += f", the trusted ones {e['error_of_trusted_percent']:+.2f} % of their truth"
+        of_truth = f"{e['error_percent']:+.2f} % of truth, " if e["error_percent"] is not None else ""
+        print(f"  {m}: {e['payload_estimate'] / 1e3:.1f} t ({of_truth}{e['against_target_percent']:+.2f} % against "
+              f"target{missing})")
     reasons = sorted({why for r in s["passes"] for e in r["estimates"].values() if e.get("flagged")
                       for why in e.get("flag_reasons", ["untrusted input"]) if why in UNTRUSTED_REASONS})
     if reasons:
