@@ -341,8 +341,8 @@ def test_tare_recovers_an_injected_dipper_mass_error_within_three_return_swings(
     right again."""
     dipper_error = error * P["dipper_mass"]
     payloads = [90000.0, 70000.0, 100000.0, 80000.0]
-    result = master.run(truck_scenario(tmp_path, payloads, {"plant.dipper_mass": P["dipper_mass"] + dipper_error}),
-                        progress=False)
+    result = master.run(truck_scenario(tmp_path, payloads, {"plant.dipper_mass": P["dipper_mass"] + dipper_error,
+                                                            "method_ii.tare_mode": 1}), progress=False)
     rows = report_run.passes(result)
     assert len(rows) == 4
     count, tare = result["method_ii.tare_count"], result["method_ii.tare"]

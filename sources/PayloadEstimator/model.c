@@ -166,6 +166,7 @@ static void reset_bank(Instance *inst, const double z[7], const double r_diag[7]
         f->log_mu = -log((double)s->n);
     }
     s->bank_running = true;
+    s->at_edge = false;
     s->nis_sum = 0.0;
     s->nis_count = 0;
 }
@@ -356,10 +357,8 @@ static void estimate(Instance *inst)
     s->payload = payload - s->tare;
     s->sigma = sqrt(total * total + s->tare_var);
     s->mean = mean - s->tare;
-    if (edge) {
-        s->swing_flags |= PASS_EDGE;
-        if (v->status == STATUS_OK) v->status = STATUS_EDGE;
-    }
+    s->at_edge = edge; /* flags the pass when its final estimate is there (early samples may touch it) */
+    if (edge && v->status == STATUS_OK) v->status = STATUS_EDGE;
 }
 
 static void update_bank(Instance *inst, const Inputs *u, const double z[7], const double r_diag[7], int m, double dt)
@@ -578,6 +577,7 @@ static void process_sample(Instance *inst, double dt)
         s->pass_payload = s->payload;
         s->pass_sigma = s->sigma;
         s->pass_count++;
+        if (s->at_edge) s->swing_flags |= PASS_EDGE;
         s->pass_flags = s->swing_flags;
         s->pass_method = s->bank_method;
         s->pass_trusted = (s->swing_flags & PASS_UNTRUSTED) == 0;

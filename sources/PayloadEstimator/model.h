@@ -31,7 +31,7 @@ typedef struct {
     bool return_moving;                   /* the return swing has started */
     double tare, tare_var;                /* [kg], [kg^2] */
     double tare_estimate, tare_estimate_sigma; /* the latest empty swing's [kg] */
-    bool tare_edge;
+    bool tare_edge, at_edge;              /* the latest estimate lies on its hypotheses' edge */
     int tare_count, tare_status;
     Filter filter[MAX_FILTERS];
     double theta2_guess;     /* warm start of the inverse kinematics [rad] */
