@@ -205,10 +205,11 @@ def bins(rows: list[dict], key: str) -> list[tuple[str, callable]]:
         return [(f"{key} = {v:g}" if isinstance(v, float) else f"{key} = {v}", lambda r, v=v: r["conditions"][key] == v)
                 for v in values]
     edges = np.quantile(values, [0.0, 0.25, 0.5, 0.75, 1.0])
+    number = lambda x: f"{x:.0f}" if abs(x) >= 1000 else f"{x:.3g}"
     out = []
     for i in range(4):
         lo, hi = edges[i], edges[i + 1]
-        out.append((f"{key} in {lo:.4g}..{hi:.4g}",
+        out.append((f"{key} in {number(lo)}..{number(hi)}",
                     lambda r, lo=lo, hi=hi, last=(i == 3): r["conditions"].get(key) is not None and
                     (lo <= r["conditions"][key] < hi or (last and r["conditions"][key] == hi))))
     return out
@@ -500,7 +501,8 @@ def write(out_dir: Path, campaign_name: str, thresholds: dict, passes_per_truck:
     (out_dir / "report.html").write_text(
         "<!doctype html><html><head><meta charset=utf-8><title>Campaign report</title><style>"
         "body{font-family:sans-serif;margin:2em}table{border-collapse:collapse;margin-bottom:1em}td,th{border:1px solid #ccc;"
-        "padding:3px 8px;text-align:right}table.verdict td:last-child{text-align:left}.bad{color:#b00}.good{color:#070}"
+        "padding:3px 8px;text-align:right;white-space:nowrap}table.verdict td:last-child{text-align:left;white-space:normal}"
+        "img{max-width:100%}.bad{color:#b00}.good{color:#070}"
         "summary{font-size:1.2em;margin:0.5em 0;cursor:pointer}</style></head><body>"
         + "".join(body) + "</body></html>\n")
     return summary, breached
