@@ -87,7 +87,7 @@ class CampaignError(ValueError):
 
 
 def _check_vary(path: Path, vary: dict, scenario_path: Path) -> None:
-    from .scenario import ScenarioError, load as load_scenario
+    from .scenario import FmuSpec, ScenarioError, load as load_scenario
 
     parameters = [k for k in vary if "." in k]
     variants = []  # the scenario with each plant the campaign runs: a parameter must exist in one of them
@@ -102,8 +102,8 @@ def _check_vary(path: Path, vary: dict, scenario_path: Path) -> None:
             if plant in PLANTS and "plant" in sc.fmus:
                 from fmpy import read_model_description
                 md = read_model_description(str(fmu_path(plant, 2)), validate=False)
-                variants.append({**sc.fmus, "plant": type(sc.fmus["plant"])(
-                    "plant", fmu_path(plant, 2), 0.0, 1, {}, {v.name: v for v in md.modelVariables})})
+                variables = {v.name: v for v in md.modelVariables}
+                variants.append({**sc.fmus, "plant": FmuSpec("plant", fmu_path(plant, 2), 0.0, 1, {}, variables)})
     for key, spec in vary.items():
         if key not in VARIABLES and "." not in key:
             raise CampaignError(f"{path}: vary.{key}: unknown variable (known: {', '.join(VARIABLES)}, or "
