@@ -10,8 +10,9 @@
  *            alpha = 2 (theta - psi1) (or the kinematic alpha); wrap = pi - alpha; Tp = |R| / (2 cos(alpha/2)).
  * Filter     Kaiser-window FIR, one sample per sample_period: on Tp and alpha (filter_position 1, the
  *            report), or on the two bridge outputs before stages II and III (filter_position 2).
- * Self-calibration  the mounting offset from the filtered pin angle against the kinematic rope angle
- *            (docs/theory.md section 2: the resultant lies on the legs' bisector, at psi1 + alpha/2).
+ * Self-calibration  the mounting offset (and the bridges' zero-offset angle) from the pin's angle, over
+ *            blocks of averaged bridges, against the kinematic rope angle (docs/theory.md section 2: the
+ *            resultant lies on the legs' bisector, at psi1 + alpha/2).
  *
  * The solvers work in scaled units: p = P / P_max and the residual in mV/V, so the Jacobian
  * entries are of order one and the report's singularity test |det J| < 1e-8 is meaningful.
@@ -210,13 +211,19 @@ static double rope_resultant(const Instance *inst, double force, double beta, do
     return atan2(fy, fx);
 }
 
-/* The angle correction at pin force P: the mounting offset plus the zero-offset term c F_ref / P (a constant
- * zero error of the bridges turns the measured angle by an amount inversely proportional to the load);
- * P is taken no lower than alignment_min_force. */
+/* How much of the zero-offset angle a reading at pin force P carries: F_ref / P (a constant zero error of
+ * the bridges turns the measured angle by an amount inversely proportional to the load), P taken no
+ * lower than alignment_min_force. */
+static double zero_offset_weight(const Instance *inst, double force)
+{
+    return ALIGNMENT_REFERENCE_FORCE / fmax(force, fmax(inst->d.v.alignment_min_force, 1.0));
+}
+
+/* The angle correction at pin force P, the mounting offset plus the zero-offset term, and its variance. */
 static double angle_correction(const Instance *inst, double force, double *variance)
 {
     const ModelState *s = &inst->d.s;
-    double k = ALIGNMENT_REFERENCE_FORCE / fmax(force, fmax(inst->d.v.alignment_min_force, 1.0));
+    double k = zero_offset_weight(inst, force);
     if (variance) *variance = s->align_var[0][0] + 2.0 * k * s->align_var[0][1] + k * k * s->align_var[1][1];
     return s->offset + k * s->zero_angle;
 }
@@ -264,11 +271,11 @@ static void self_calibrate(Instance *inst, const double bridge[2], double raw_fo
     double w2 = swing_rate_squared(v);
     double dt = v->sample_period, y_raw = offset_sample(inst, raw_force, raw_beta, v->kinematic_rope_angle, w2);
     if (s->alignment_samples > 0) {
-        double difference = y_raw - s->last_raw_difference;
+        double difference = y_raw - s->last_raw_offset;
         double weight = fmax(1.0 / (double)s->alignment_samples, dt / NOISE_TIME);
         s->noise_var += weight * (0.5 * difference * difference - s->noise_var);
     }
-    s->last_raw_difference = y_raw;
+    s->last_raw_offset = y_raw;
     s->alignment_samples++;
     const double values[4] = {bridge[0], bridge[1], v->kinematic_rope_angle, w2};
     for (int k = 0; k < 4; k++) s->block_sum[k] += values[k];
@@ -288,7 +295,7 @@ static void self_calibrate(Instance *inst, const double bridge[2], double raw_fo
     if (s->alignment_samples < NOISE_WARMUP) r = fmax(r, pow(v->mount_offset_start_sigma, 2)); /* noise not known yet */
     s->align_var[0][0] += v->alignment_drift * v->alignment_drift * block_time / 3600.0;
     double (*P)[2] = s->align_var;
-    double h[2] = {1.0, ALIGNMENT_REFERENCE_FORCE / fmax(force, 1.0)};
+    double h[2] = {1.0, zero_offset_weight(inst, force)};
     double ph[2] = {P[0][0] * h[0] + P[0][1] * h[1], P[1][0] * h[0] + P[1][1] * h[1]};
     double innovation_var = h[0] * ph[0] + h[1] * ph[1] + r, innovation = y - (s->offset + h[1] * s->zero_angle);
     double gain[2] = {ph[0] / innovation_var, ph[1] / innovation_var};

@@ -23,7 +23,7 @@ typedef struct {
     double offset, zero_angle;      /* mounting offset [rad]; zero-offset angle at 1 MN [rad] */
     double align_var[2][2];         /* their covariance */
     double noise_var;               /* per-sample variance of the angle difference [rad^2], measured */
-    double last_raw_difference;     /* [rad], for the noise from successive differences */
+    double last_raw_offset;         /* the latest single-sample offset [rad], for the noise from successive differences */
     double short_mean;              /* [rad], the jump detector's short mean */
     double block_sum[4];            /* the running block's sums: bridge x, y [V/V], kinematic alpha [rad], w^2 */
     int block_count;

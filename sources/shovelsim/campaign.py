@@ -135,7 +135,7 @@ def _check_vary(path: Path, vary: dict, scenario_path: Path) -> None:
                     raise CampaignError(f"{path}: vary.{key}: {value!r} is not finite")
 
 
-def _check_thresholds(path: Path, thresholds: dict, scenario_path: Path) -> dict:
+def _check_thresholds(path: Path, thresholds: dict) -> dict:
     from .campaign_report import CONDITIONS, STATISTICS
 
     out = {}
@@ -211,7 +211,7 @@ def load(path: str | Path) -> Campaign:
     if not isinstance(thresholds, dict):
         raise CampaignError(f"{path}: thresholds must be a table")
     return Campaign(path, name, scenario, runs, need("seed", int, 1), stop_time, need("passes_per_truck", int, 4), vary,
-                    _check_thresholds(path, thresholds, scenario), sampling, passes_per_run)
+                    _check_thresholds(path, thresholds), sampling, passes_per_run)
 
 
 def _draw(rng, choice):

@@ -240,7 +240,7 @@ def explain(rows: list[dict], key: str, limit, passes_per_truck: int) -> str:
 
 
 def verdict(rows: list[dict], stats: dict, thresholds: dict, passes_per_truck: int) -> list[dict]:
-    """Each threshold: its figure, limit, whether it holds, and the condition that breaks it."""
+    """Each threshold: its figure, limit, whether it holds and (given the rows) the condition that breaks it."""
     out = []
     for key, limit in thresholds.items():
         method, condition, statistic = _split_key(key)
@@ -250,34 +250,30 @@ def verdict(rows: list[dict], stats: dict, thresholds: dict, passes_per_truck: i
                  "holds": holds}
         if value is None:
             entry["why"] = f"no data: no {method} estimates under condition {condition}"
-        elif not holds:
+        elif not holds and rows:
             entry["why"] = explain(rows, key, limit, passes_per_truck)
         out.append(entry)
     return out
 
 
 def breached_lines(verdicts: list[dict]) -> list[str]:
+    """The breached thresholds, one line each, with the condition that breaks them when known."""
     lines = []
     for v in verdicts:
         if v["holds"]:
             continue
+        if v["value"] is None:
+            lines.append(f"{v['threshold']}: {v['why']}")
+            continue
         limit = tuple(v["limit"]) if isinstance(v["limit"], list) else v["limit"]
-        figure = "no data" if v["value"] is None else f"{v['value']:.3f} misses {_limit_text(limit)}"
-        lines.append(f"{v['threshold']} = {figure} - {v['why']}")
+        why = f" - {v['why']}" if v.get("why") else ""
+        lines.append(f"{v['threshold']} = {v['value']:.3f} misses {_limit_text(limit)}{why}")
     return lines
 
 
 def check_thresholds(stats: dict, thresholds: dict) -> list[str]:
-    """The breached thresholds, one line each (without the explanation)."""
-    lines = []
-    for key, limit in thresholds.items():
-        method, condition, statistic = _split_key(key)
-        value = stats.get(f"{method}.{condition}", {}).get(statistic)
-        if value is None:
-            lines.append(f"{key}: no data (no {method} estimates under condition {condition})")
-        elif not _holds(value, limit):
-            lines.append(f"{key} = {value:.3f} misses {_limit_text(limit)}")
-    return lines
+    """The breached thresholds, one line each (without the explanation, which needs the rows)."""
+    return breached_lines(verdict([], stats, thresholds, 0))
 
 
 def coverage_by_condition(rows: list[dict], method: str) -> list[tuple[str, float, int]]:
