@@ -8,17 +8,19 @@ STAMP := $(VENV)/.installed
 
 all: fmus
 
-$(STAMP): pyproject.toml
+# constraints.txt pins every transitive dependency to the versions the tests passed with
+# (regenerate: .venv/bin/pip freeze --exclude-editable > constraints.txt).
+$(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e .
+	$(PY) -m pip install --quiet -c constraints.txt -e .
 	touch $(STAMP)
 
 fmus: $(STAMP)
 	$(PY) -m shovelsim.build
 
 test: fmus
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -rfE
 
 # The main job on the Exudyn plant (its closed loop runs faster than real time here).
 run: fmus

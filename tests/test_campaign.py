@@ -8,6 +8,7 @@ import math
 import re
 import shutil
 import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -122,13 +123,21 @@ def test_unknown_plant_is_refused(tmp_path):
 
 
 def test_campaign_runs_on_a_dask_cluster(tmp_path):
-    from distributed import LocalCluster
+    # A cluster of its own in a child process: an in-process cluster leaves threads, sys.path entries
+    # and an event loop behind that later tests of this process would inherit.
     path = write(tmp_path)
     path.write_text(path.read_text().replace("runs = 3", "runs = 2").replace("[-5.0, 80000.0]", "[80000.0]"))
-    c = campaign.load(path)
-    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None) as cluster:
-        counts = campaign.run(c, tmp_path / "out", progress=False, dask_address=cluster.scheduler_address)
-    assert counts == {"runs": 2, "ran": 2, "skipped": 0, "failed": 0}
+    script = (
+        "import json, sys\n"
+        "from distributed import LocalCluster\n"
+        "from shovelsim import campaign\n"
+        "c = campaign.load(sys.argv[1])\n"
+        "with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None) as cluster:\n"
+        "    print(json.dumps(campaign.run(c, sys.argv[2], progress=False, dask_address=cluster.scheduler_address)))\n")
+    done = subprocess.run([sys.executable, "-c", script, str(path), str(tmp_path / "out")],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert json.loads(done.stdout.strip().splitlines()[-1]) == {"runs": 2, "ran": 2, "skipped": 0, "failed": 0}
     results = sorted((tmp_path / "out" / "runs").glob("*/result.json"))
     assert len(results) == 2
     assert json.loads(results[0].read_text())["passes"][0]["payload_true"] == 80000.0

@@ -44,6 +44,7 @@ import concurrent.futures
 import hashlib
 import json
 import math
+import multiprocessing
 import os
 import traceback
 from dataclasses import dataclass
@@ -377,7 +378,12 @@ def run(campaign: Campaign, out_dir: Path, workers: int | None = None, progress:
             futures = [client.submit(run_one, *a, pure=False) for a in args]
             collect(f.result() for f in as_completed(futures))
     else:
-        with concurrent.futures.ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
+        # Workers from a fork server, never forked from this process: its threads (a progress bar's,
+        # a Dask client's) and loaded FMU libraries must not be copied into a child mid-use.
+        context = multiprocessing.get_context("forkserver")
+        context.set_forkserver_preload(["shovelsim.campaign"])
+        with concurrent.futures.ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
+                                                    mp_context=context) as pool:
             futures = [pool.submit(run_one, *a) for a in args]
             try:
                 collect(f.result() for f in concurrent.futures.as_completed(futures))
