@@ -87,6 +87,8 @@ def test_campaign_command_exits_non_zero_naming_the_breached_threshold(tmp_path,
     (lambda s: s.replace("stop_time = 24.0", "stop_time = inf"), r"stop_time must be a positive number"),
     (lambda s: s + "\n[extra]\n", r"extra: unknown key"),
     (lambda s: s.replace("[campaign]", "[campaign"), r"not valid TOML"),
+    (lambda s: s.replace("[thresholds]", '"plant.dipper_mass" = [-5.0]\n[thresholds]'), r"vary\.plant\.dipper_mass: -5\.0 kg is below its minimum"),
+    (lambda s: s.replace('name = "t"', 'name = "../../escape"'), r"campaign\.name: '\.\./\.\./escape' is not a folder name"),
 ])
 def test_broken_campaign_files_give_one_clear_line(tmp_path, change, message):
     path = write(tmp_path)
@@ -141,6 +143,15 @@ def test_campaign_runs_on_a_dask_cluster(tmp_path):
     results = sorted((tmp_path / "out" / "runs").glob("*/result.json"))
     assert len(results) == 2
     assert json.loads(results[0].read_text())["passes"][0]["payload_true"] == 80000.0
+
+
+def test_an_unreachable_dask_address_fails_in_seconds_with_one_line(tmp_path, capsys):
+    path = write(tmp_path)
+    code = cli.main(["campaign", str(path), "--out", str(tmp_path / "o"), "--dask", "tcp://127.0.0.1:1"])
+    err = capsys.readouterr().err.strip()
+    assert code == 1 and err == ("shovelsim campaign: error: --dask tcp://127.0.0.1:1: no Dask scheduler reachable "
+                                 "there (Connection refused)"), err
+    assert not list((tmp_path / "o" / "runs").glob("*/result.json"))
 
 
 def test_grid_sampling_runs_every_combination(tmp_path):

@@ -9,6 +9,7 @@ import shutil
 import subprocess
 import zipfile
 from pathlib import Path
+from xml.etree import ElementTree
 
 import fmpy
 import numpy as np
@@ -64,6 +65,51 @@ def test_model_description_carries_units_and_display_units():
     assert var["mount_angle"].unit == "rad" and var["mount_angle"].displayUnit == "deg"
 
 
+# Real variables whose values have no single unit: documented in their description.
+MIXED_UNITS = {"PayloadEstimator": {"state"}}  # (q, q'): rad, rad, m, rad/s, rad/s, m/s
+
+
+@pytest.mark.parametrize("name,version", ALL + [("ShovelPlantExudyn", 2)])
+def test_every_real_variable_declares_a_unit_that_the_model_description_defines(name, version):
+    md = fmpy.read_model_description(str(build.fmu_path(name, version)), validate=False)
+    defined = {u.name for u in md.unitDefinitions}
+    reals = [v for v in md.modelVariables if v.type in ("Real", "Float64") and v.causality != "independent"]
+    allowed = MIXED_UNITS.get(name, set())
+    missing = [v.name for v in reals if not v.unit and v.name.split("[")[0] not in allowed]
+    assert missing == [], f"{name} FMI {version}: Real variables without a unit: {missing}"
+    assert {v.unit for v in reals if v.unit} <= defined
+
+
+def test_the_estimator_declares_the_plant_model_parameters_by_including_the_plants_declaration():
+    plant = {v.name: v for v in fmi_interface.load(build.SOURCES / "ShovelPlantRigid" / "interface.toml").variables}
+    estimator = {v.name: v for v in fmi_interface.load(build.SOURCES / "PayloadEstimator" / "interface.toml").variables}
+    shared = [name for name in plant if name in estimator and plant[name].causality == "parameter"]
+    assert len(shared) >= 29
+    for name in shared:  # one declaration: unit, start, bounds equal; the estimator says it is its model
+        a, b = plant[name], estimator[name]
+        assert (a.unit, a.start, a.min, a.max) == (b.unit, b.start, b.min, b.max), name
+        assert b.description == "Estimator model: " + a.description
+    assert plant["house_inertia"].min > 0 and plant["dipper_mass"].min > 0
+
+
+def test_required_inputs_reach_both_model_descriptions():
+    from shovelsim.scenario import required_inputs
+    for version in (2, 3):
+        assert required_inputs(build.fmu_path("ShovelPlantRigid", version)) == {"swing_torque", "crowd_torque", "hoist_torque"}
+    assert required_inputs(build.fmu_path("ShovelPlantExudyn", 2)) == {"swing_torque", "crowd_torque", "hoist_torque"}
+
+
+def test_every_model_description_carries_the_licence_and_the_version():
+    import tomllib
+    version = tomllib.loads((build.ROOT / "pyproject.toml").read_text())["project"]["version"]
+    assert f"## {version}" in (build.ROOT / "CHANGELOG.md").read_text()
+    for name, fmi in ALL + [("ShovelPlantExudyn", 2)]:
+        with zipfile.ZipFile(build.fmu_path(name, fmi)) as zf:
+            root = ElementTree.fromstring(zf.read("modelDescription.xml"))
+        assert root.get("license", "").startswith("BSD-3-Clause") and root.get("copyright"), name
+        assert root.get("generationTool") == f"shovelsim {version}", name
+
+
 @pytest.mark.parametrize("bad, key", [
     ('[fmu]\nmodel_name = "X"\n[[variable]]\nname = "a b"\ncausality = "input"\nstart = 0.0\ndescription = "d"\n',
      "variable[0].name"),
@@ -73,6 +119,9 @@ def test_model_description_carries_units_and_display_units():
     ('[fmu]\nmodel_name = "X"\n[[variable]]\nname = "a"\ncausality = "input"\nunit = "furlong"\nstart = 0.0\n'
      'description = "d"\n', "variable[0].unit"),
     ('[fmu\n', "not valid TOML"),
+    ('[fmu]\nmodel_name = "X"\n[[variable]]\ninclude = "nowhere.toml"\n', "variable[0].include"),
+    ('[fmu]\nmodel_name = "X"\n[[variable]]\nname = "a"\ncausality = "output"\nrequired = true\ndescription = "d"\n',
+     "variable[0].required"),
 ])
 def test_broken_interface_declaration_names_file_and_key(tmp_path, bad, key):
     path = tmp_path / "interface.toml"

@@ -90,3 +90,24 @@ def test_brake_set_while_hoisting_stops_the_drum():
             plant.step(1e-3)
         assert plant.get("brake_holding") and abs(plant.get("hoist_motor_speed")) < 1e-9
         assert plant.get("rope_tension") > 0.5e6  # the rope carries the load on the brake
+
+
+@pytest.mark.parametrize("margin, holds", [(1.05, True), (0.95, False)])
+def test_a_load_beyond_the_brakes_holding_torque_slips_the_drum_and_says_so(margin, holds):
+    """The static holding torque is T / k (T from the model's statics): 5 % more holds, 5 % less slips."""
+    payload, q = 100000.0, (0.0, 0.0, 8.77462120245875)
+    G = model.bias(P, q, (0, 0, 0), payload)
+    grad = model.rope(P, q, (0, 0, 0))[1:4]
+    needed = -G[1] / grad[1] / HOIST_RATIO  # [N m] at the motor shafts
+    crowd_force = G[2] - G[1] / grad[1] * grad[2]
+    with fmu("ShovelPlantRigid", theta2_start=q[1], d3_start=q[2], payload_mass=payload, hoist_brake=True,
+             brake_torque=margin * needed, crowd_torque=crowd_force / P["crowd_ratio"], **FRICTION_OFF) as plant:
+        for _ in range(500):
+            plant.step(1e-3)
+        assert bool(plant.get("brake_holding")) == holds
+        speed = plant.get("hoist_motor_speed")
+        if holds:
+            assert abs(speed) < 1e-9
+        else:
+            assert speed < -1.0  # the load pays rope out against the sliding brake
+            assert plant.get("rope_tension") > 0.0

@@ -8,7 +8,7 @@ import zipfile
 
 import pytest
 
-from shovelsim import build, master, scenario
+from shovelsim import build, cli, master, report_run, scenario
 from shovelsim.scenario import ScenarioError
 
 TEXT = scenario.default_scenario().read_text()
@@ -48,9 +48,30 @@ def broken(tmp_path, text: str):
      r"operator\.swing_angle is already connected"),
     (lambda s: s.replace("[scenario]", "[scenario\n"), r"not valid TOML"),
     (lambda s: s.replace('"plant.theta1", "plant.theta2"', '"plant.theta1", "plant.omega"'), r"record\.variables\[\d+\]: plant has no variable 'omega'"),
+    # units on every variable: a torque into a speed input is refused
+    (lambda s: s.replace('"drives.hoist_speed_measured -> method_ii.hoist_speed"', '"drives.hoist_torque -> method_ii.hoist_speed"'),
+     r"unit mismatch, drives\.hoist_torque is \[N\.m\] but method_ii\.hoist_speed is \[rad/s\]"),
+    # inputs the FMU declares required: a start value is no excuse
+    (lambda s: s.replace('"drives.hoist_torque -> plant.hoist_torque",', ""),
+     r"fmus\.plant: input hoist_torque must be connected"),
+    # physical bounds declared in the interface, checked before the run
+    (lambda s: s.replace('fmu = "ShovelPlantRigid"\nstep = 0.001', 'fmu = "ShovelPlantRigid"\nstep = 0.001\nparameters = { dipper_mass = -50000.0 }'),
+     r"fmus\.plant\.parameters\.dipper_mass: -50000\.0 kg is below its minimum 1 kg"),
+    (lambda s: s.replace('fmu = "ShovelPlantRigid"\nstep = 0.001', 'fmu = "ShovelPlantRigid"\nstep = 0.001\nparameters = { house_inertia = 0.0 }'),
+     r"house_inertia: 0\.0 kg\.m2 is below its minimum"),
+    (lambda s: s.replace("parameters = { method = 2 }", "parameters = { method = 2, tare_mode = 7 }"),
+     r"fmus\.method_ii\.parameters\.tare_mode: 7 is above its maximum 2"),
+    (lambda s: s.replace("parameters = { method = 2 }", "parameters = { method = nan }"), r"method: nan is not a Integer"),
+    (lambda s: s.replace("stop_time = 110.0", "stop_time = inf"), r"scenario\.stop_time must be a positive finite number"),
+    (lambda s: s.replace('name = "truck-loading"', 'name = "../../escape"'), r"scenario\.name: '\.\./\.\./escape' is not a folder name"),
+    (lambda s: s.replace("truck_target = 363000.0", 'truck_target = "363 t"'), r"scenario\.truck_target must be a int or float"),
+    (lambda s: s[:s.index("connections = [")] + "connections = 5\n" + s[s.index("[record]"):], r"wiring\.connections must be a list"),
+    (lambda s: s.replace("parameters = { method = 2 }", 'parameters = "method=2"'), r"fmus\.method_ii\.parameters must be a dict"),
+    (lambda s: s[:s.index("[fmus.operator]")] + "[fmus]\n" + s[s.index("[wiring]"):], r"fmus: no FMU declared"),
 ])
 def test_broken_scenarios_give_one_clear_line(tmp_path, change, message):
     path = broken(tmp_path, change(TEXT))
+    assert path.read_text() != TEXT
     with pytest.raises(ScenarioError) as err:
         scenario.load(path)
     text = str(err.value)
@@ -74,7 +95,84 @@ def test_input_without_start_value_left_unconnected(tmp_path):
             data = src.read(item)
             if item.filename == "modelDescription.xml":
                 data = data.replace(b'<Real unit="N" displayUnit="kN" start="0.0"/>', b'<Real unit="N" displayUnit="kN"/>', 1)
+                data = re.sub(rb"<VendorAnnotations>.*?</VendorAnnotations>", b"", data)  # another tool's FMU
             dst.writestr(item, data)
     text = TEXT.replace('fmu = "LoadPinSensor"', f'fmu = "{fmu}"').replace('"plant.pin_force_x -> loadpin.force_x",', "")
     with pytest.raises(ScenarioError, match=r"fmus\.loadpin: input force_x is neither connected nor given a start value"):
         scenario.load(broken(tmp_path, text))
+
+
+@pytest.mark.parametrize("content, message", [
+    (b"\x7fELF\x02\x01\x01\x00\xd0\xff", r"not a text file"),
+    (None, r"is a folder, not a scenario file"),
+])
+def test_a_binary_file_or_a_folder_as_the_scenario_is_one_line(tmp_path, content, message):
+    path = tmp_path / "s.toml"
+    if content is None:
+        path.mkdir()
+    else:
+        path.write_bytes(content)
+    with pytest.raises(ScenarioError, match=message) as err:
+        scenario.load(path)
+    assert "\n" not in str(err.value) and str(path) in str(err.value)
+
+
+@pytest.mark.parametrize("item, message", [
+    ("method_ii.method=3.7", r"--set method_ii\.method: 3\.7 is not a Integer"),
+    ("loadpin.noise_rms=true", r"--set loadpin\.noise_rms: True is not a Real"),
+    ("plant.dipper_mass=-1.0", r"--set plant\.dipper_mass: -1\.0 kg is below its minimum"),
+    ("plant.theta1=0.3", r"--set plant\.theta1: is a output"),
+])
+def test_set_gets_the_same_checks_as_the_file_and_the_run_never_starts(tmp_path, capsys, item, message):
+    out = tmp_path / "out"
+    assert cli.main(["run", str(scenario.default_scenario()), "--out", str(out), "--set", item]) == 1
+    err = capsys.readouterr().err.strip()
+    assert re.search(message, err) and "\n" not in err, err
+    assert not out.exists()
+
+
+def short(tmp_path, text=TEXT, stop_time=1.0):
+    return broken(tmp_path, text.replace("stop_time = 110.0", f"stop_time = {stop_time}"))
+
+
+def test_a_record_the_report_needs_is_refused_before_the_run(tmp_path, capsys):
+    path = short(tmp_path, TEXT.replace('"plant.rope_tension", ', "").replace('"method_ii.pass_flags", ', ""))
+    out = tmp_path / "out"
+    assert cli.main(["run", str(path), "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "record.variables: the run report reads plant.rope_tension, method_ii.pass_flags; add them to [record]" in err
+    assert not out.exists()
+
+
+def test_out_dir_is_checked_first_and_a_rerun_replaces_it_whole(tmp_path, capsys):
+    path = short(tmp_path)
+    afile = tmp_path / "a-file"
+    afile.write_text("keep me")
+    assert cli.main(["run", str(path), "--out", str(afile)]) == 1
+    assert "--out " + str(afile) + ": exists and is not a folder" in capsys.readouterr().err
+    assert afile.read_text() == "keep me"
+    assert cli.main(["run", str(path), "--out", str(afile / "below")]) == 1  # its parent cannot be a folder
+    out = tmp_path / "out"
+    assert cli.main(["run", str(path), "--out", str(out)]) == 0
+    (out / "stale.png").write_text("from an older run")
+    first = (out / "results.csv").read_text()
+    assert cli.main(["run", str(path), "--out", str(out)]) == 0
+    assert not (out / "stale.png").exists() and (out / "results.csv").read_text() == first
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []  # no staging folder left behind
+    path.write_text(path.read_text().replace("parameters = { filter_position = 2 }",
+                                             'parameters = { filter_position = 2, calibration_file = "/nonexistent.csv" }'))
+    assert cli.main(["run", str(path), "--out", str(out)]) == 1  # fails in the FMU's initialization
+    assert (out / "results.csv").read_text() == first  # the older run's folder is untouched
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+def test_values_that_look_like_tonnes_are_warned_about(tmp_path):
+    cycle = tmp_path / "cycle.csv"
+    cycle.write_text("pass,payload_kg,dig_s,dig_resistance_N,swing_deg,brake_in_swing,dump_s,new_truck\n"
+                     "1,98,6.0,150000,90,0,2.5,1\n")
+    text = TEXT.replace("truck_target = 363000.0", "truck_target = 363.0").replace(
+        'fmu = "Operator"\nstep = 0.01', f'fmu = "Operator"\nstep = 0.01\nparameters = {{ cycle_file = "{cycle}" }}')
+    lines = report_run.plausibility_warnings(scenario.load(broken(tmp_path, text)))
+    assert any("scenario.truck_target = 363.0 kg" in line for line in lines), lines
+    assert any("pass 1: payload_kg = 98: looks like tonnes" in line for line in lines), lines
+    assert report_run.plausibility_warnings(scenario.load(scenario.default_scenario())) == []

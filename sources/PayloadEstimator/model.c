@@ -634,13 +634,10 @@ FmuStatus model_initialize(Instance *inst)
     ModelState *s = &inst->d.s;
     if (!parse_hypotheses(inst)) return FMU_ERROR;
     ShovelParams *p = &s->p;
-    *p = (ShovelParams){v->sheave_x, v->sheave_z, v->saddle_x, v->saddle_z, v->sheave_radius, v->psi1,
-                        v->handle_length, v->handle_mass, v->handle_inertia, v->dipper_mass, v->dipper_inertia,
-                        v->dipper_com_along, v->dipper_com_normal, v->payload_com_along, v->payload_com_normal,
-                        v->house_inertia, v->swing_ratio, v->swing_inertia, v->crowd_ratio, v->crowd_inertia,
-                        v->gravity};
-    double right_angled[3] = {0.0, 0.0, v->sheave_x + v->sheave_radius - v->saddle_x}, zero[3] = {0, 0, 0}, rope[8];
-    shovel_rope(p, right_angled, zero, rope);
+    *p = SHOVEL_PARAMS_FROM(v);
+    double reference[3], zero[3] = {0, 0, 0}, rope[8];
+    shovel_reference_configuration(p, reference);
+    shovel_rope(p, reference, zero, rope);
     s->rope_reference = rope[SHOVEL_ROPE_LENGTH];
     for (int j = 0; j < MAX_FILTERS; j++) {
         v->hypothesis[j] = j < s->n ? s->hypothesis[j] : 0.0;

@@ -1,7 +1,7 @@
 """ShovelPlantExudyn: the Exudyn multibody plant as an FMI 2.0 co-simulation FMU (pythonfmu).
 
-Its inputs and outputs are declared by the rigid plant's interface (plant_interface.toml in the
-resources, a copy of sources/ShovelPlantRigid/interface.toml), so names, units and descriptions are
+Its inputs and outputs are declared by the rigid plant's interface (plant_interface.json in the
+resources, written from sources/ShovelPlantRigid/interface.toml at build time), so names, units and descriptions are
 the same by construction. Parameters: the Exudyn-specific ones below, defaults from the machine file
 (parameters.json, written at build time). One persistent Exudyn solver is advanced per doStep.
 FMU state get/set is not supported (declared so in the model description).
@@ -9,39 +9,39 @@ FMU state get/set is not supported (declared so in the model description).
 
 import json
 import sys
-import tomllib
 from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 
-# Exudyn plant parameters the FMU exposes (the rest are fixed at build time from the machine file).
-PARAMETERS = {
-    "rope_stiffness": ("N", "Axial stiffness EA of the hoist ropes together"),
-    "rope_damping_ratio": (None, "Damping ratio of the rope bounce mode"),
-    "theta1_start": ("rad", "Swing angle at the start"),
-    "theta2_start": ("rad", "Handle angle at the start"),
-    "d3_start": ("m", "Crowd extension at the start (default: the right-angled configuration)"),
-    "swing_coulomb": (None, "Swing transmission Coulomb friction at the motor shaft, all motors [N m]"),
-    "swing_viscous": (None, "Swing viscous friction at the motor shaft [N m s/rad]"),
-    "crowd_coulomb": (None, "Crowd transmission Coulomb friction at the motor shaft [N m]"),
-    "crowd_viscous": (None, "Crowd viscous friction at the motor shaft [N m s/rad]"),
-    "hoist_coulomb": (None, "Hoist transmission Coulomb friction at the motor shaft, all motors [N m]"),
-    "hoist_viscous": (None, "Hoist viscous friction at the motor shaft [N m s/rad]"),
-    "brake_torque": (None, "Hoist brake torque at the motor shafts [N m]"),
-    "internal_step": ("s", "Exudyn time step inside doStep"),
+# Exudyn plant parameters the FMU exposes (the rest are fixed at build time from the machine file):
+# the rigid plant's declaration where it has one (unit, bounds, description), else given here.
+PARAMETERS = ["rope_stiffness", "rope_damping_ratio", "theta1_start", "theta2_start", "d3_start",
+              "swing_coulomb", "swing_viscous", "crowd_coulomb", "crowd_viscous", "hoist_coulomb",
+              "hoist_viscous", "brake_torque", "internal_step"]
+OWN_PARAMETERS = {
+    "rope_stiffness": {"unit": "N", "min": 1.0, "description": "Axial stiffness EA of the hoist ropes together"},
+    "rope_damping_ratio": {"unit": "1", "min": 0.0, "max": 10.0,
+                           "description": "Damping ratio of the rope bounce mode (assumed, no source)"},
+    "internal_step": {"unit": "s", "min": 1e-6, "max": 0.01, "description": "Exudyn time step inside doStep"},
 }
 
 
 class RealWithUnit(Real):
-    def __init__(self, name, unit=None, **kwargs):
+    """A Real with the unit and the bounds of its declaration (pythonfmu writes neither)."""
+
+    def __init__(self, name, unit=None, min=None, max=None, **kwargs):
         super().__init__(name, **kwargs)
-        self.unit = unit
+        self.unit, self.min, self.max = unit, min, max
 
     def to_xml(self):
         parent = super().to_xml()
+        real = parent.find("Real")
         if self.unit:
-            parent.find("Real").set("unit", self.unit)
+            real.set("unit", self.unit)
+        for key, value in (("min", self.min), ("max", self.max)):
+            if value is not None:
+                real.set(key, repr(float(value)))
         return parent
 
 
@@ -57,9 +57,13 @@ class ShovelPlantExudyn(Fmi2Slave):
             sys.path.insert(0, str(self.folder))
         self.base = json.loads((self.folder / "parameters.json").read_text())
         self.units = json.loads((self.folder / "units.json").read_text())
-        interface = tomllib.loads((self.folder / "plant_interface.toml").read_text())
+        self.tool = json.loads((self.folder / "tool.json").read_text())  # copyright, license, generation tool
+        self.copyright, self.license = self.tool["copyright"], self.tool["license"]
+        interface = json.loads((self.folder / "plant_interface.json").read_text())
+        declared = {item["name"]: item for item in interface}
         self.inputs, self.outputs_list = [], []
-        for item in interface["variable"]:
+        self.required_inputs = [item["name"] for item in interface if item.get("required")]
+        for item in interface:
             name, causality, kind = item["name"], item["causality"], item.get("type", "Real")
             if causality not in ("input", "output"):
                 continue
@@ -76,10 +80,12 @@ class ShovelPlantExudyn(Fmi2Slave):
             else:
                 self.register_variable(RealWithUnit(name, unit=item.get("unit"), causality=caus,
                                                     description=item["description"]))
-        for name, (unit, description) in PARAMETERS.items():
+        for name in PARAMETERS:
+            item = OWN_PARAMETERS.get(name) or declared[name]
             setattr(self, name, float(self.base[name]))
-            self.register_variable(RealWithUnit(name, unit=unit, causality=Fmi2Causality.parameter,
-                                                variability=Fmi2Variability.fixed, description=description))
+            self.register_variable(RealWithUnit(name, unit=item.get("unit"), min=item.get("min"), max=item.get("max"),
+                                                causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+                                                description=item["description"]))
         self.plant = None
 
     def to_xml(self, model_options=dict()):
@@ -91,10 +97,15 @@ class ShovelPlantExudyn(Fmi2Slave):
         definitions = Element("UnitDefinitions")
         for name in sorted(used):
             unit = SubElement(definitions, "Unit", name=name)
-            SubElement(unit, "BaseUnit", {k: str(e) for k, e in self.units[name]["base"].items()})
+            if self.units[name]["base"] is not None:
+                SubElement(unit, "BaseUnit", {k: str(e) for k, e in self.units[name]["base"].items()})
             for display, factor in self.units[name]["display"].items():
                 SubElement(unit, "DisplayUnit", name=display, factor=repr(factor))
         root.insert(list(root).index(cosim) + 1, definitions)
+        root.set("generationTool", self.tool["generation_tool"])
+        vendor = Element("VendorAnnotations")  # the inputs a scenario must connect, as the C FMUs declare them
+        SubElement(SubElement(vendor, "Tool", name=self.tool["name"]), "Inputs", required=" ".join(self.required_inputs))
+        root.insert(list(root).index(root.find("ModelVariables")), vendor)
         structure = root.find("ModelStructure")
         outputs = structure.find("Outputs")
         if outputs is not None:

@@ -21,6 +21,7 @@ typedef struct {
     double tension;      /* [N] */
     double brake;        /* [N m] brake torque on the hoist motor shaft */
     double drum_speed;   /* [rad/s] */
+    bool slipping;       /* the held drum needs more than the brake's holding torque */
     double rope[8];
 } Evaluation;
 
@@ -82,13 +83,17 @@ static bool evaluate(const Instance *inst, const double q[3], const double qd[3]
     for (int i = 0; i < 3; i++) rhs[i] += -k * grad[i] * (th - fh) - jh * k * k * grad[i] * curvature;
 
     double brake = 0.0;
+    e->slipping = false;
     if (v->hoist_brake) {
         if (locked) {
             /* The torque that keeps theta_h'' = -k (grad . qdd + curvature) = 0. */
             double a0[3], a1[3], unit[3] = {-k * grad[0], -k * grad[1], -k * grad[2]};
             if (!solve3(A, rhs, a0) || !solve3(A, unit, a1)) return false;
             brake = -(dot3(grad, a0) + curvature) / dot3(grad, a1);
-            if (fabs(brake) > v->brake_torque) brake = copysign(v->brake_torque, brake); /* slips */
+            if (fabs(brake) > v->brake_torque) { /* the load overcomes the brake: it slips (see do_step) */
+                brake = copysign(v->brake_torque, brake);
+                e->slipping = true;
+            }
         } else {
             brake = -v->brake_torque * tanh(w_h / v->friction_speed);
         }
@@ -137,43 +142,18 @@ void model_reset(Instance *inst)
     memset(&inst->d.s, 0, sizeof inst->d.s);
 }
 
-static void copy_parameters(const Variables *v, ShovelParams *p)
-{
-    p->sheave_x = v->sheave_x;
-    p->sheave_z = v->sheave_z;
-    p->saddle_x = v->saddle_x;
-    p->saddle_z = v->saddle_z;
-    p->sheave_radius = v->sheave_radius;
-    p->psi1 = v->psi1;
-    p->handle_length = v->handle_length;
-    p->handle_mass = v->handle_mass;
-    p->handle_inertia = v->handle_inertia;
-    p->dipper_mass = v->dipper_mass;
-    p->dipper_inertia = v->dipper_inertia;
-    p->dipper_com_along = v->dipper_com_along;
-    p->dipper_com_normal = v->dipper_com_normal;
-    p->payload_com_along = v->payload_com_along;
-    p->payload_com_normal = v->payload_com_normal;
-    p->house_inertia = v->house_inertia;
-    p->swing_ratio = v->swing_ratio;
-    p->swing_inertia = v->swing_inertia;
-    p->crowd_ratio = v->crowd_ratio;
-    p->crowd_inertia = v->crowd_inertia;
-    p->gravity = v->gravity;
-}
-
 FmuStatus model_initialize(Instance *inst)
 {
     Variables *v = &inst->d.v;
     ModelState *s = &inst->d.s;
-    copy_parameters(v, &s->p);
+    s->p = SHOVEL_PARAMS_FROM(v);
     if (!(v->crowd_max > v->crowd_min) || !(v->sheave_radius > 0.0)) {
         fmu_error(inst, "ShovelPlantRigid: need crowd_max > crowd_min and a positive sheave_radius.");
         return FMU_ERROR;
     }
-    double right_angled[3] = {0.0, 0.0, v->sheave_x + v->sheave_radius - v->saddle_x};
-    double zero[3] = {0.0, 0.0, 0.0}, rope[8];
-    shovel_rope(&s->p, right_angled, zero, rope);
+    double reference[3], zero[3] = {0.0, 0.0, 0.0}, rope[8];
+    shovel_reference_configuration(&s->p, reference);
+    shovel_rope(&s->p, reference, zero, rope);
     s->rope_reference = rope[SHOVEL_ROPE_LENGTH];
     s->q[0] = v->theta1_start;
     s->q[1] = v->theta2_start;
@@ -210,6 +190,7 @@ FmuStatus model_step(Instance *inst, double t, double h)
         memcpy(q0, s->q, sizeof q0);
         memcpy(qd0, s->qd, sizeof qd0);
         double speed_before = 0.0;
+        bool slipping = false;
         for (int stage = 0; stage < 4; stage++) {
             static const double c[4] = {0.0, 0.5, 0.5, 1.0};
             double q[3], qd[3];
@@ -221,7 +202,10 @@ FmuStatus model_step(Instance *inst, double t, double h)
                 fmu_error(inst, "ShovelPlantRigid: singular mass matrix at t = %g s.", t);
                 return FMU_ERROR;
             }
-            if (stage == 0) speed_before = e.drum_speed;
+            if (stage == 0) {
+                speed_before = e.drum_speed;
+                slipping = e.slipping;
+            }
             for (int i = 0; i < 3; i++) {
                 k[stage][i] = qd[i];
                 k[stage][3 + i] = e.qdd[i];
@@ -235,11 +219,16 @@ FmuStatus model_step(Instance *inst, double t, double h)
             fmu_error(inst, "ShovelPlantRigid: the state diverged at t = %g s.", t);
             return FMU_ERROR;
         }
-        if (v->hoist_brake && !s->locked) {
+        /* A held drum whose load needs more than the holding torque slips: from here the brake acts as
+         * sliding friction (brake_holding false) until the drum stops again with a load it can hold. */
+        if (s->locked && slipping) s->locked = false;
+        else if (v->hoist_brake && !s->locked) {
             double rope[8];
             shovel_rope(&s->p, s->q, s->qd, rope);
             double speed_after = -v->hoist_ratio * (rope[1] * s->qd[0] + rope[2] * s->qd[1] + rope[3] * s->qd[2]);
-            if (fabs(speed_after) < LOCK_SPEED || speed_after * speed_before < 0.0) {
+            Evaluation held;
+            bool can_hold = evaluate(inst, s->q, s->qd, true, &held) && !held.slipping;
+            if (can_hold && (fabs(speed_after) < LOCK_SPEED || speed_after * speed_before < 0.0)) {
                 /* The drum has stopped: lock it and take out the drum's residual speed (mass-weighted projection). */
                 double payload = fmax(0.0, isfinite(v->payload_mass) ? v->payload_mass : 0.0), A[9], x[3];
                 const double grad[3] = {rope[1], rope[2], rope[3]};

@@ -3,6 +3,16 @@
 
 #include "lib/shovel_model.h"
 
+void shovel_reference_configuration(const ShovelParams *p, double out[3])
+{
+    const double sheave_x = p->sheave_x;
+    const double saddle_x = p->saddle_x;
+    const double sheave_radius = p->sheave_radius;
+    out[0] = 0;
+    out[1] = 0;
+    out[2] = -saddle_x + sheave_radius + sheave_x;
+}
+
 void shovel_mass_matrix(const ShovelParams *p, const double q[3], double payload, double out[9])
 {
     const double saddle_x = p->saddle_x;

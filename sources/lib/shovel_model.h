@@ -29,6 +29,31 @@ typedef struct {
     double gravity; /* gravitational acceleration [m/s^2] */
 } ShovelParams;
 
+/* ShovelParams from any struct with fields of the same names (an FMU's generated Variables). */
+#define SHOVEL_PARAMS_FROM(v) ((ShovelParams){ \
+    .sheave_x = (v)->sheave_x, \
+    .sheave_z = (v)->sheave_z, \
+    .saddle_x = (v)->saddle_x, \
+    .saddle_z = (v)->saddle_z, \
+    .sheave_radius = (v)->sheave_radius, \
+    .psi1 = (v)->psi1, \
+    .handle_length = (v)->handle_length, \
+    .handle_mass = (v)->handle_mass, \
+    .handle_inertia = (v)->handle_inertia, \
+    .dipper_mass = (v)->dipper_mass, \
+    .dipper_inertia = (v)->dipper_inertia, \
+    .dipper_com_along = (v)->dipper_com_along, \
+    .dipper_com_normal = (v)->dipper_com_normal, \
+    .payload_com_along = (v)->payload_com_along, \
+    .payload_com_normal = (v)->payload_com_normal, \
+    .house_inertia = (v)->house_inertia, \
+    .swing_ratio = (v)->swing_ratio, \
+    .swing_inertia = (v)->swing_inertia, \
+    .crowd_ratio = (v)->crowd_ratio, \
+    .crowd_inertia = (v)->crowd_inertia, \
+    .gravity = (v)->gravity, \
+})
+
 #define SHOVEL_ROPE_LENGTH 0
 #define SHOVEL_ROPE_GRAD_THETA1 1
 #define SHOVEL_ROPE_GRAD_THETA2 2
@@ -44,6 +69,8 @@ typedef struct {
 #define SHOVEL_POINT_PAYLOAD_X 4
 #define SHOVEL_POINT_PAYLOAD_Z 5
 
+/* the reference configuration q: handle horizontal, bail pin under the sheave's front edge */
+FMU_INTERNAL void shovel_reference_configuration(const ShovelParams *p, double out[3]);
 /* A(q, M), row-major 3x3 [kg, kg m, kg m^2] */
 FMU_INTERNAL void shovel_mass_matrix(const ShovelParams *p, const double q[3], double payload, double out[9]);
 /* h(q, q', M): Coriolis/centripetal and gravity, A q'' + h = tau */

@@ -173,12 +173,19 @@ def build_python_fmu(name: str = "ShovelPlantExudyn") -> Path:
     shutil.copy2(SOURCES / name / "shovel_plant_exudyn.py", script)
     shutil.copy2(SOURCES / "shovelsim" / "exudyn_plant.py", stage_dir / "exudyn_plant.py")
     shutil.copy2(SOURCES / "shovelsim" / "shovel_model_generated.py", stage_dir / "shovel_model_generated.py")
-    shutil.copy2(SOURCES / "ShovelPlantRigid" / "interface.toml", stage_dir / "plant_interface.toml")
+    rigid = fmi_interface.load(SOURCES / "ShovelPlantRigid" / "interface.toml")
+    (stage_dir / "plant_interface.json").write_text(json.dumps(
+        [{"name": v.name, "causality": v.causality, "type": v.type, "unit": v.unit, "description": v.description,
+          "start": v.start, "min": v.min, "max": v.max, "required": v.required} for v in rigid.variables], indent=1) + "\n")
+    (stage_dir / "tool.json").write_text(json.dumps(
+        {"name": fmi_interface.TOOL, "copyright": fmi_interface.COPYRIGHT, "license": fmi_interface.LICENSE,
+         "generation_tool": fmi_interface.generation_tool()}, indent=1) + "\n")
     (stage_dir / "parameters.json").write_text(json.dumps(machine.exudyn_parameters(), indent=1) + "\n")
     (stage_dir / "units.json").write_text(json.dumps(fmi_interface.UNITS, indent=1) + "\n")
     dest = FMUS / "fmi2"
     dest.mkdir(parents=True, exist_ok=True)
-    project = ["exudyn_plant.py", "shovel_model_generated.py", "plant_interface.toml", "parameters.json", "units.json"]
+    project = ["exudyn_plant.py", "shovel_model_generated.py", "plant_interface.json", "parameters.json", "units.json",
+               "tool.json"]
     result = subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", script.name, "-d", str(dest), *project],
                             cwd=stage_dir, capture_output=True, text=True)
     built = dest / f"{name}.fmu"

@@ -46,12 +46,15 @@ import json
 import math
 import multiprocessing
 import os
+import socket
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
+
+from .scenario import SAFE_NAME
 
 PASS_VARIABLES = ("payload_kg", "swing_deg", "brake_in_swing", "dig_resistance_N")
 RUN_VARIABLES = ("mount_error_deg", "noise_seed", "plant", "noise_rms")
@@ -88,7 +91,7 @@ class CampaignError(ValueError):
 
 
 def _check_vary(path: Path, vary: dict, scenario_path: Path) -> None:
-    from .scenario import FmuSpec, ScenarioError, load as load_scenario
+    from .scenario import FmuSpec, ScenarioError, check_value, load as load_scenario
 
     parameters = [k for k in vary if "." in k]
     variants = []  # the scenario with each plant the campaign runs: a parameter must exist in one of them
@@ -125,15 +128,13 @@ def _check_vary(path: Path, vary: dict, scenario_path: Path) -> None:
                      and f[instance].variables[name].causality in ("parameter", "input")]
             if not found:
                 raise CampaignError(f"{path}: vary.{key}: {instance} has no parameter {name!r}")
-            var = found[0]
             values = spec if isinstance(spec, list) else [spec["min"], spec["max"]]
-            kind = {"Float64": "Real", "Int32": "Integer"}.get(var.type, var.type)
-            expected = {"Real": (int, float), "Integer": int, "Boolean": bool, "String": str}[kind]
-            for value in values:
-                if not isinstance(value, expected) or (isinstance(value, bool) and kind != "Boolean"):
-                    raise CampaignError(f"{path}: vary.{key}: {value!r} is not a {kind}")
-                if isinstance(value, (int, float)) and not isinstance(value, bool) and not math.isfinite(value):
-                    raise CampaignError(f"{path}: vary.{key}: {value!r} is not finite")
+            for value in values:  # type, finite and [min, max] of every FMU the campaign applies it to
+                for var in found:
+                    try:
+                        check_value(var, value, f"vary.{key}", path)
+                    except ScenarioError as err:
+                        raise CampaignError(str(err)) from err
 
 
 def _check_thresholds(path: Path, thresholds: dict) -> dict:
@@ -183,6 +184,9 @@ def load(path: str | Path) -> Campaign:
         return value
 
     name = need("name", str)
+    if not SAFE_NAME.fullmatch(name):
+        raise CampaignError(f"{path}: campaign.name: {name!r} is not a folder name (letters, digits, '.', '_', '-'; "
+                            "it names the output folder)")
     scenario = path.parent / need("scenario", str)
     if not scenario.is_file():
         raise CampaignError(f"{path}: campaign.scenario: no such scenario {scenario}")
@@ -208,6 +212,12 @@ def load(path: str | Path) -> Campaign:
     if not (math.isfinite(stop_time) and stop_time > 0):
         raise CampaignError(f"{path}: campaign.stop_time must be a positive number of seconds, not {stop_time!r}")
     _check_vary(path, vary, scenario)
+    from .report_run import check_record
+    from .scenario import ScenarioError, load as load_scenario
+    try:  # before any run: the scenario loads and records what the run report reads
+        check_record(load_scenario(scenario))
+    except ScenarioError as err:
+        raise CampaignError(f"{path}: campaign.scenario: {err}") from err
     thresholds = doc.get("thresholds", {})
     if not isinstance(thresholds, dict):
         raise CampaignError(f"{path}: thresholds must be a table")
@@ -352,6 +362,25 @@ def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: str) -> d
         return {"spec": spec, "error": f"{type(err).__name__}: {err}"}
 
 
+def _check_reachable(address: str, timeout: float = 3.0) -> None:
+    """A Dask scheduler address that accepts a TCP connection within ``timeout`` s, or one line saying why not."""
+    from urllib.parse import urlsplit
+    parts = urlsplit(address if "://" in address else f"tcp://{address}")
+    if parts.scheme not in ("tcp", "tls"):
+        return  # inproc://, ucx://, ...: the Client's own timeout applies
+    try:
+        port = parts.port
+    except ValueError:
+        port = None
+    if not parts.hostname or port is None:
+        raise CampaignError(f"--dask {address}: expected a scheduler address like tcp://host:8786")
+    try:
+        socket.create_connection((parts.hostname, port), timeout=timeout).close()
+    except OSError as err:
+        raise CampaignError(f"--dask {address}: no Dask scheduler reachable there "
+                            f"({err.strerror or type(err).__name__})") from err
+
+
 def run(campaign: Campaign, out_dir: Path, workers: int | None = None, progress: bool = True,
         dask_address: str | None = None) -> dict:
     """Run every unfinished run of the campaign, on local processes or on an existing Dask cluster
@@ -374,6 +403,7 @@ def run(campaign: Campaign, out_dir: Path, workers: int | None = None, progress:
 
     if dask_address is not None:
         from distributed import Client, as_completed
+        _check_reachable(dask_address)
         with Client(dask_address, timeout="10s") as client:
             futures = [client.submit(run_one, *a, pure=False) for a in args]
             collect(f.result() for f in as_completed(futures))

@@ -127,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as err:  # one clear line for the user; the traceback is not for them
         from .fmu import FmuError
         from .scenario import ScenarioError
-        if isinstance(err, (FmuError, ScenarioError, FileNotFoundError, ValueError)):  # CampaignError is a ValueError
+        if isinstance(err, (FmuError, ScenarioError, OSError, ValueError)):  # CampaignError is a ValueError
             print(f"shovelsim {args.command}: error: {err}", file=sys.stderr)
             return 1
         raise

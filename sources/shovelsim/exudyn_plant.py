@@ -55,9 +55,8 @@ def start_state(p: dict, model) -> dict:
     q = (p["theta1_start"], p["theta2_start"], p["d3_start"])
     gravity = model.bias(p, q, (0.0, 0.0, 0.0), p.get("payload_start", 0.0))
     rope = model.rope(p, q, (0.0, 0.0, 0.0))
-    right_angled = (0.0, 0.0, p["sheave_x"] + p["sheave_radius"] - p["saddle_x"])
     return {"start_tension": -gravity[1] / rope[2],  # the handle rows: G = -Tp dl/dtheta2
-            "rope_reference": model.rope(p, right_angled, (0.0, 0.0, 0.0))[0],
+            "rope_reference": model.rope(p, model.reference_configuration(p), (0.0, 0.0, 0.0))[0],
             "rope_variable_length_start": rope[0]}
 
 

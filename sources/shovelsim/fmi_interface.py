@@ -25,6 +25,15 @@ from pathlib import Path
 from xml.sax.saxutils import escape, quoteattr
 
 GENERATOR = "shovelsim.fmi_interface"
+TOOL = "shovelsim"  # the name of the tool annotations in the model descriptions
+COPYRIGHT = "Copyright (c) 2026 the shovelsim authors"
+LICENSE = "BSD-3-Clause (the LICENSE file of the shovelsim sources)"
+
+
+def generation_tool() -> str:
+    """What every model description names as its generation tool: the package and its version (CHANGELOG.md)."""
+    from importlib.metadata import version
+    return f"shovelsim {version('shovelsim')}"
 
 TYPES = ("Real", "Integer", "Boolean", "String")
 CAUSALITIES = ("parameter", "calculatedParameter", "input", "output", "local")
@@ -33,7 +42,8 @@ C_TYPE = {"Real": "double", "Integer": "int32_t", "Boolean": "bool", "String": "
 C_ENUM = {"Real": "TYPE_FLOAT64", "Integer": "TYPE_INT32", "Boolean": "TYPE_BOOLEAN", "String": "TYPE_STRING"}
 
 # SI base-unit exponents and the display units tools may show.
-# Display value = factor * SI value + offset (the FMI convention).
+# Display value = factor * SI value + offset (the FMI convention). "1" is a dimensionless value (a
+# ratio, a probability, a coefficient): every Real variable declares a unit, "1" included.
 UNITS: dict[str, dict] = {
     "N": {"base": {"kg": 1, "m": 1, "s": -2}, "display": {"kN": 1e-3, "MN": 1e-6}},
     "kg": {"base": {"kg": 1}, "display": {"t": 1e-3}},
@@ -48,6 +58,25 @@ UNITS: dict[str, dict] = {
     "V/V/s": {"base": {"s": -1}, "display": {"mV/V/s": 1e3}},
     "1": {"base": {}, "display": {"%": 100.0}},
     "rad/s": {"base": {"rad": 1, "s": -1}, "display": {"rpm": 30.0 / math.pi}},
+    "rad/s2": {"base": {"rad": 1, "s": -2}, "display": {}},
+    "m/s": {"base": {"m": 1, "s": -1}, "display": {}},
+    "m/s2": {"base": {"m": 1, "s": -2}, "display": {}},
+    "1/s": {"base": {"s": -1}, "display": {}},
+    "rad/m": {"base": {"rad": 1, "m": -1}, "display": {}},
+    "rad/(m.s)": {"base": {"rad": 1, "m": -1, "s": -1}, "display": {}},
+    "kg.m2": {"base": {"kg": 1, "m": 2}, "display": {"t.m2": 1e-3}},
+    "N.m": {"base": {"kg": 1, "m": 2, "s": -2}, "display": {"kN.m": 1e-3}},
+    "N.m.s/rad": {"base": {"kg": 1, "m": 2, "s": -1, "rad": -1}, "display": {}},
+    "N/m": {"base": {"kg": 1, "s": -2}, "display": {"kN/mm": 1e-6}},
+    "N.s/m": {"base": {"kg": 1, "s": -1}, "display": {}},
+    "N.m/A": {"base": {"kg": 1, "m": 2, "s": -2, "A": -1}, "display": {}},
+    "N/(V/V)": {"base": {"kg": 1, "m": 1, "s": -2}, "display": {}},
+    "H": {"base": {"kg": 1, "m": 2, "s": -2, "A": -2}, "display": {"mH": 1e3}},
+    "A.s/rad": {"base": {"A": 1, "s": 1, "rad": -1}, "display": {}},
+    "A/rad": {"base": {"A": 1, "rad": -1}, "display": {}},
+    # Spectral densities: FMI base-unit exponents are integers, so these carry a name and no base unit.
+    "rad/(s2.Hz0.5)": {"base": None, "display": {}},
+    "m/(s2.Hz0.5)": {"base": None, "display": {}},
 }
 
 
@@ -69,6 +98,7 @@ class Variable:
     min: float | None = None
     max: float | None = None
     dimension: int = 1  # > 1: an array (Real outputs only); FMI 3 declares it as one, FMI 2 flattens it
+    required: bool = False  # an input a scenario must connect (its start value is no working default)
 
     def elements(self) -> list[tuple[str, int, int]]:
         """(FMI 2 name, value reference, element index) of each element."""
@@ -96,6 +126,9 @@ class Interface:
     def by_causality(self, *causalities: str) -> list[Variable]:
         return [v for v in self.variables if v.causality in causalities]
 
+    def required_inputs(self) -> list[str]:
+        return [v.name for v in self.variables if v.required]
+
     def units(self) -> list[str]:
         return sorted({v.unit for v in self.variables if v.unit})
 
@@ -111,6 +144,9 @@ def load(path: str | Path) -> Interface:
     fmu = doc.get("fmu")
     if not isinstance(fmu, dict) or "model_name" not in fmu:
         raise InterfaceError(f"{path}: [fmu] model_name is missing")
+    items = _expand_includes(path, doc.get("variable", []))
+    for included in sorted({where.split(": ")[0] for where, _ in items} - {str(path)}):
+        raw += Path(included).read_bytes()  # the token changes with anything included
     machine_defaults = None
     if b"machine =" in raw:  # start values from models/ph4100.toml: they are part of the declaration
         from . import machine
@@ -128,8 +164,7 @@ def load(path: str | Path) -> Interface:
         sources=list(fmu.get("sources", [])),
     )
     seen = set()
-    for i, item in enumerate(doc.get("variable", [])):
-        where = f"{path}: variable[{i}]"
+    for where, item in items:
         name = item.get("name")
         if not isinstance(name, str) or not name.isidentifier():
             raise InterfaceError(f"{where}.name: {name!r} is not a C identifier")
@@ -178,11 +213,15 @@ def load(path: str | Path) -> Interface:
         dimension = item.get("dimension", 1)
         if not isinstance(dimension, int) or dimension < 1 or (dimension > 1 and (vtype != "Real" or causality != "output")):
             raise InterfaceError(f"{where}.dimension: arrays must be Real outputs with a positive integer dimension")
+        required = item.get("required", False)
+        if not isinstance(required, bool) or (required and causality != "input"):
+            raise InterfaceError(f"{where}.required: only inputs can be required, as true or false")
         next_vr = iface.variables[-1].vr + iface.variables[-1].dimension if iface.variables else 1
         iface.variables.append(Variable(
             name=name, vr=next_vr, causality=causality, type=vtype,
             description=item["description"], variability=variability, unit=unit,
             display_unit=display, start=start, min=item.get("min"), max=item.get("max"), dimension=dimension,
+            required=required,
         ))
         v = iface.variables[-1]
         if v.start is not None and vtype in ("Real", "Integer"):
@@ -191,6 +230,37 @@ def load(path: str | Path) -> Interface:
     if not iface.variables:
         raise InterfaceError(f"{path}: no [[variable]] declared")
     return iface
+
+
+def _expand_includes(path: Path, items: list) -> list[tuple[str, dict]]:
+    """The declared variables as (where, item), a ``{ include = "file.toml" }`` entry replaced in place
+    by that file's variables (parameters several FMUs share, declared once); ``description_prefix``
+    is put before each included description."""
+    out = []
+    for i, item in enumerate(items):
+        where = f"{path}: variable[{i}]"
+        if not isinstance(item, dict):
+            raise InterfaceError(f"{where}: expected a table")
+        if "include" not in item:
+            out.append((where, item))
+            continue
+        extra = set(item) - {"include", "description_prefix"}
+        if extra:
+            raise InterfaceError(f"{where}.{sorted(extra)[0]}: an include takes only include and description_prefix")
+        source = (path.parent / str(item["include"])).resolve()
+        try:
+            included = tomllib.loads(source.read_text())
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
+            raise InterfaceError(f"{where}.include: {source} cannot be read: {err}") from err
+        prefix = str(item.get("description_prefix", ""))
+        for j, sub in enumerate(included.get("variable", [])):
+            if not isinstance(sub, dict) or "include" in sub:
+                raise InterfaceError(f"{source}: variable[{j}]: expected a variable (includes do not nest)")
+            sub = dict(sub)
+            if prefix and "description" in sub:
+                sub["description"] = prefix + sub["description"]
+            out.append((f"{source}: variable[{j}]", sub))
+    return out
 
 
 def _check_start(where: str, vtype: str, start):
@@ -217,9 +287,10 @@ def _unit_definitions(iface: Interface) -> list[str]:
     lines = ["  <UnitDefinitions>"]
     for name in iface.units():
         spec = UNITS[name]
-        base = " ".join(f'{k}="{e}"' for k, e in spec["base"].items())
         lines.append(f"    <Unit name={quoteattr(name)}>")
-        lines.append(f"      <BaseUnit {base}/>" if base else "      <BaseUnit/>")
+        if spec["base"] is not None:
+            base = " ".join(f'{k}="{e}"' for k, e in spec["base"].items())
+            lines.append(f"      <BaseUnit {base}/>" if base else "      <BaseUnit/>")
         for dname, factor in spec["display"].items():
             lines.append(f"      <DisplayUnit name={quoteattr(dname)} factor=\"{factor!r}\"/>")
         lines.append("    </Unit>")
@@ -261,13 +332,22 @@ def _value_attrs(v: Variable) -> str:
     return attrs
 
 
+def required_inputs_annotation(names: list[str]) -> str:
+    """The tool annotation that lists the inputs a scenario must connect (read by shovelsim.scenario)."""
+    return f'<Inputs required={quoteattr(" ".join(names))}/>'
+
+
+def _legal_attrs() -> str:
+    return f' author="shovelsim" copyright={quoteattr(COPYRIGHT)} license={quoteattr(LICENSE)}'
+
+
 def fmi2_model_description(iface: Interface, source_files: list[str]) -> str:
     """The FMI 2.0 co-simulation modelDescription.xml."""
     out = [
         '<?xml version="1.0" encoding="UTF-8"?>',
         f'<fmiModelDescription fmiVersion="2.0" modelName={quoteattr(iface.model_name)} '
         f'guid="{iface.token}" description={quoteattr(iface.description)} '
-        f'version="{iface.version}" generationTool="{GENERATOR}" '
+        f'version="{iface.version}" generationTool="{generation_tool()}"{_legal_attrs()} '
         'variableNamingConvention="flat" numberOfEventIndicators="0">',
         f'  <CoSimulation modelIdentifier="{iface.model_name}" canHandleVariableCommunicationStepSize="true" '
         'canInterpolateInputs="false" canBeInstantiatedOnlyOncePerProcess="false" '
@@ -282,6 +362,8 @@ def fmi2_model_description(iface: Interface, source_files: list[str]) -> str:
         *[f"    <Category name=\"{n}\" description={quoteattr(d)}/>" for n, d in LOG_CATEGORIES],
         "  </LogCategories>",
         f'  <DefaultExperiment startTime="0.0" stopTime="{iface.default_stop!r}" stepSize="{iface.default_step!r}"/>',
+        f'  <VendorAnnotations><Tool name="{TOOL}">{required_inputs_annotation(iface.required_inputs())}</Tool>'
+        "</VendorAnnotations>",
         "  <ModelVariables>",
     ]
     index, outputs, unknowns = 0, [], []
@@ -320,7 +402,8 @@ def fmi3_model_description(iface: Interface) -> str:
         '<?xml version="1.0" encoding="UTF-8"?>',
         f'<fmiModelDescription fmiVersion="3.0" modelName={quoteattr(iface.model_name)} '
         f'instantiationToken="{iface.token}" description={quoteattr(iface.description)} '
-        f'version="{iface.version}" generationTool="{GENERATOR}" variableNamingConvention="flat">',
+        f'version="{iface.version}" generationTool="{generation_tool()}"{_legal_attrs()} '
+        'variableNamingConvention="flat">',
         f'  <CoSimulation modelIdentifier="{iface.model_name}" canHandleVariableCommunicationStepSize="true" '
         'canGetAndSetFMUState="true" canSerializeFMUState="true" providesDirectionalDerivatives="false" '
         'providesAdjointDerivatives="false" canBeInstantiatedOnlyOncePerProcess="false" '
@@ -355,6 +438,8 @@ def fmi3_model_description(iface: Interface) -> str:
     out += [f'    <InitialUnknown valueReference="{v.vr}"/>'
             for v in iface.by_causality("output", "calculatedParameter")]
     out.append("  </ModelStructure>")
+    out.append(f'  <Annotations><Annotation type="{TOOL}">{required_inputs_annotation(iface.required_inputs())}'
+               "</Annotation></Annotations>")
     out.append("</fmiModelDescription>")
     return "\n".join(out) + "\n"
 
@@ -485,7 +570,9 @@ def markdown(iface: Interface) -> str:
         "",
         f"FMI 2.0 and 3.0 co-simulation; model identifier `{iface.model_name}`; "
         f"instantiation token `{iface.token}`. Value reference 0 is `time` (declared in FMI 3 only). "
-        "FMU state get/set and serialization are supported.",
+        "FMU state get/set and serialization are supported. An input marked *required* must be connected in a "
+        "scenario (its start value is no working default; the model description lists them in its shovelsim "
+        "annotation).",
         "",
         "| name | vr | causality | variability | type | unit | start | min | max | description |",
         "|---|---|---|---|---|---|---|---|---|---|",
@@ -493,7 +580,7 @@ def markdown(iface: Interface) -> str:
     for v in iface.variables:
         name = v.name if v.dimension == 1 else f"{v.name}[{v.dimension}]"
         lines.append(
-            f"| `{name}` | {v.vr} | {v.causality} | {v.variability} | {v.type} | {unit(v)} | {start(v)} | "
+            f"| `{name}` | {v.vr} | {v.causality}{' (*required*)' if v.required else ''} | {v.variability} | {v.type} | {unit(v)} | {start(v)} | "
             f"{'' if v.min is None else _fmt(v.min)} | {'' if v.max is None else _fmt(v.max)} | "
             f"{escape(v.description).replace('|', '/')} |")
     return "\n".join(lines) + "\n"

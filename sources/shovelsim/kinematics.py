@@ -15,8 +15,9 @@ from . import shovel_model_generated as model
 
 
 def right_angled(p) -> tuple[float, float, float]:
-    """q of the right-angled configuration: handle horizontal, bail pin under the sheave's front."""
-    return 0.0, 0.0, p["sheave_x"] + p["sheave_radius"] - p["saddle_x"]
+    """q of the right-angled configuration: handle horizontal, bail pin under the sheave's front
+    (the generated model's reference configuration)."""
+    return tuple(float(x) for x in model.reference_configuration(p))
 
 
 def rope_reference(p) -> float:

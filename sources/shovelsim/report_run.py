@@ -11,6 +11,10 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
+import shutil
+import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +30,56 @@ PASS_FLAGS = {1: "held load-pin value used", 2: "hoist brake set with the drive 
 UNTRUSTED_REASONS = (PASS_FLAGS[2], PASS_FLAGS[32], "untrusted input")
 LOADED_SWING = 2
 EDGE = 0.5  # [s] left out at both ends of a swing when comparing tensions (FIR delay, transients)
+
+
+# What the run report reads: the scenario must record these (checked before the run starts).
+REPORT_RECORD = ("operator.phase", "operator.pass_number", "operator.pass_payload", "operator.swing_target",
+                 "operator.hoist_brake", "plant.theta1", "plant.theta2", "plant.d3", "plant.rope_tension",
+                 "plant.payload_true", "drives.hoist_current", "drives.crowd_current", "drives.swing_current")
+ESTIMATOR_RECORD = ("payload", "payload_sigma", "pass_count", "pass_payload", "pass_payload_sigma", "status",
+                    "pass_flags", "pass_trusted", "pass_method")
+SMALLEST_TRUCK = 1000.0  # [kg] a truck target or payload below this is tonnes given as kilograms
+
+
+def check_record(sc: scenario_mod.Scenario) -> None:
+    """Refuse, before any work, a scenario that does not record what the report reads."""
+    recorded = {f"{i}.{v}" for i, v in sc.record}
+    estimators = {i for i, spec in sc.fmus.items() if spec.path.stem == "PayloadEstimator"
+                  and any(r.startswith(f"{i}.") for r in recorded)}
+    needed = [*REPORT_RECORD, *(f"{e}.{v}" for e in sorted(estimators) for v in ESTIMATOR_RECORD)]
+    missing = [name for name in needed if name not in recorded]
+    if missing:
+        raise scenario_mod.ScenarioError(f"{sc.path}: record.variables: the run report reads {', '.join(missing)}; "
+                                         "add them to [record]")
+    reported = sc.raw["scenario"].get("reported")
+    if reported is not None and reported not in estimators:
+        raise scenario_mod.ScenarioError(f"{sc.path}: scenario.reported: {reported} is not recorded; "
+                                         f"add {reported}.pass_payload and the rest to [record]")
+
+
+def plausibility_warnings(sc: scenario_mod.Scenario) -> list[str]:
+    """Values that look like the wrong unit (tonnes given where kilograms are meant), one line each."""
+    out = []
+    target = sc.raw["scenario"].get("truck_target")
+    if target is not None and target < SMALLEST_TRUCK:
+        out.append(f"{sc.path}: scenario.truck_target = {target!r} kg: a truck target is in kg (363000.0, not 363)")
+    for name, spec in sc.fmus.items():
+        for key in ("truck_target", "payload_mass"):
+            value = spec.parameters.get(key)
+            if isinstance(value, (int, float)) and 0 < value < SMALLEST_TRUCK:
+                out.append(f"{sc.path}: fmus.{name}.parameters.{key} = {value!r} kg: looks like tonnes; values are in kg")
+        cycle = spec.parameters.get("cycle_file")
+        if isinstance(cycle, str) and cycle and Path(cycle).is_file():
+            with open(cycle, newline="") as f:
+                for row in csv.DictReader(line for line in f if not line.startswith("#")):
+                    try:
+                        payload = float(row.get("payload_kg") or "nan")
+                    except ValueError:
+                        continue  # the Operator refuses the table with its own message
+                    if 0 < payload < SMALLEST_TRUCK:
+                        out.append(f"{cycle}: pass {row.get('pass')}: payload_kg = {payload:g}: looks like tonnes; "
+                                   "payloads are in kg")
+    return out
 
 
 def _windows(time: np.ndarray, mask: np.ndarray) -> list[tuple[int, int]]:
@@ -286,15 +340,52 @@ def print_table(s: dict) -> None:
         print("! flagged, untrusted: " + "; ".join(reasons))
 
 
+def prepare_out_dir(out_dir: Path) -> Path:
+    """Check, before any work, that ``out_dir`` can be written: not a file, its parent creatable and
+    writable. Returns a fresh staging folder beside it (see :func:`replace_out_dir`)."""
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise scenario_mod.ScenarioError(f"--out {out_dir}: exists and is not a folder")
+    try:
+        out_dir.parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".partial", dir=out_dir.parent))
+    except OSError as err:
+        raise scenario_mod.ScenarioError(f"--out {out_dir}: cannot be written ({err.strerror or err})") from err
+    return staging
+
+
+def replace_out_dir(staging: Path, out_dir: Path) -> None:
+    """Put the finished staging folder in place of ``out_dir`` whole: no stale file of an older run stays."""
+    out_dir = Path(out_dir)
+    old = None
+    if out_dir.exists():
+        old = out_dir.with_name(f".{out_dir.name}.old-{os.getpid()}")
+        out_dir.rename(old)
+    staging.rename(out_dir)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
 def run(path: Path, out_dir: Path | None = None, overrides: dict | None = None, progress: bool | None = None) -> dict:
+    """Run a scenario and write results.csv, summary.json and the plots into ``out_dir`` (default
+    out/<scenario name>/), replacing an older run's folder whole only once everything is written."""
     sc = scenario_mod.load(path, overrides)
+    check_record(sc)
+    for line in plausibility_warnings(sc):
+        print(f"warning: {line}", file=sys.stderr)
     out_dir = Path(out_dir) if out_dir else Path("out") / sc.name
-    out_dir.mkdir(parents=True, exist_ok=True)
-    result = master.run(sc, progress=progress)
-    s = summary(result)
-    write_csv(result, out_dir / "results.csv")
-    (out_dir / "summary.json").write_text(json.dumps(s, indent=2) + "\n")
-    plots = plot(result, out_dir)
+    staging = prepare_out_dir(out_dir)
+    try:
+        result = master.run(sc, progress=progress)
+        s = summary(result)
+        write_csv(result, staging / "results.csv")
+        (staging / "summary.json").write_text(json.dumps(s, indent=2) + "\n")
+        plots = plot(result, staging)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)  # the older run's folder stays as it was
+        raise
+    replace_out_dir(staging, out_dir)
     print_table(s)
-    print(f"wrote {out_dir / 'results.csv'}, {out_dir / 'summary.json'}, " + ", ".join(str(p) for p in plots))
+    print(f"wrote {out_dir / 'results.csv'}, {out_dir / 'summary.json'}, "
+          + ", ".join(str(out_dir / p.name) for p in plots))
     return s

@@ -26,13 +26,22 @@ Every problem is one line naming the file and the key (:class:`ScenarioError`).
 
 from __future__ import annotations
 
+import math
+import re
 import tomllib
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from xml.etree import ElementTree
 
 from fmpy import read_model_description
 
 from .build import ROOT, fmu_path
+from .fmi_interface import TOOL
+
+
+SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")  # a name that is one folder, never a path
 
 
 class ScenarioError(ValueError):
@@ -47,6 +56,7 @@ class FmuSpec:
     ratio: int                      # step / base_step
     parameters: dict = field(default_factory=dict)
     variables: dict = field(default_factory=dict)  # name -> fmpy ScalarVariable
+    required: set = field(default_factory=set)     # inputs the FMU declares must be connected
 
 
 @dataclass
@@ -92,6 +102,45 @@ def _known_keys(doc: dict, known: set, where: str, path: Path) -> None:
         raise ScenarioError(f"{path}: {where}{unknown[0]}: unknown key (expected one of {', '.join(sorted(known))})")
 
 
+def _finite_positive(value, key: str, path: Path) -> float:
+    value = float(value)
+    if not (math.isfinite(value) and value > 0):
+        raise ScenarioError(f"{path}: {key} must be a positive finite number, not {value!r}")
+    return value
+
+
+def check_value(var, value, key: str, path: Path):
+    """A parameter or start value against its variable's declaration: type, finite, [min, max]."""
+    kind = _kind(var)
+    expected = {"Real": (int, float), "Integer": int, "Boolean": bool, "String": str}[kind]
+    if not isinstance(value, expected) or (isinstance(value, bool) and kind != "Boolean"):
+        raise ScenarioError(f"{path}: {key}: {value!r} is not a {kind}")
+    if kind in ("Real", "Integer"):
+        unit = f" {var.unit}" if getattr(var, "unit", None) else ""
+        if not math.isfinite(value):
+            raise ScenarioError(f"{path}: {key}: {value!r} is not finite")
+        low = None if var.min is None else float(var.min)
+        high = None if var.max is None else float(var.max)
+        if low is not None and value < low:
+            raise ScenarioError(f"{path}: {key}: {value!r}{unit} is below its minimum {low:g}{unit}")
+        if high is not None and value > high:
+            raise ScenarioError(f"{path}: {key}: {value!r}{unit} is above its maximum {high:g}{unit}")
+
+
+def required_inputs(fmu_file: Path) -> set[str]:
+    """The inputs the FMU's shovelsim annotation says a scenario must connect (none for other FMUs)."""
+    try:
+        with zipfile.ZipFile(fmu_file) as zf:
+            root = ElementTree.fromstring(zf.read("modelDescription.xml"))
+    except (OSError, KeyError, zipfile.BadZipFile, ElementTree.ParseError):
+        return set()
+    found = set()
+    for inputs in [*root.iterfind(f"VendorAnnotations/Tool[@name='{TOOL}']/Inputs"),
+                   *root.iterfind(f"Annotations/Annotation[@type='{TOOL}']/Inputs")]:
+        found.update(inputs.get("required", "").split())
+    return found
+
+
 def _multiple(step: float, base: float) -> int | None:
     ratio = round(step / base)
     return ratio if ratio >= 1 and abs(ratio * base - step) <= 1e-9 * step else None
@@ -110,12 +159,19 @@ def _split(ref, path: Path, where: str, fmus: dict) -> tuple[str, str]:
 
 def read_toml(path: Path, error: type[ValueError], what: str) -> dict:
     """The TOML document at path, or one line naming the file (error: the exception class to raise)."""
+    path = Path(path)
+    if path.is_dir():
+        raise error(f"{path}: is a folder, not a {what} file")
     try:
-        return tomllib.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise error(f"{path}: no such {what} file") from None
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError as err:
+        raise error(f"{path}: no such {what} file") from err
+    except UnicodeDecodeError as err:
+        raise error(f"{path}: not a text file (not UTF-8 at byte {err.start})") from err
+    except OSError as err:
+        raise error(f"{path}: cannot be read: {err.strerror or err}") from err
     except tomllib.TOMLDecodeError as err:
-        raise error(f"{path}: not valid TOML: {err}") from None
+        raise error(f"{path}: not valid TOML: {err}") from err
 
 
 def merge(base: dict, override: dict) -> dict:
@@ -149,18 +205,25 @@ def load(path: str | Path, overrides: dict | None = None) -> Scenario:
     _known_keys(doc, {"scenario", "fmus", "wiring", "record"}, "", path)
     head = _require(doc, "scenario", dict, "", path)
     name = _require(head, "name", str, "scenario.", path)
+    if not SAFE_NAME.fullmatch(name):
+        raise ScenarioError(f"{path}: scenario.name: {name!r} is not a folder name (letters, digits, '.', '_', '-'; "
+                            "it names the output folder)")
     _known_keys(head, {"name", "description", "stop_time", "base_step", "record_interval", "truck_target", "reported"},
                 "scenario.", path)
-    stop_time = float(_require(head, "stop_time", (int, float), "scenario.", path))
-    base = float(_require(head, "base_step", (int, float), "scenario.", path))
-    record_interval = float(head.get("record_interval", base))
-    if not (stop_time > 0 and base > 0):
-        raise ScenarioError(f"{path}: scenario.stop_time and scenario.base_step must be positive")
+    stop_time = _finite_positive(_require(head, "stop_time", (int, float), "scenario.", path), "scenario.stop_time", path)
+    base = _finite_positive(_require(head, "base_step", (int, float), "scenario.", path), "scenario.base_step", path)
+    record_interval = _finite_positive(_require(head, "record_interval", (int, float), "scenario.", path)
+                                       if "record_interval" in head else base, "scenario.record_interval", path)
+    if "truck_target" in head:
+        _finite_positive(_require(head, "truck_target", (int, float), "scenario.", path), "scenario.truck_target", path)
     if _multiple(record_interval, base) is None:
         raise ScenarioError(f"{path}: scenario.record_interval {record_interval} is not a multiple of base_step {base}")
 
     fmus = {}
-    for instance, spec in _require(doc, "fmus", dict, "", path).items():
+    declared = _require(doc, "fmus", dict, "", path)
+    if not declared:
+        raise ScenarioError(f"{path}: fmus: no FMU declared (a [fmus.<instance>] table each)")
+    for instance, spec in declared.items():
         where = f"fmus.{instance}."
         if not isinstance(spec, dict):
             raise ScenarioError(f"{path}: fmus.{instance} must be a table")
@@ -176,7 +239,7 @@ def load(path: str | Path, overrides: dict | None = None) -> Scenario:
         ratio = _multiple(step, base)
         if ratio is None:
             raise ScenarioError(f"{path}: {where}step {step} s is not an integer multiple of scenario.base_step {base} s")
-        params = dict(spec.get("parameters", {}))
+        params = dict(_require(spec, "parameters", dict, where, path)) if "parameters" in spec else {}
         try:  # validated here with the project's own checks, so that a problem names the scenario key
             md = read_model_description(str(fmu_file), validate=False)
         except Exception as err:
@@ -189,19 +252,21 @@ def load(path: str | Path, overrides: dict | None = None) -> Scenario:
                 raise ScenarioError(f"{path}: {where}parameters.{pname}: {instance} has no variable {pname!r}")
             if var.causality not in ("parameter", "input"):
                 raise ScenarioError(f"{path}: {where}parameters.{pname}: is a {var.causality}, not a parameter or input")
-            expected = {"Real": (int, float), "Integer": int, "Boolean": bool, "String": str}[_kind(var)]
-            if not isinstance(value, expected) or (isinstance(value, bool) and _kind(var) != "Boolean"):
-                raise ScenarioError(f"{path}: {where}parameters.{pname}: {value!r} is not a {_kind(var)}")
-        fmus[instance] = FmuSpec(instance, fmu_file, step, ratio, params, variables)
+            check_value(var, value, f"{where}parameters.{pname}", path)
+        fmus[instance] = FmuSpec(instance, fmu_file, step, ratio, params, variables, required_inputs(fmu_file))
 
-    for ref, value in (overrides or {}).items():
-        instance, variable = _split(ref, path, f"override {ref}", fmus)
+    for ref, value in (overrides or {}).items():  # --set: the same checks as the file's parameters
+        instance, variable = _split(ref, path, f"--set {ref}", fmus)
+        var = fmus[instance].variables[variable]
+        if var.causality not in ("parameter", "input"):
+            raise ScenarioError(f"{path}: --set {ref}: is a {var.causality}, not a parameter or input")
+        check_value(var, value, f"--set {ref}", path)
         fmus[instance].parameters[variable] = value
 
     connections = []
-    wiring = doc.get("wiring", {})
+    wiring = _require(doc, "wiring", dict, "", path) if "wiring" in doc else {}
     _known_keys(wiring, {"connections"}, "wiring.", path)
-    for i, text in enumerate(wiring.get("connections", [])):
+    for i, text in enumerate(_require(wiring, "connections", list, "wiring.", path) if "connections" in wiring else []):
         where = f"wiring.connections[{i}]"
         if not isinstance(text, str) or "->" not in text:
             raise ScenarioError(f"{path}: {where}: {text!r} is not 'fmu.output -> fmu.input'")
@@ -224,6 +289,9 @@ def load(path: str | Path, overrides: dict | None = None) -> Scenario:
 
     for instance, spec in fmus.items():
         connected = {c.input for c in connections if c.target == instance}
+        for name in sorted(spec.required - connected - set(spec.parameters)):
+            raise ScenarioError(f"{path}: fmus.{instance}: input {name} must be connected (its FMU declares it "
+                                "required: its start value is no working default)")
         for var in spec.variables.values():
             if var.causality == "input" and var.name not in connected and var.name not in spec.parameters \
                     and var.start is None:
@@ -236,9 +304,10 @@ def load(path: str | Path, overrides: dict | None = None) -> Scenario:
         raise ScenarioError(f"{path}: scenario.reported: {reported!r} is not a PayloadEstimator of the scenario "
                             f"(known: {', '.join(n for n, f in fmus.items() if f.path.stem == 'PayloadEstimator')})")
 
-    record_doc = doc.get("record", {})
+    record_doc = _require(doc, "record", dict, "", path) if "record" in doc else {}
     _known_keys(record_doc, {"variables"}, "record.", path)
-    record = [_split(ref, path, f"record.variables[{i}]", fmus) for i, ref in enumerate(record_doc.get("variables", []))]
+    refs = _require(record_doc, "variables", list, "record.", path) if "variables" in record_doc else []
+    record = [_split(ref, path, f"record.variables[{i}]", fmus) for i, ref in enumerate(refs)]
     return Scenario(path, name, head.get("description", ""), stop_time, base, record_interval, fmus, connections,
                     record, doc)
 

@@ -117,12 +117,17 @@ def derive():
     points = {"bail_x": bail[0], "bail_z": bail[1], "dipper_x": dipper[0], "dipper_z": dipper[1],
               "payload_x": payload[0], "payload_z": payload[1]}
     energy = {"kinetic": kinetic, "potential": potential}
-    return {"A": [A[i, j] for i in range(3) for j in range(3)], "h": h, "rope": [rope[k] for k in ROPE_OUTPUTS],
+    # The reference configuration: handle horizontal, the bail pin under the sheave's front edge, so the
+    # dipper-side rope leg hangs vertically (the rope-length and crowd references of every FMU).
+    reference = [sp.Integer(0), sp.Integer(0), P["sheave_x"] + P["sheave_radius"] - P["saddle_x"]]
+    return {"reference": reference, "A": [A[i, j] for i in range(3) for j in range(3)], "h": h, "rope": [rope[k] for k in ROPE_OUTPUTS],
             "points": [points[k] for k in POINT_OUTPUTS], "energy": [energy["kinetic"], energy["potential"]]}
 
 
 # Which arguments each generated function takes, and what it returns.
 FUNCTIONS = (
+    ("reference_configuration", "reference", (), 3,
+     "the reference configuration q: handle horizontal, bail pin under the sheave's front edge"),
     ("mass_matrix", "A", ("q", "payload"), 9, "A(q, M), row-major 3x3 [kg, kg m, kg m^2]"),
     ("bias", "h", ("q", "qd", "payload"), 3, "h(q, q', M): Coriolis/centripetal and gravity, A q'' + h = tau"),
     ("rope", "rope", ("q", "qd"), len(ROPE_OUTPUTS), "hoist rope: " + ", ".join(ROPE_OUTPUTS)),
@@ -145,6 +150,10 @@ def generate() -> dict[Path, str]:
         "typedef struct {",
         *[f"    double {name}; /* {doc} */" for name, doc in PARAMETERS.items()],
         "} ShovelParams;", "",
+        "/* ShovelParams from any struct with fields of the same names (an FMU's generated Variables). */",
+        "#define SHOVEL_PARAMS_FROM(v) ((ShovelParams){ \\",
+        *[f"    .{name} = (v)->{name}, \\" for name in PARAMETERS],
+        "})", "",
         *[f"#define SHOVEL_ROPE_{k.upper()} {i}" for i, k in enumerate(ROPE_OUTPUTS)],
         *[f"#define SHOVEL_POINT_{k.upper()} {i}" for i, k in enumerate(POINT_OUTPUTS)], "",
     ]

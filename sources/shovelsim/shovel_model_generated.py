@@ -7,6 +7,32 @@ PARAMETERS = ('sheave_x', 'sheave_z', 'saddle_x', 'saddle_z', 'sheave_radius', '
 ROPE_OUTPUTS = ('length', 'grad_theta1', 'grad_theta2', 'grad_d3', 'curvature', 'alpha', 'pin_x', 'pin_y')
 POINT_OUTPUTS = ('bail_x', 'bail_z', 'dipper_x', 'dipper_z', 'payload_x', 'payload_z')
 
+def reference_configuration(p):
+    """the reference configuration q: handle horizontal, bail pin under the sheave's front edge"""
+    sheave_x = p['sheave_x']
+    sheave_z = p['sheave_z']
+    saddle_x = p['saddle_x']
+    saddle_z = p['saddle_z']
+    sheave_radius = p['sheave_radius']
+    psi1 = p['psi1']
+    handle_length = p['handle_length']
+    handle_mass = p['handle_mass']
+    handle_inertia = p['handle_inertia']
+    dipper_mass = p['dipper_mass']
+    dipper_inertia = p['dipper_inertia']
+    dipper_com_along = p['dipper_com_along']
+    dipper_com_normal = p['dipper_com_normal']
+    payload_com_along = p['payload_com_along']
+    payload_com_normal = p['payload_com_normal']
+    house_inertia = p['house_inertia']
+    swing_ratio = p['swing_ratio']
+    swing_inertia = p['swing_inertia']
+    crowd_ratio = p['crowd_ratio']
+    crowd_inertia = p['crowd_inertia']
+    gravity = p['gravity']
+    return [0, 0, -saddle_x + sheave_radius + sheave_x]
+
+
 def mass_matrix(p, q, payload):
     """A(q, M), row-major 3x3 [kg, kg m, kg m^2]"""
     sheave_x = p['sheave_x']
