@@ -120,6 +120,9 @@ def test_every_model_description_carries_the_licence_and_the_version():
      'description = "d"\n', "variable[0].unit"),
     ('[fmu\n', "not valid TOML"),
     ('[fmu]\nmodel_name = "X"\n[[variable]]\ninclude = "nowhere.toml"\n', "variable[0].include"),
+    ('[fmu]\nmodel_name = "X"\n[[variable]]\nname = "m"\ncausality = "parameter"\nunit = "kg"\n'
+     'start = { machine = "dipper_mass" }\nmin = 1e9\ndescription = "d"\n',
+     "models/ph4100.toml: dipper_mass = "),  # a machine value outside the declared physical bounds
     ('[fmu]\nmodel_name = "X"\n[[variable]]\nname = "a"\ncausality = "output"\nrequired = true\ndescription = "d"\n',
      "variable[0].required"),
 ])

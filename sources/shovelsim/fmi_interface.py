@@ -226,7 +226,12 @@ def load(path: str | Path) -> Interface:
         v = iface.variables[-1]
         if v.start is not None and vtype in ("Real", "Integer"):
             if (v.min is not None and v.start < v.min) or (v.max is not None and v.start > v.max):
-                raise InterfaceError(f"{where}.start: {v.start} lies outside [min, max]")
+                bounds = f"[{'-inf' if v.min is None else _fmt(v.min)}, {'inf' if v.max is None else _fmt(v.max)}]"
+                unit = f" {v.unit}" if v.unit else ""
+                if isinstance(item.get("start"), dict):  # the machine file's value: name its key first
+                    raise InterfaceError(f"models/ph4100.toml: {item['start']['machine']} = {_fmt(v.start)}{unit} is not "
+                                         f"physical: {name} must lie in {bounds} ({where})")
+                raise InterfaceError(f"{where}.start: {v.start} lies outside {bounds}")
     if not iface.variables:
         raise InterfaceError(f"{path}: no [[variable]] declared")
     return iface
