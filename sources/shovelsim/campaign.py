@@ -90,17 +90,14 @@ class CampaignError(ValueError):
     """A broken campaign file: one line naming the file and the key."""
 
 
-def _check_vary(path: Path, vary: dict, scenario_path: Path) -> None:
-    from .scenario import FmuSpec, ScenarioError, check_value, load as load_scenario
+def _check_vary(path: Path, vary: dict, sc) -> None:
+    """The varied variables against the loaded scenario ``sc`` and the plants the campaign swaps in."""
+    from .scenario import FmuSpec, ScenarioError, check_value
 
     parameters = [k for k in vary if "." in k]
     variants = []  # the scenario with each plant the campaign runs: a parameter must exist in one of them
     if parameters:
         from .build import fmu_path
-        try:
-            sc = load_scenario(scenario_path)
-        except ScenarioError as err:
-            raise CampaignError(f"{path}: campaign.scenario: {err}") from err
         variants.append(sc.fmus)
         for plant in vary.get("plant", []) if isinstance(vary.get("plant"), list) else []:
             if plant in PLANTS and "plant" in sc.fmus:
@@ -211,13 +208,14 @@ def load(path: str | Path) -> Campaign:
     stop_time = float(need("stop_time", (int, float), STOP_TIME_PER_PASS * passes_per_run))
     if not (math.isfinite(stop_time) and stop_time > 0):
         raise CampaignError(f"{path}: campaign.stop_time must be a positive number of seconds, not {stop_time!r}")
-    _check_vary(path, vary, scenario)
     from .report_run import check_record
     from .scenario import ScenarioError, load as load_scenario
     try:  # before any run: the scenario loads and records what the run report reads
-        check_record(load_scenario(scenario))
+        sc = load_scenario(scenario)
+        check_record(sc)
     except ScenarioError as err:
         raise CampaignError(f"{path}: campaign.scenario: {err}") from err
+    _check_vary(path, vary, sc)
     thresholds = doc.get("thresholds", {})
     if not isinstance(thresholds, dict):
         raise CampaignError(f"{path}: thresholds must be a table")

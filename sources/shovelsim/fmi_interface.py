@@ -144,9 +144,9 @@ def load(path: str | Path) -> Interface:
     fmu = doc.get("fmu")
     if not isinstance(fmu, dict) or "model_name" not in fmu:
         raise InterfaceError(f"{path}: [fmu] model_name is missing")
-    items = _expand_includes(path, doc.get("variable", []))
-    for included in sorted({where.split(": ")[0] for where, _ in items} - {str(path)}):
-        raw += Path(included).read_bytes()  # the token changes with anything included
+    items, included = _expand_includes(path, doc.get("variable", []))
+    for source in included:
+        raw += source.read_bytes()  # the token changes with anything included
     machine_defaults = None
     if b"machine =" in raw:  # start values from models/ph4100.toml: they are part of the declaration
         from . import machine
@@ -229,7 +229,8 @@ def load(path: str | Path) -> Interface:
                 bounds = f"[{'-inf' if v.min is None else _fmt(v.min)}, {'inf' if v.max is None else _fmt(v.max)}]"
                 unit = f" {v.unit}" if v.unit else ""
                 if isinstance(item.get("start"), dict):  # the machine file's value: name its key first
-                    raise InterfaceError(f"models/ph4100.toml: {item['start']['machine']} = {_fmt(v.start)}{unit} is not "
+                    from .machine import MACHINE_FILE
+                    raise InterfaceError(f"{MACHINE_FILE.relative_to(MACHINE_FILE.parents[1])}: {item['start']['machine']} = {_fmt(v.start)}{unit} is not "
                                          f"physical: {name} must lie in {bounds} ({where})")
                 raise InterfaceError(f"{where}.start: {v.start} lies outside {bounds}")
     if not iface.variables:
@@ -237,11 +238,11 @@ def load(path: str | Path) -> Interface:
     return iface
 
 
-def _expand_includes(path: Path, items: list) -> list[tuple[str, dict]]:
+def _expand_includes(path: Path, items: list) -> tuple[list[tuple[str, dict]], list[Path]]:
     """The declared variables as (where, item), a ``{ include = "file.toml" }`` entry replaced in place
     by that file's variables (parameters several FMUs share, declared once); ``description_prefix``
-    is put before each included description."""
-    out = []
+    is put before each included description. Also returns the included files."""
+    out, files = [], []
     for i, item in enumerate(items):
         where = f"{path}: variable[{i}]"
         if not isinstance(item, dict):
@@ -257,6 +258,7 @@ def _expand_includes(path: Path, items: list) -> list[tuple[str, dict]]:
             included = tomllib.loads(source.read_text())
         except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
             raise InterfaceError(f"{where}.include: {source} cannot be read: {err}") from err
+        files.append(source)
         prefix = str(item.get("description_prefix", ""))
         for j, sub in enumerate(included.get("variable", [])):
             if not isinstance(sub, dict) or "include" in sub:
@@ -265,7 +267,7 @@ def _expand_includes(path: Path, items: list) -> list[tuple[str, dict]]:
             if prefix and "description" in sub:
                 sub["description"] = prefix + sub["description"]
             out.append((f"{source}: variable[{j}]", sub))
-    return out
+    return out, files
 
 
 def _check_start(where: str, vtype: str, start):
