@@ -92,11 +92,16 @@ def test_the_estimator_declares_the_plant_model_parameters_by_including_the_plan
     assert plant["house_inertia"].min > 0 and plant["dipper_mass"].min > 0
 
 
-def test_required_inputs_reach_both_model_descriptions():
-    from shovelsim.scenario import required_inputs
-    for version in (2, 3):
-        assert required_inputs(build.fmu_path("ShovelPlantRigid", version)) == {"swing_torque", "crowd_torque", "hoist_torque"}
-    assert required_inputs(build.fmu_path("ShovelPlantExudyn", 2)) == {"swing_torque", "crowd_torque", "hoist_torque"}
+def test_required_inputs_and_connector_groups_reach_both_model_descriptions():
+    from shovelsim.scenario import fmu_annotations
+    declared = {g.name: g.members for g in fmi_interface.load(build.SOURCES / "ShovelPlantRigid" / "interface.toml").groups}
+    for path in (build.fmu_path("ShovelPlantRigid", 2), build.fmu_path("ShovelPlantRigid", 3),
+                 build.fmu_path("ShovelPlantExudyn", 2)):
+        required, groups = fmu_annotations(path)
+        assert required == {"swing_torque", "crowd_torque", "hoist_torque"}, path
+        assert groups == declared and groups["operator_view"]["swing_angle"] == "theta1", path
+    with zipfile.ZipFile(build.fmu_path("ShovelPlantRigid", 3)) as zf:  # FMI 3: the standard terminals file
+        assert "terminalsAndIcons/terminalsAndIcons.xml" in zf.namelist()
 
 
 def test_every_model_description_carries_the_licence_and_the_version():

@@ -23,15 +23,15 @@ def broken(tmp_path, text: str):
 
 @pytest.mark.parametrize("change, message", [
     (lambda s: s.replace('fmu = "ShovelDrives"', 'fmu = "NoSuchDrives"'), r"fmus\.drives\.fmu: no FMU 'NoSuchDrives'"),
-    (lambda s: s.replace('"plant.theta1 -> operator.swing_angle"', '"plant.theta9 -> operator.swing_angle"'),
+    (lambda s: s.replace('"plant.operator_view -> operator.view"', '"plant.theta9 -> operator.swing_angle"'),
      r"wiring\.connections\[0\]: plant has no variable 'theta9'"),
-    (lambda s: s.replace('"plant.theta1 -> operator.swing_angle"', '"plnt.theta1 -> operator.swing_angle"'),
+    (lambda s: s.replace('"plant.operator_view -> operator.view"', '"plnt.theta1 -> operator.swing_angle"'),
      r"wiring\.connections\[0\]: unknown FMU 'plnt'"),
-    (lambda s: s.replace('"operator.hoist_brake -> plant.hoist_brake"', '"operator.hoist_speed_ref -> plant.hoist_brake"'),
-     r"type mismatch, operator\.hoist_speed_ref is Real but plant\.hoist_brake is Boolean"),
-    (lambda s: s.replace('"plant.pin_force_x -> loadpin.force_x"', '"plant.theta1 -> loadpin.force_x"'),
+    (lambda s: s.replace('"operator.hoist_brake -> drives.hoist_brake"', '"operator.hoist_speed_ref -> drives.hoist_brake"'),
+     r"type mismatch, operator\.hoist_speed_ref is Real but drives\.hoist_brake is Boolean"),
+    (lambda s: s.replace('"plant.pin_forces -> loadpin.forces"', '"plant.theta1 -> loadpin.force_x", "plant.pin_force_y -> loadpin.force_y"'),
      r"unit mismatch, plant\.theta1 is \[rad\] but loadpin\.force_x is \[N\]"),
-    (lambda s: s.replace('"plant.theta1 -> operator.swing_angle"', '"operator.swing_angle -> plant.theta1"'),
+    (lambda s: s.replace('"plant.operator_view -> operator.view"', '"operator.swing_angle -> plant.theta1"'),
      r"operator\.swing_angle is a input, not an output"),
     (lambda s: s.replace("[fmus.drives]\nfmu = \"ShovelDrives\"\nstep = 0.001", "[fmus.drives]\nfmu = \"ShovelDrives\"\nstep = 0.0015"),
      r"fmus\.drives\.step 0\.0015 s is not an integer multiple of scenario\.base_step"),
@@ -44,16 +44,26 @@ def broken(tmp_path, text: str):
     (lambda s: s.replace("[fmus.plant]\nfmu = \"ShovelPlantRigid\"\nstep = 0.001",
                          "[fmus.plant]\nfmu = \"ShovelPlantRigid\"\nstep = 0.001\nparameters = { gravity = \"high\" }"),
      r"fmus\.plant\.parameters\.gravity: 'high' is not a Real"),
-    (lambda s: s.replace('"plant.theta1 -> operator.swing_angle",', '"plant.theta1 -> operator.swing_angle", "plant.theta1 -> operator.swing_angle",'),
+    (lambda s: s.replace('"plant.operator_view -> operator.view",', '"plant.operator_view -> operator.view", "plant.theta1 -> operator.swing_angle",'),
      r"operator\.swing_angle is already connected"),
     (lambda s: s.replace("[scenario]", "[scenario\n"), r"not valid TOML"),
     (lambda s: s.replace('"plant.theta1", "plant.theta2"', '"plant.theta1", "plant.omega"'), r"record\.variables\[\d+\]: plant has no variable 'omega'"),
     # units on every variable: a torque into a speed input is refused
-    (lambda s: s.replace('"drives.hoist_speed_measured -> method_ii.hoist_speed"', '"drives.hoist_torque -> method_ii.hoist_speed"'),
+    (lambda s: s.replace('"drives.measured -> method_ii.drives",', '"drives.measured -> method_ii.drives", "drives.hoist_torque -> method_ii.hoist_speed",'),
      r"unit mismatch, drives\.hoist_torque is \[N\.m\] but method_ii\.hoist_speed is \[rad/s\]"),
     # inputs the FMU declares required: a start value is no excuse
-    (lambda s: s.replace('"drives.hoist_torque -> plant.hoist_torque",', ""),
-     r"fmus\.plant: input hoist_torque must be connected"),
+    (lambda s: s.replace('"drives.torques -> plant.torques",', ""),
+     r"fmus\.plant: input crowd_torque must be connected"),
+    # connector groups: a group to a variable, groups whose members differ, a group nobody declared
+    (lambda s: s.replace('"drives.torques -> plant.torques"', '"drives.torques -> plant.hoist_torque"'),
+     r"drives\.torques is a connector group: connect it to a group"),
+    (lambda s: s.replace('"drives.torques -> plant.torques"', '"drives.motors -> plant.motors"'),
+     r"drives\.motors is a group of inputs, not of outputs"),
+    (lambda s: s.replace('"processor.tension -> method_ii.loadpin"', '"processor.tension -> method_ii.operator"'),
+     r"the groups' members differ: processor\.tension lacks hoist_brake, truck_change; method_ii\.operator lacks "
+     r"loadpin_status, rope_tension, rope_tension_bias_sigma"),
+    (lambda s: s.replace('"loadpin.bridges -> processor.bridges"', '"loadpin.bridgez -> processor.bridges"'),
+     r"loadpin has no variable 'bridgez' nor connector group \(groups: forces, bridges\)"),
     # physical bounds declared in the interface, checked before the run
     (lambda s: s.replace('fmu = "ShovelPlantRigid"\nstep = 0.001', 'fmu = "ShovelPlantRigid"\nstep = 0.001\nparameters = { dipper_mass = -50000.0 }'),
      r"fmus\.plant\.parameters\.dipper_mass: -50000\.0 kg is below its minimum 1 kg"),
@@ -95,9 +105,11 @@ def test_input_without_start_value_left_unconnected(tmp_path):
             data = src.read(item)
             if item.filename == "modelDescription.xml":
                 data = data.replace(b'<Real unit="N" displayUnit="kN" start="0.0"/>', b'<Real unit="N" displayUnit="kN"/>', 1)
-                data = re.sub(rb"<VendorAnnotations>.*?</VendorAnnotations>", b"", data)  # another tool's FMU
+                data = re.sub(rb"<VendorAnnotations>.*?</VendorAnnotations>", b"", data)  # another tool's FMU: no groups
             dst.writestr(item, data)
-    text = TEXT.replace('fmu = "LoadPinSensor"', f'fmu = "{fmu}"').replace('"plant.pin_force_x -> loadpin.force_x",', "")
+    text = TEXT.replace('fmu = "LoadPinSensor"', f'fmu = "{fmu}"').replace(
+        '"plant.pin_forces -> loadpin.forces",', '"plant.pin_force_y -> loadpin.force_y",').replace(
+        '"loadpin.bridges -> processor.bridges"', '"loadpin.Vm_x -> processor.Vm_x", "loadpin.Vm_y -> processor.Vm_y"')
     with pytest.raises(ScenarioError, match=r"fmus\.loadpin: input force_x is neither connected nor given a start value"):
         scenario.load(broken(tmp_path, text))
 
@@ -176,3 +188,19 @@ def test_values_that_look_like_tonnes_are_warned_about(tmp_path):
     assert any("scenario.truck_target = 363.0 kg" in line for line in lines), lines
     assert any("pass 1: payload_kg = 98: looks like tonnes" in line for line in lines), lines
     assert report_run.plausibility_warnings(scenario.load(scenario.default_scenario())) == []
+
+
+def test_a_connector_group_wires_exactly_its_members_written_out_by_hand(tmp_path):
+    by_hand = ", ".join(f'"drives.{out} -> method_ii.{inp}"' for out, inp in (
+        ("swing_resolver", "swing_resolver"), ("swing_speed_measured", "swing_speed"),
+        ("swing_current_measured", "swing_current"), ("swing_field_measured", "swing_field"),
+        ("crowd_resolver", "crowd_resolver"), ("crowd_speed_measured", "crowd_speed"),
+        ("crowd_current_measured", "crowd_current"), ("crowd_field_measured", "crowd_field"),
+        ("hoist_resolver", "hoist_resolver"), ("hoist_speed_measured", "hoist_speed"),
+        ("hoist_current_measured", "hoist_current"), ("hoist_field_measured", "hoist_field")))
+    text = TEXT.replace('"drives.measured -> method_ii.drives"', by_hand)
+    assert text != TEXT
+    key = lambda c: (c.source, c.output, c.target, c.input, c.kind)
+    grouped = {key(c) for c in scenario.load(scenario.default_scenario()).connections}
+    written = {key(c) for c in scenario.load(broken(tmp_path, text)).connections}
+    assert grouped == written and len(grouped) == 82

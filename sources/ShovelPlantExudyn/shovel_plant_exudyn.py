@@ -10,7 +10,7 @@ FMU state get/set is not supported (declared so in the model description).
 import json
 import sys
 from pathlib import Path
-from xml.etree.ElementTree import Element, SubElement
+from xml.etree.ElementTree import Element, SubElement, fromstring
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 
@@ -62,7 +62,6 @@ class ShovelPlantExudyn(Fmi2Slave):
         interface = json.loads((self.folder / "plant_interface.json").read_text())
         declared = {item["name"]: item for item in interface}
         self.inputs, self.outputs_list = [], []
-        self.required_inputs = [item["name"] for item in interface if item.get("required")]
         for item in interface:
             name, causality, kind = item["name"], item["causality"], item.get("type", "Real")
             if causality not in ("input", "output"):
@@ -103,8 +102,9 @@ class ShovelPlantExudyn(Fmi2Slave):
                 SubElement(unit, "DisplayUnit", name=display, factor=repr(factor))
         root.insert(list(root).index(cosim) + 1, definitions)
         root.set("generationTool", self.tool["generation_tool"])
-        vendor = Element("VendorAnnotations")  # the inputs a scenario must connect, as the C FMUs declare them
-        SubElement(SubElement(vendor, "Tool", name=self.tool["name"]), "Inputs", required=" ".join(self.required_inputs))
+        vendor = Element("VendorAnnotations")  # required inputs and connector groups, as the rigid plant's
+        tool = SubElement(vendor, "Tool", name=self.tool["name"])
+        tool.append(fromstring(self.tool["annotation"]))
         root.insert(list(root).index(root.find("ModelVariables")), vendor)
         structure = root.find("ModelStructure")
         outputs = structure.find("Outputs")

@@ -94,6 +94,9 @@ def stage(name: str, fmi_version: int) -> Path:
     else:
         (tree / "modelDescription.xml").write_text(fmi_interface.fmi3_model_description(iface))
         (src / "buildDescription.xml").write_text(fmi_interface.fmi3_build_description(iface, files))
+        if iface.groups:
+            (tree / "terminalsAndIcons").mkdir()
+            (tree / "terminalsAndIcons" / "terminalsAndIcons.xml").write_text(fmi_interface.fmi3_terminals(iface))
     resources = _resources(model_dir)
     if resources:
         (tree / "resources").mkdir()
@@ -176,10 +179,11 @@ def build_python_fmu(name: str = "ShovelPlantExudyn") -> Path:
     rigid = fmi_interface.load(SOURCES / "ShovelPlantRigid" / "interface.toml")
     (stage_dir / "plant_interface.json").write_text(json.dumps(
         [{"name": v.name, "causality": v.causality, "type": v.type, "unit": v.unit, "description": v.description,
-          "start": v.start, "min": v.min, "max": v.max, "required": v.required} for v in rigid.variables], indent=1) + "\n")
+          "start": v.start, "min": v.min, "max": v.max} for v in rigid.variables], indent=1) + "\n")
     (stage_dir / "tool.json").write_text(json.dumps(
         {"name": fmi_interface.TOOL, "copyright": fmi_interface.COPYRIGHT, "license": fmi_interface.LICENSE,
-         "generation_tool": fmi_interface.generation_tool()}, indent=1) + "\n")
+         "generation_tool": fmi_interface.generation_tool(),
+         "annotation": fmi_interface.tool_annotation(rigid.required_inputs(), rigid.groups)}, indent=1) + "\n")
     (stage_dir / "parameters.json").write_text(json.dumps(machine.exudyn_parameters(), indent=1) + "\n")
     (stage_dir / "units.json").write_text(json.dumps(fmi_interface.UNITS, indent=1) + "\n")
     dest = FMUS / "fmi2"

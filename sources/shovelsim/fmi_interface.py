@@ -112,6 +112,16 @@ class Variable:
 
 
 @dataclass
+class Group:
+    """A named group of inputs or of outputs (an FMI 3 terminal): ``members`` maps the member name, by
+    which two groups pair up in a connection, to the variable; all members share one causality."""
+    name: str
+    description: str
+    members: dict[str, str]
+    causality: str
+
+
+@dataclass
 class Interface:
     model_name: str
     description: str
@@ -122,6 +132,7 @@ class Interface:
     default_step: float = 1e-3
     default_stop: float = 10.0
     sources: list[str] = field(default_factory=list)
+    groups: list[Group] = field(default_factory=list)
 
     def by_causality(self, *causalities: str) -> list[Variable]:
         return [v for v in self.variables if v.causality in causalities]
@@ -235,7 +246,41 @@ def load(path: str | Path) -> Interface:
                 raise InterfaceError(f"{where}.start: {v.start} lies outside {bounds}")
     if not iface.variables:
         raise InterfaceError(f"{path}: no [[variable]] declared")
+    iface.groups = _groups(path, doc.get("group", []), {v.name: v for v in iface.variables})
     return iface
+
+
+def _groups(path: Path, items, variables: dict[str, Variable]) -> list[Group]:
+    """The ``[[group]]`` declarations: a name no variable has, a description and ``[group.members]``
+    (member name = variable), all inputs or all outputs."""
+    if not isinstance(items, list):
+        raise InterfaceError(f"{path}: group: expected [[group]] tables")
+    groups, seen = [], set()
+    for i, item in enumerate(items):
+        where = f"{path}: group[{i}]"
+        if not isinstance(item, dict):
+            raise InterfaceError(f"{where}: expected a table")
+        unknown = sorted(set(item) - {"name", "description", "members"})
+        if unknown:
+            raise InterfaceError(f"{where}.{unknown[0]}: unknown key (expected name, description, members)")
+        name = item.get("name")
+        if not isinstance(name, str) or not name.isidentifier() or name in variables or name in seen:
+            raise InterfaceError(f"{where}.name: {name!r} must be an identifier that no variable or other group has")
+        seen.add(name)
+        if not isinstance(item.get("description"), str):
+            raise InterfaceError(f"{where}.description: every group needs a description")
+        members = item.get("members")
+        if not isinstance(members, dict) or not members:
+            raise InterfaceError(f"{where}.members: give a table of member = \"variable\"")
+        causalities = set()
+        for member, variable in members.items():
+            if not isinstance(variable, str) or variable not in variables:
+                raise InterfaceError(f"{where}.members.{member}: {variable!r} is not a variable of this FMU")
+            causalities.add(variables[variable].causality)
+        if len(causalities) != 1 or not causalities <= {"input", "output"}:
+            raise InterfaceError(f"{where}.members: all inputs or all outputs, not {', '.join(sorted(causalities))}")
+        groups.append(Group(name, item["description"], dict(members), causalities.pop()))
+    return groups
 
 
 def _expand_includes(path: Path, items: list) -> tuple[list[tuple[str, dict]], list[Path]]:
@@ -339,9 +384,27 @@ def _value_attrs(v: Variable) -> str:
     return attrs
 
 
-def required_inputs_annotation(names: list[str]) -> str:
-    """The tool annotation that lists the inputs a scenario must connect (read by shovelsim.scenario)."""
-    return f'<Inputs required={quoteattr(" ".join(names))}/>'
+def tool_annotation(required: list[str], groups: list[Group]) -> str:
+    """The shovelsim tool annotation (read by shovelsim.scenario), one element as FMI 2 allows: the inputs
+    a scenario must connect and, for FMI 2, which has no terminals, the groups in the terminals' terms."""
+    terminals = "".join(
+        f"<Terminal name={quoteattr(g.name)} matchingRule=\"plug\" description={quoteattr(g.description)}>"
+        + "".join(f"<TerminalMemberVariable variableName={quoteattr(v)} memberName={quoteattr(m)} "
+                  'variableKind="signal"/>' for m, v in g.members.items())
+        + "</Terminal>" for g in groups)
+    return f'<Declarations><Inputs required={quoteattr(" ".join(required))}/>{terminals}</Declarations>'
+
+
+def fmi3_terminals(iface: Interface) -> str:
+    """The FMI 3.0 ``terminalsAndIcons/terminalsAndIcons.xml``: each group a terminal, members matched by name."""
+    out = ['<?xml version="1.0" encoding="UTF-8"?>', '<fmiTerminalsAndIcons fmiVersion="3.0">', "  <Terminals>"]
+    for g in iface.groups:
+        out.append(f'    <Terminal name={quoteattr(g.name)} matchingRule="plug" description={quoteattr(g.description)}>')
+        out += [f"      <TerminalMemberVariable variableName={quoteattr(v)} memberName={quoteattr(m)} "
+                'variableKind="signal"/>' for m, v in g.members.items()]
+        out.append("    </Terminal>")
+    out += ["  </Terminals>", "</fmiTerminalsAndIcons>"]
+    return "\n".join(out) + "\n"
 
 
 def _legal_attrs() -> str:
@@ -369,8 +432,8 @@ def fmi2_model_description(iface: Interface, source_files: list[str]) -> str:
         *[f"    <Category name=\"{n}\" description={quoteattr(d)}/>" for n, d in LOG_CATEGORIES],
         "  </LogCategories>",
         f'  <DefaultExperiment startTime="0.0" stopTime="{iface.default_stop!r}" stepSize="{iface.default_step!r}"/>',
-        f'  <VendorAnnotations><Tool name="{TOOL}">{required_inputs_annotation(iface.required_inputs())}</Tool>'
-        "</VendorAnnotations>",
+        f'  <VendorAnnotations><Tool name="{TOOL}">{tool_annotation(iface.required_inputs(), iface.groups)}'
+        "</Tool></VendorAnnotations>",
         "  <ModelVariables>",
     ]
     index, outputs, unknowns = 0, [], []
@@ -445,8 +508,8 @@ def fmi3_model_description(iface: Interface) -> str:
     out += [f'    <InitialUnknown valueReference="{v.vr}"/>'
             for v in iface.by_causality("output", "calculatedParameter")]
     out.append("  </ModelStructure>")
-    out.append(f'  <Annotations><Annotation type="{TOOL}">{required_inputs_annotation(iface.required_inputs())}'
-               "</Annotation></Annotations>")
+    out.append(f'  <Annotations><Annotation type="{TOOL}">{tool_annotation(iface.required_inputs(), [])}'
+               "</Annotation></Annotations>")  # FMI 3: the groups are its terminals
     out.append("</fmiModelDescription>")
     return "\n".join(out) + "\n"
 
@@ -590,4 +653,12 @@ def markdown(iface: Interface) -> str:
             f"| `{name}` | {v.vr} | {v.causality}{' (*required*)' if v.required else ''} | {v.variability} | {v.type} | {unit(v)} | {start(v)} | "
             f"{'' if v.min is None else _fmt(v.min)} | {'' if v.max is None else _fmt(v.max)} | "
             f"{escape(v.description).replace('|', '/')} |")
+    if iface.groups:
+        lines += ["", "## Connector groups", "",
+                  "Wired whole in a scenario (`\"a.group -> b.group\"`; members pair up by member name; FMI 3 "
+                  "terminals, FMI 2 the shovelsim annotation).", "",
+                  "| group | causality | members (member = variable) | description |", "|---|---|---|---|"]
+        for g in iface.groups:
+            members = ", ".join(m if m == v else f"{m} = `{v}`" for m, v in g.members.items())
+            lines.append(f"| `{g.name}` | {g.causality} | {members} | {escape(g.description)} |")
     return "\n".join(lines) + "\n"

@@ -16,7 +16,8 @@
     parameters = { payload_mass = 0.0 }
 
     [wiring]
-    connections = ["drives.hoist_torque -> plant.hoist_torque", ...]   # output -> input
+    connections = ["drives.torques -> plant.torques",               # connector group -> group
+                   "operator.hoist_brake -> drives.hoist_brake", ...]  # output -> input
 
     [record]
     variables = ["plant.theta1", "loadpin.rope_tension", ...]
@@ -57,6 +58,7 @@ class FmuSpec:
     parameters: dict = field(default_factory=dict)
     variables: dict = field(default_factory=dict)  # name -> fmpy ScalarVariable
     required: set = field(default_factory=set)     # inputs the FMU declares must be connected
+    groups: dict = field(default_factory=dict)     # connector group -> {member name: variable}
 
 
 @dataclass
@@ -127,18 +129,71 @@ def check_value(var, value, key: str, path: Path):
             raise ScenarioError(f"{path}: {key}: {value!r}{unit} is above its maximum {high:g}{unit}")
 
 
-def required_inputs(fmu_file: Path) -> set[str]:
-    """The inputs the FMU's shovelsim annotation says a scenario must connect (none for other FMUs)."""
+def fmu_annotations(fmu_file: Path) -> tuple[set[str], dict[str, dict[str, str]]]:
+    """What the FMU declares beyond its variables: the inputs a scenario must connect (the shovelsim tool
+    annotation) and its connector groups (FMI 3 terminals, or FMI 2 terminals in that annotation), each
+    group as member name -> variable. Nothing for an FMU that declares neither."""
+    required, groups = set(), {}
     try:
         with zipfile.ZipFile(fmu_file) as zf:
             root = ElementTree.fromstring(zf.read("modelDescription.xml"))
+            names = set(zf.namelist())
+            terminals = (ElementTree.fromstring(zf.read("terminalsAndIcons/terminalsAndIcons.xml"))
+                         if "terminalsAndIcons/terminalsAndIcons.xml" in names else None)
     except (OSError, KeyError, zipfile.BadZipFile, ElementTree.ParseError):
-        return set()
-    found = set()
-    for inputs in [*root.iterfind(f"VendorAnnotations/Tool[@name='{TOOL}']/Inputs"),
-                   *root.iterfind(f"Annotations/Annotation[@type='{TOOL}']/Inputs")]:
-        found.update(inputs.get("required", "").split())
-    return found
+        return required, groups
+    tools = [*root.iterfind(f"VendorAnnotations/Tool[@name='{TOOL}']"),
+             *root.iterfind(f"Annotations/Annotation[@type='{TOOL}']")]
+    for tool in tools:
+        for inputs in tool.iterfind("Declarations/Inputs"):
+            required.update(inputs.get("required", "").split())
+    found = [*(terminals.iterfind("Terminals/Terminal") if terminals is not None else []),
+             *(t for tool in tools for t in tool.iterfind("Declarations/Terminal"))]
+    for terminal in found:
+        groups[terminal.get("name")] = {m.get("memberName") or m.get("variableName"): m.get("variableName")
+                                        for m in terminal.iterfind("TerminalMemberVariable")}
+    return required, groups
+
+
+def _pairs(left: str, right: str, path: Path, where: str, fmus: dict) -> list[tuple[str, str, str, str]]:
+    """(source, output, target, input) of a connection: one variable to one, or a connector group to a
+    group, whose members pair up by member name (both groups must have the same members)."""
+    src, out = _split(left, path, where, fmus, groups=True)
+    dst, inp = _split(right, path, where, fmus, groups=True)
+    group_o, group_i = fmus[src].groups.get(out), fmus[dst].groups.get(inp)
+    if group_o is None and group_i is None:
+        return [(src, out, dst, inp)]
+    if group_o is None or group_i is None:
+        raise ScenarioError(f"{path}: {where}: {left if group_o else right} is a connector group: connect it to a "
+                            "group, or connect its variables one by one")
+    for ref, spec, group, causality in ((left, fmus[src], group_o, "output"), (right, fmus[dst], group_i, "input")):
+        if spec.variables[next(iter(group.values()))].causality != causality:
+            raise ScenarioError(f"{path}: {where}: {ref} is a group of {'inputs' if causality == 'output' else 'outputs'}, "
+                                f"not of {causality}s")
+    if set(group_o) != set(group_i):
+        lacks = [f"{name} lacks {', '.join(sorted(set(other) - set(group)))}"
+                 for name, group, other in ((left, group_o, group_i), (right, group_i, group_o)) if set(other) - set(group)]
+        raise ScenarioError(f"{path}: {where}: the groups' members differ: {'; '.join(lacks)}")
+    return [(src, group_o[member], dst, group_i[member]) for member in group_i]
+
+
+def _connect(src: str, out: str, dst: str, inp: str, connections: list, path: Path, where: str,
+             fmus: dict) -> Connection:
+    """One checked connection: direction, type, unit, the input not yet connected."""
+    left, right = f"{src}.{out}", f"{dst}.{inp}"
+    vo, vi = fmus[src].variables[out], fmus[dst].variables[inp]
+    if vo.causality != "output":
+        raise ScenarioError(f"{path}: {where}: {left} is a {vo.causality}, not an output")
+    if vi.causality != "input":
+        raise ScenarioError(f"{path}: {where}: {right} is a {vi.causality}, not an input")
+    if _kind(vo) != _kind(vi):
+        raise ScenarioError(f"{path}: {where}: type mismatch, {left} is {_kind(vo)} but {right} is {_kind(vi)}")
+    if (vo.unit or vi.unit) and vo.unit != vi.unit and _kind(vo) == "Real":
+        raise ScenarioError(f"{path}: {where}: unit mismatch, {left} is [{vo.unit or '-'}] but {right} is "
+                            f"[{vi.unit or '-'}]")
+    if any(c.target == dst and c.input == inp for c in connections):
+        raise ScenarioError(f"{path}: {where}: {right} is already connected")
+    return Connection(src, out, dst, inp, _kind(vo))
 
 
 def _multiple(step: float, base: float) -> int | None:
@@ -146,14 +201,17 @@ def _multiple(step: float, base: float) -> int | None:
     return ratio if ratio >= 1 and abs(ratio * base - step) <= 1e-9 * step else None
 
 
-def _split(ref, path: Path, where: str, fmus: dict) -> tuple[str, str]:
+def _split(ref, path: Path, where: str, fmus: dict, groups: bool = False) -> tuple[str, str]:
+    """``fmu.variable`` (or, with ``groups``, ``fmu.group``) checked against the scenario's FMUs."""
     if not isinstance(ref, str) or "." not in ref:
         raise ScenarioError(f"{path}: {where}: {ref!r} is not 'fmu.variable'")
     instance, variable = ref.split(".", 1)
     if instance not in fmus:
         raise ScenarioError(f"{path}: {where}: unknown FMU {instance!r} (known: {', '.join(fmus)})")
-    if variable not in fmus[instance].variables:
-        raise ScenarioError(f"{path}: {where}: {instance} has no variable {variable!r}")
+    if variable not in fmus[instance].variables and not (groups and variable in fmus[instance].groups):
+        raise ScenarioError(f"{path}: {where}: {instance} has no variable {variable!r}"
+                            + (f" nor connector group (groups: {', '.join(fmus[instance].groups) or 'none'})"
+                               if groups else ""))
     return instance, variable
 
 
@@ -253,7 +311,7 @@ def load(path: str | Path, overrides: dict | None = None) -> Scenario:
             if var.causality not in ("parameter", "input"):
                 raise ScenarioError(f"{path}: {where}parameters.{pname}: is a {var.causality}, not a parameter or input")
             check_value(var, value, f"{where}parameters.{pname}", path)
-        fmus[instance] = FmuSpec(instance, fmu_file, step, ratio, params, variables, required_inputs(fmu_file))
+        fmus[instance] = FmuSpec(instance, fmu_file, step, ratio, params, variables, *fmu_annotations(fmu_file))
 
     for ref, value in (overrides or {}).items():  # --set: the same checks as the file's parameters
         instance, variable = _split(ref, path, f"--set {ref}", fmus)
@@ -271,21 +329,8 @@ def load(path: str | Path, overrides: dict | None = None) -> Scenario:
         if not isinstance(text, str) or "->" not in text:
             raise ScenarioError(f"{path}: {where}: {text!r} is not 'fmu.output -> fmu.input'")
         left, right = (part.strip() for part in text.split("->", 1))
-        src, out = _split(left, path, where, fmus)
-        dst, inp = _split(right, path, where, fmus)
-        vo, vi = fmus[src].variables[out], fmus[dst].variables[inp]
-        if vo.causality != "output":
-            raise ScenarioError(f"{path}: {where}: {left} is a {vo.causality}, not an output")
-        if vi.causality != "input":
-            raise ScenarioError(f"{path}: {where}: {right} is a {vi.causality}, not an input")
-        if _kind(vo) != _kind(vi):
-            raise ScenarioError(f"{path}: {where}: type mismatch, {left} is {_kind(vo)} but {right} is {_kind(vi)}")
-        if (vo.unit or vi.unit) and vo.unit != vi.unit and _kind(vo) == "Real":
-            raise ScenarioError(f"{path}: {where}: unit mismatch, {left} is [{vo.unit or '-'}] but {right} is "
-                                f"[{vi.unit or '-'}]")
-        if any(c.target == dst and c.input == inp for c in connections):
-            raise ScenarioError(f"{path}: {where}: {right} is already connected")
-        connections.append(Connection(src, out, dst, inp, _kind(vo)))
+        for pair in _pairs(left, right, path, where, fmus):
+            connections.append(_connect(*pair, connections, path, where, fmus))
 
     for instance, spec in fmus.items():
         connected = {c.input for c in connections if c.target == instance}
