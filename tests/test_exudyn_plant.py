@@ -107,6 +107,22 @@ def test_brake_set_while_hoisting_stops_and_holds_the_drum():
     assert out["rope_tension"] > 0.5e6  # the rope carries the load on the brake
 
 
+def test_a_rope_paid_out_faster_than_the_dipper_falls_goes_slack_and_never_pushes():
+    """As the rigid plant's test: 5 g worth of lowering torque; Exudyn's rope carries at most its 0.1 N
+    regularisation in compression, so the rope goes slack and the drum spins up freely (J w' = T)."""
+    p = machine.exudyn_parameters({"payload_start": 50000.0})
+    plant = ExudynShovel(p)
+    lowering = -5 * 9.81 * p["hoist_inertia"] * p["hoist_ratio"]
+    plant.set_inputs(payload_mass=50000.0, hoist_brake=False, hoist_torque=lowering)
+    tensions = []
+    for _ in range(20):
+        plant.step(0.01)
+        tensions.append(plant.outputs()["rope_tension"])
+    out = plant.outputs()
+    assert out["rope_slack"] and min(tensions) >= -0.1
+    assert out["hoist_motor_speed"] == pytest.approx(lowering / p["hoist_inertia"] * 0.2, rel=0.02)
+
+
 def test_the_fmu_validates_and_keeps_the_rigid_plants_interface():
     from fmpy import read_model_description
     from fmpy.validation import validate_fmu

@@ -111,3 +111,36 @@ def test_a_load_beyond_the_brakes_holding_torque_slips_the_drum_and_says_so(marg
         else:
             assert speed < -1.0  # the load pays rope out against the sliding brake
             assert plant.get("rope_tension") > 0.0
+
+
+def test_a_rope_paid_out_faster_than_the_dipper_falls_goes_slack_and_never_pushes():
+    """A lowering torque worth 5 g of rope acceleration: the rope goes slack at once, the links then fall
+    as the model without the rope (scipy, DOP853) and the drum spins up as J w' = T; hoisting again, the
+    drum takes the slack up and the rope snaps taut. The tension is never negative."""
+    payload, q0 = 50000.0, (0.0, 0.0, 8.77462120245875)
+    lowering = -5 * 9.81 * HOIST_INERTIA * HOIST_RATIO
+    with fmu("ShovelPlantRigid", theta2_start=q0[1], d3_start=q0[2], payload_mass=payload, hoist_brake=False,
+             hoist_torque=lowering, **FRICTION_OFF) as plant:
+        links, drum, tensions = [], [], []
+        for _ in range(200):
+            plant.step(1e-3)
+            assert plant.get("rope_slack")
+            links.append(plant.get("theta1", "theta2", "d3"))
+            drum.append(plant.get("hoist_motor_speed"))
+            tensions.append(plant.get("rope_tension"))
+        t = np.arange(1, 201) * 1e-3
+        sol = solve_ivp(dynamics, (0.0, 0.2), np.array([*q0, 0.0, 0.0, 0.0]), args=(payload, False), method="DOP853",
+                        rtol=1e-11, atol=1e-11, t_eval=t)
+        assert np.ptp(np.array(links)[:, 1]) > 0.01  # the handle swings down without its rope
+        assert np.max(np.abs(np.array(links) - sol.y[:3].T)) < 1e-7
+        assert np.allclose(drum, lowering / HOIST_INERTIA * t, rtol=1e-9, atol=1e-9)
+        plant.set(hoist_torque=-2 * lowering)  # hoist: the drum stops, turns back and takes the slack up
+        taut = 0
+        for _ in range(1000):
+            plant.step(1e-3)
+            tensions.append(plant.get("rope_tension"))
+            taut = 0 if plant.get("rope_slack") else taut + 1
+            if taut == 20:
+                break
+        assert taut == 20 and plant.get("rope_tension") > 0.0  # taut again, and it stays taut
+        assert min(tensions) == 0.0

@@ -8,6 +8,11 @@
  * f(w) = F_c tanh(w / w_f) + b w at each motor shaft. While the brake holds, T_brake is whatever
  * keeps the drum still (bounded by brake_torque, beyond which it slips). Rope tension from the
  * drum: Tp = k (T_h - f_h + T_brake - J_h theta_h''). RK4 with a fixed step inside doStep.
+ *
+ * A rope cannot push: when Tp would turn negative the rope goes slack (rope_slack). The drum then
+ * turns on its own, J_h theta_h'' = T_h - f_h + T_brake, and the links move without the rope,
+ * until the path l(q) takes up the rope paid out, l_ref - theta_h / k: the rope snaps taut, an
+ * inelastic impact that gives the links and the drum one common rope speed.
  */
 #include <math.h>
 #include <string.h>
@@ -21,6 +26,7 @@ typedef struct {
     double tension;      /* [N] */
     double brake;        /* [N m] brake torque on the hoist motor shaft */
     double drum_speed;   /* [rad/s] */
+    double drum_acceleration; /* [rad/s^2] */
     bool slipping;       /* the held drum needs more than the brake's holding torque */
     double rope[8];
 } Evaluation;
@@ -45,8 +51,10 @@ static bool solve3(const double A[9], const double b[3], double x[3])
 
 static double dot3(const double a[3], const double b[3]) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
 
-/* Accelerations at (q, qd) with the inputs held; false if the mass matrix is singular. */
-static bool evaluate(const Instance *inst, const double q[3], const double qd[3], bool locked, Evaluation *e)
+/* Accelerations at (q, qd) with the inputs held; with a slack rope the drum turns at its own
+ * drum_speed. False if the mass matrix is singular. */
+static bool evaluate(const Instance *inst, const double q[3], const double qd[3], double drum_speed, bool slack,
+                     bool locked, Evaluation *e)
 {
     const Variables *v = &inst->d.v;
     const ShovelParams *p = &inst->d.s.p;
@@ -59,11 +67,12 @@ static bool evaluate(const Instance *inst, const double q[3], const double qd[3]
                             e->rope[SHOVEL_ROPE_GRAD_D3]};
     const double curvature = e->rope[SHOVEL_ROPE_CURVATURE];
     const double k = v->hoist_ratio, jh = v->hoist_inertia;
-    for (int i = 0; i < 3; i++)
-        for (int j = 0; j < 3; j++) A[3 * i + j] += jh * k * k * grad[i] * grad[j];
+    if (!slack)
+        for (int i = 0; i < 3; i++)
+            for (int j = 0; j < 3; j++) A[3 * i + j] += jh * k * k * grad[i] * grad[j];
 
     double w_s = v->swing_ratio * qd[0], w_c = v->crowd_ratio * qd[2];
-    double w_h = -k * dot3(grad, qd);
+    double w_h = slack ? drum_speed : -k * dot3(grad, qd);
     e->drum_speed = w_h;
     double ts = isfinite(v->swing_torque) ? v->swing_torque : 0.0;
     double tc = isfinite(v->crowd_torque) ? v->crowd_torque : 0.0;
@@ -80,10 +89,25 @@ static bool evaluate(const Instance *inst, const double q[3], const double qd[3]
     /* Crowd end stops. */
     if (q[2] < v->crowd_min) rhs[2] += v->stop_stiffness * (v->crowd_min - q[2]) - v->stop_damping * fmin(qd[2], 0.0);
     if (q[2] > v->crowd_max) rhs[2] -= v->stop_stiffness * (q[2] - v->crowd_max) + v->stop_damping * fmax(qd[2], 0.0);
+    e->slipping = false;
+    if (slack) { /* the links without the rope; the drum on its own */
+        double drive = th - fh, brake = 0.0;
+        if (v->hoist_brake) {
+            brake = locked ? -drive : -v->brake_torque * tanh(w_h / v->friction_speed);
+            if (locked && fabs(brake) > v->brake_torque) {
+                brake = copysign(v->brake_torque, brake);
+                e->slipping = true;
+            }
+        }
+        if (!solve3(A, rhs, e->qdd)) return false;
+        e->brake = brake;
+        e->drum_acceleration = (drive + brake) / jh;
+        e->tension = 0.0;
+        return true;
+    }
     for (int i = 0; i < 3; i++) rhs[i] += -k * grad[i] * (th - fh) - jh * k * k * grad[i] * curvature;
 
     double brake = 0.0;
-    e->slipping = false;
     if (v->hoist_brake) {
         if (locked) {
             /* The torque that keeps theta_h'' = -k (grad . qdd + curvature) = 0. */
@@ -100,9 +124,9 @@ static bool evaluate(const Instance *inst, const double q[3], const double qd[3]
         for (int i = 0; i < 3; i++) rhs[i] += -k * grad[i] * brake;
     }
     if (!solve3(A, rhs, e->qdd)) return false;
-    double drum_acceleration = -k * (dot3(grad, e->qdd) + curvature);
+    e->drum_acceleration = -k * (dot3(grad, e->qdd) + curvature);
     e->brake = brake;
-    e->tension = k * (th - fh + brake - jh * drum_acceleration);
+    e->tension = k * (th - fh + brake - jh * e->drum_acceleration);
     return true;
 }
 
@@ -121,7 +145,7 @@ static void update_outputs(Instance *inst, const Evaluation *e)
     v->d3_dot = qd[2];
     v->swing_motor_angle = v->swing_ratio * q[0];
     v->crowd_motor_angle = v->crowd_ratio * q[2];
-    v->hoist_motor_angle = v->hoist_ratio * (s->rope_reference - e->rope[SHOVEL_ROPE_LENGTH]);
+    v->hoist_motor_angle = s->slack ? s->drum_angle : v->hoist_ratio * (s->rope_reference - e->rope[SHOVEL_ROPE_LENGTH]);
     v->swing_motor_speed = v->swing_ratio * qd[0];
     v->crowd_motor_speed = v->crowd_ratio * qd[2];
     v->hoist_motor_speed = e->drum_speed;
@@ -135,6 +159,7 @@ static void update_outputs(Instance *inst, const Evaluation *e)
     v->pin_force_y = e->tension * e->rope[SHOVEL_ROPE_PIN_Y];
     v->payload_true = isfinite(v->payload_mass) ? fmax(0.0, v->payload_mass) : 0.0;
     v->brake_holding = s->locked;
+    v->rope_slack = s->slack;
 }
 
 void model_reset(Instance *inst)
@@ -168,12 +193,39 @@ FmuStatus model_initialize(Instance *inst)
     }
     s->locked = v->hoist_brake;
     Evaluation e;
-    if (!evaluate(inst, s->q, s->qd, s->locked, &e)) {
+    s->slack = false;
+    if (!evaluate(inst, s->q, s->qd, 0.0, false, s->locked, &e)) {
         fmu_error(inst, "ShovelPlantRigid: singular mass matrix at the start configuration.");
         return FMU_ERROR;
     }
     update_outputs(inst, &e);
     return FMU_OK;
+}
+
+static double payload_of(const Variables *v) { return fmax(0.0, isfinite(v->payload_mass) ? v->payload_mass : 0.0); }
+
+/* The rope would push: from here the drum turns on its own, from the angle and speed it had. */
+static void go_slack(ModelState *s, const Variables *v, const double rope[8], const double qd[3])
+{
+    s->slack = true;
+    s->drum_angle = v->hoist_ratio * (s->rope_reference - rope[SHOVEL_ROPE_LENGTH]);
+    s->drum_speed = -v->hoist_ratio * (rope[1] * qd[0] + rope[2] * qd[1] + rope[3] * qd[2]);
+}
+
+/* The path has taken up the rope paid out: an inelastic impact (mass-weighted projection) gives the
+ * links and the drum one rope speed; a drum the brake holds keeps still and only the links change. */
+static void snap_taut(ModelState *s, const Variables *v)
+{
+    double rope[8], A[9], x[3];
+    shovel_rope(&s->p, s->q, s->qd, rope);
+    const double grad[3] = {rope[1], rope[2], rope[3]}, k = v->hoist_ratio;
+    shovel_mass_matrix(&s->p, s->q, payload_of(v), A);
+    if (solve3(A, grad, x)) {
+        double drum = s->locked ? 0.0 : 1.0 / (k * k * v->hoist_inertia); /* the drum's share of the impulse */
+        double lambda = (dot3(grad, s->qd) + s->drum_speed / k) / (dot3(grad, x) + drum);
+        for (int i = 0; i < 3; i++) s->qd[i] -= lambda * x[i];
+    }
+    s->slack = false;
 }
 
 FmuStatus model_step(Instance *inst, double t, double h)
@@ -186,62 +238,81 @@ FmuStatus model_step(Instance *inst, double t, double h)
     if (!v->hoist_brake) s->locked = false;
     Evaluation e;
     for (int step = 0; step < n; step++) {
-        double q0[3], qd0[3], k[4][6];
-        memcpy(q0, s->q, sizeof q0);
-        memcpy(qd0, s->qd, sizeof qd0);
+        /* RK4 on (q, q', theta_h, theta_h'); the drum's own two only while the rope is slack */
+        double x0[8], k[4][8];
+        memcpy(x0, s->q, sizeof s->q);
+        memcpy(x0 + 3, s->qd, sizeof s->qd);
+        x0[6] = s->drum_angle;
+        x0[7] = s->drum_speed;
         double speed_before = 0.0;
         bool slipping = false;
         for (int stage = 0; stage < 4; stage++) {
             static const double c[4] = {0.0, 0.5, 0.5, 1.0};
-            double q[3], qd[3];
-            for (int i = 0; i < 3; i++) {
-                q[i] = q0[i] + (stage ? c[stage] * dt * k[stage - 1][i] : 0.0);
-                qd[i] = qd0[i] + (stage ? c[stage] * dt * k[stage - 1][3 + i] : 0.0);
-            }
-            if (!evaluate(inst, q, qd, s->locked, &e)) {
+            double x[8];
+            for (int i = 0; i < 8; i++) x[i] = x0[i] + (stage ? c[stage] * dt * k[stage - 1][i] : 0.0);
+            if (!evaluate(inst, x, x + 3, x[7], s->slack, s->locked, &e)) {
                 fmu_error(inst, "ShovelPlantRigid: singular mass matrix at t = %g s.", t);
                 return FMU_ERROR;
+            }
+            if (stage == 0 && !s->slack && e.tension < 0.0) { /* a rope cannot push */
+                go_slack(s, v, e.rope, x + 3);
+                x0[6] = x[6] = s->drum_angle;
+                x0[7] = x[7] = s->drum_speed;
+                if (!evaluate(inst, x, x + 3, x[7], true, s->locked, &e)) {
+                    fmu_error(inst, "ShovelPlantRigid: singular mass matrix at t = %g s.", t);
+                    return FMU_ERROR;
+                }
             }
             if (stage == 0) {
                 speed_before = e.drum_speed;
                 slipping = e.slipping;
             }
             for (int i = 0; i < 3; i++) {
-                k[stage][i] = qd[i];
+                k[stage][i] = x[3 + i];
                 k[stage][3 + i] = e.qdd[i];
             }
+            k[stage][6] = s->slack ? x[7] : 0.0;
+            k[stage][7] = s->slack ? e.drum_acceleration : 0.0;
         }
-        for (int i = 0; i < 3; i++) {
-            s->q[i] = q0[i] + dt / 6.0 * (k[0][i] + 2 * k[1][i] + 2 * k[2][i] + k[3][i]);
-            s->qd[i] = qd0[i] + dt / 6.0 * (k[0][3 + i] + 2 * k[1][3 + i] + 2 * k[2][3 + i] + k[3][3 + i]);
-        }
-        if (!(isfinite(s->q[0]) && isfinite(s->q[1]) && isfinite(s->q[2]))) {
+        double x1[8];
+        for (int i = 0; i < 8; i++) x1[i] = x0[i] + dt / 6.0 * (k[0][i] + 2 * k[1][i] + 2 * k[2][i] + k[3][i]);
+        memcpy(s->q, x1, sizeof s->q);
+        memcpy(s->qd, x1 + 3, sizeof s->qd);
+        s->drum_angle = x1[6];
+        s->drum_speed = x1[7];
+        if (!(isfinite(s->q[0]) && isfinite(s->q[1]) && isfinite(s->q[2]) && isfinite(s->drum_angle))) {
             fmu_error(inst, "ShovelPlantRigid: the state diverged at t = %g s.", t);
             return FMU_ERROR;
         }
+        double rope[8];
+        shovel_rope(&s->p, s->q, s->qd, rope);
+        if (s->slack && rope[SHOVEL_ROPE_LENGTH] >= s->rope_reference - s->drum_angle / v->hoist_ratio) snap_taut(s, v);
         /* A held drum whose load needs more than the holding torque slips: from here the brake acts as
          * sliding friction (brake_holding false) until the drum stops again with a load it can hold. */
         if (s->locked && slipping) s->locked = false;
         else if (v->hoist_brake && !s->locked) {
-            double rope[8];
-            shovel_rope(&s->p, s->q, s->qd, rope);
-            double speed_after = -v->hoist_ratio * (rope[1] * s->qd[0] + rope[2] * s->qd[1] + rope[3] * s->qd[2]);
+            double speed_after = s->slack ? s->drum_speed
+                                          : -v->hoist_ratio * (rope[1] * s->qd[0] + rope[2] * s->qd[1] + rope[3] * s->qd[2]);
             Evaluation held;
-            bool can_hold = evaluate(inst, s->q, s->qd, true, &held) && !held.slipping;
+            bool can_hold = evaluate(inst, s->q, s->qd, 0.0, s->slack, true, &held) && !held.slipping;
             if (can_hold && (fabs(speed_after) < LOCK_SPEED || speed_after * speed_before < 0.0)) {
-                /* The drum has stopped: lock it and take out the drum's residual speed (mass-weighted projection). */
-                double payload = fmax(0.0, isfinite(v->payload_mass) ? v->payload_mass : 0.0), A[9], x[3];
-                const double grad[3] = {rope[1], rope[2], rope[3]};
-                shovel_mass_matrix(&s->p, s->q, payload, A);
-                if (solve3(A, grad, x)) {
-                    double lambda = dot3(grad, s->qd) / dot3(grad, x);
-                    for (int i = 0; i < 3; i++) s->qd[i] -= lambda * x[i];
+                if (s->slack) {
+                    s->drum_speed = 0.0; /* the drum stops; the links go on without the rope */
+                } else {
+                    /* The drum has stopped: lock it and take out the drum's residual speed (mass-weighted projection). */
+                    double A[9], x[3];
+                    const double grad[3] = {rope[1], rope[2], rope[3]};
+                    shovel_mass_matrix(&s->p, s->q, payload_of(v), A);
+                    if (solve3(A, grad, x)) {
+                        double lambda = dot3(grad, s->qd) / dot3(grad, x);
+                        for (int i = 0; i < 3; i++) s->qd[i] -= lambda * x[i];
+                    }
                 }
                 s->locked = true;
             }
         }
     }
-    if (!evaluate(inst, s->q, s->qd, s->locked, &e)) {
+    if (!evaluate(inst, s->q, s->qd, s->drum_speed, s->slack, s->locked, &e)) {
         fmu_error(inst, "ShovelPlantRigid: singular mass matrix at t = %g s.", t + h);
         return FMU_ERROR;
     }

@@ -12,6 +12,9 @@ typedef struct {
     double qd[3];     /* their rates */
     double rope_reference; /* variable rope length l at hoist_motor_angle = 0 [m] */
     bool locked;      /* the brake holds the drum */
+    bool slack;       /* the rope is slack: the drum turns on its own */
+    double drum_angle; /* hoist motor angle [rad] while slack (else k (l_ref - l(q))) */
+    double drum_speed; /* hoist motor speed [rad/s] while slack */
 } ModelState;
 
 #endif

@@ -33,6 +33,7 @@ GRAVITY_DIRECTION = np.array([0.0, 0.0, -1.0])
 SADDLE_MASS = 200.0     # [kg] a light body carrying the prismatic joint (part of the house's mass budget)
 SADDLE_INERTIA = 20.0   # [kg m^2]
 REGULARIZATION = -1.0  # negative: the rack link also carries compression (a rope would go slack)
+ROPE_REGULARIZATION = 0.1  # [N] positive: the hoist rope cannot push (at most 0.1 N of compression, then slack)
 RACK_STIFFNESS = 5.0e9  # [N/m] crowd rack and handle, axially: stiff against the rope, soft enough for 1 ms steps
 
 
@@ -159,7 +160,7 @@ class ExudynShovel:
             markerNumbers=[marker(self.bHouse, drum_local), marker(self.bSheave), marker(self.bHandle), mWinch, mFixed],
             hasCoordinateMarkers=True, coordinateFactors=[-1.0, 0.0], stiffnessPerLength=p["rope_stiffness"],
             dampingPerLength=0.0, referenceLength=1.0, sheavesAxes=axes,
-            sheavesRadii=[p["drum_radius"], p["sheave_radius"], 0.0]))
+            sheavesRadii=[p["drum_radius"], p["sheave_radius"], 0.0], regularizationForce=ROPE_REGULARIZATION))
         # loads
         self.mHouse = marker(self.bHouse)
         mbs.AddLoad(LoadTorqueVector(markerNumber=self.mHouse, loadVectorUserFunction=self._swing_load))
@@ -324,4 +325,5 @@ class ExudynShovel:
             # the joint reaction in the boom-plane frame (x to the cabin, y down), the sheave's weight tared
             "pin_force_x": float(-pin[0]), "pin_force_y": float(-pin[2] - p["sheave_mass"] * p["gravity"]),
             "payload_true": max(0.0, self.inputs["payload_mass"]), "brake_holding": self.locked,
+            "rope_slack": tension <= 0.0,
         }
