@@ -276,3 +276,27 @@ def test_report_renders_in_headless_chromium_with_the_verdict_first(tmp_path):
     assert verdict, dom[:500]
     assert verdict.group(1) == "0 of 1 thresholds hold; breached: method_ii.pass_p95"
     assert dom.index('id="verdict"') < dom.index("<img")  # the verdict leads, the plots follow
+
+
+def test_ctrl_c_cancels_the_queue_keeps_every_finished_run_and_says_how_to_resume(tmp_path):
+    import signal
+    import time
+    path = write(tmp_path)
+    path.write_text(path.read_text().replace("runs = 3", "runs = 6").replace("[-5.0, 80000.0]", "[80000.0]"))
+    out = tmp_path / "out"
+    command = [sys.executable, "-m", "shovelsim", "campaign", str(path), "--out", str(out), "--workers", "1"]
+    child = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 300
+    while not list((out / "runs").glob("*/result.json")) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    child.send_signal(signal.SIGINT)  # only the main process: the running run may finish, the queue is cancelled
+    _, err = child.communicate(timeout=300)
+    finished = [p for p in (out / "runs").glob("*/result.json") if campaign.read_result(p.parent) is not None]
+    assert child.returncode == 130, err[-2000:]
+    last = err.strip().splitlines()[-1]
+    assert last == (f"shovelsim campaign: interrupted: {len(finished)} of 6 runs are finished and kept in {out}; "
+                    "run the same command again to resume"), err[-2000:]
+    assert 1 <= len(finished) < 6  # queued runs did not run
+    c = campaign.load(path)
+    assert campaign.run(c, out, workers=1, progress=False) == {"runs": 6, "ran": 6 - len(finished),
+                                                               "skipped": len(finished), "failed": 0}

@@ -90,6 +90,10 @@ class CampaignError(ValueError):
     """A broken campaign file: one line naming the file and the key."""
 
 
+class CampaignInterrupted(Exception):
+    """Ctrl-C during a campaign: queued runs cancelled, finished ones kept; the message says how to resume."""
+
+
 def _check_vary(path: Path, vary: dict, sc) -> None:
     """The varied variables against the loaded scenario ``sc`` and the plants the campaign swaps in."""
     from .scenario import FmuSpec, ScenarioError, check_value
@@ -399,24 +403,32 @@ def run(campaign: Campaign, out_dir: Path, workers: int | None = None, progress:
                 failed += 1
                 tqdm.write(f"run {result['spec']['id']} failed: {result['error']}")
 
-    if dask_address is not None:
-        from distributed import Client, as_completed
-        _check_reachable(dask_address)
-        with Client(dask_address, timeout="10s") as client:
-            futures = [client.submit(run_one, *a, pure=False) for a in args]
-            collect(f.result() for f in as_completed(futures))
-    else:
-        # Workers from a fork server, never forked from this process: its threads (a progress bar's,
-        # a Dask client's) and loaded FMU libraries must not be copied into a child mid-use.
-        context = multiprocessing.get_context("forkserver")
-        context.set_forkserver_preload(["shovelsim.campaign"])
-        with concurrent.futures.ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
-                                                    mp_context=context) as pool:
-            futures = [pool.submit(run_one, *a) for a in args]
-            try:
-                collect(f.result() for f in concurrent.futures.as_completed(futures))
-            except KeyboardInterrupt:  # queued runs are cancelled at once; finished results stay
-                for f in futures:
-                    f.cancel()
-                raise
+    try:
+        if dask_address is not None:
+            from distributed import Client, as_completed
+            _check_reachable(dask_address)
+            with Client(dask_address, timeout="10s") as client:
+                futures = [client.submit(run_one, *a, pure=False) for a in args]
+                try:
+                    collect(f.result() for f in as_completed(futures))
+                except KeyboardInterrupt:
+                    client.cancel(futures)
+                    raise
+        else:
+            # Workers from a fork server, never forked from this process: its threads (a progress bar's,
+            # a Dask client's) and loaded FMU libraries must not be copied into a child mid-use.
+            context = multiprocessing.get_context("forkserver")
+            context.set_forkserver_preload(["shovelsim.campaign"])
+            with concurrent.futures.ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
+                                                        mp_context=context) as pool:
+                futures = [pool.submit(run_one, *a) for a in args]
+                try:
+                    collect(f.result() for f in concurrent.futures.as_completed(futures))
+                except KeyboardInterrupt:  # queued runs are cancelled at once; running ones stop with it
+                    pool.shutdown(wait=True, cancel_futures=True)
+                    raise
+    except KeyboardInterrupt as err:
+        kept = sum(read_result(out_dir / "runs" / s["id"]) is not None for s in specs)
+        raise CampaignInterrupted(f"interrupted: {kept} of {len(specs)} runs are finished and kept in {out_dir}; "
+                                  "run the same command again to resume") from err
     return {"runs": len(specs), "ran": len(todo), "skipped": len(specs) - len(todo), "failed": failed}

@@ -124,9 +124,16 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "bench":
             from .bench import main as bench_main
             bench_main()
+    except KeyboardInterrupt:
+        print(f"shovelsim {args.command}: interrupted", file=sys.stderr)
+        return 130
     except Exception as err:  # one clear line for the user; the traceback is not for them
         from .fmu import FmuError
         from .scenario import ScenarioError
+        from .campaign import CampaignInterrupted
+        if isinstance(err, CampaignInterrupted):
+            print(f"shovelsim {args.command}: {err}", file=sys.stderr)
+            return 130
         if isinstance(err, (FmuError, ScenarioError, OSError, ValueError)):  # CampaignError is a ValueError
             print(f"shovelsim {args.command}: error: {err}", file=sys.stderr)
             return 1
