@@ -138,7 +138,9 @@ def _check_vary(path: Path, vary: dict, sc) -> None:
                         raise CampaignError(str(err)) from err
 
 
-def _check_thresholds(path: Path, thresholds: dict) -> dict:
+def _check_thresholds(path: Path, thresholds: dict, methods: set[str], plants: list[str]) -> dict:
+    """Each threshold's method (an estimator of the scenario, or "reported"), plant (one the campaign
+    runs), condition and statistic, and its value: a number or [low, high]."""
     from .campaign_report import CONDITIONS, STATISTICS
 
     out = {}
@@ -160,6 +162,12 @@ def _check_thresholds(path: Path, thresholds: dict) -> dict:
         method, _, plant = parts[0].partition("@")
         if plant and plant not in PLANTS:
             raise CampaignError(f"{path}: thresholds.{key}: unknown plant {plant!r} (known: {', '.join(PLANTS)})")
+        if plant and plant not in plants:
+            raise CampaignError(f"{path}: thresholds.{key}: the campaign runs no {plant} (it runs {', '.join(plants)}; "
+                                "vary.plant chooses)")
+        if method not in methods:
+            raise CampaignError(f"{path}: thresholds.{key}: {method!r} is not an estimator of the scenario "
+                                f"(known: {', '.join(sorted(methods))})")
         out[key] = tuple(float(v) for v in value) if isinstance(value, list) else float(value)
     return out
 
@@ -223,8 +231,11 @@ def load(path: str | Path) -> Campaign:
     thresholds = doc.get("thresholds", {})
     if not isinstance(thresholds, dict):
         raise CampaignError(f"{path}: thresholds must be a table")
+    methods = {"reported", *(i for i, f in sc.fmus.items() if f.path.stem == "PayloadEstimator")}
+    plants = list(vary["plant"]) if isinstance(vary.get("plant"), list) else [sc.fmus["plant"].path.stem] \
+        if "plant" in sc.fmus else []
     return Campaign(path, name, scenario, runs, need("seed", int, 1), stop_time, need("passes_per_truck", int, 4), vary,
-                    _check_thresholds(path, thresholds), sampling, passes_per_run)
+                    _check_thresholds(path, thresholds, methods, plants), sampling, passes_per_run)
 
 
 def _draw(rng, choice):
