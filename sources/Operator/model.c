@@ -220,12 +220,20 @@ FmuStatus model_initialize(Instance *inst)
     start_phase(s, PHASE_START, 0.0);
     start_phase_after_pause(s, PHASE_DIG, v->settle_time);
     act(inst, 0.0);
+    s->start_time = inst->d.time;
+    s->next_sample = 1;
     return FMU_OK;
 }
 
 FmuStatus model_step(Instance *inst, double t, double h)
 {
-    (void)t;
-    act(inst, h);
+    ModelState *s = &inst->d.s;
+    double ts = inst->d.v.sample_period;
+    /* Every sample instant start_time + k ts in (t, t + h], the inputs held over the step: the same
+     * samples whether the host steps at 1 ms, 10 ms or 20 ms. */
+    while (s->start_time + (double)s->next_sample * ts <= t + h + 1e-9 * ts) {
+        act(inst, ts);
+        s->next_sample++;
+    }
     return FMU_OK;
 }

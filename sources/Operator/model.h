@@ -29,6 +29,8 @@ typedef struct {
     double last_speed;    /* towards the target, at the last step [rad/s] */
     bool last_braking;    /* full reverse torque at the last step */
     bool last_driving;    /* full torque towards the target at the last step */
+    double start_time;    /* [s] the sample instants are start_time + k sample_period */
+    long next_sample;     /* k of the next sample instant */
 } ModelState;
 
 #endif
