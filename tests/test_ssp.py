@@ -28,13 +28,24 @@ def test_exported_ssp_runs_in_libcosim_like_the_fmpy_master(tmp_path):
     assert set(slaves) == set(sc.fmus)
     refs = {v.name.decode(): v.reference for v in execution.slave_variables(slaves["plant"])}
     probe = [refs["theta1"], refs["theta2"], refs["rope_tension"]]
-    times = np.arange(1.0, 20.01, 0.5)  # after the brake release at 0.5 s, whose exact step the masters differ on
-    cosim = []
-    for t in times:
-        assert execution.simulate_until(int(round(t * 1e9)))
-        cosim.append(observer.last_real_values(slaves["plant"], probe))
+    phase_ref = {v.name.decode(): v.reference for v in execution.slave_variables(slaves["operator"])}["phase"]
+    # after the brake release at 0.5 s, whose exact step the masters differ on, to the end of the loaded swing
+    times = np.arange(1.0, 14.51, 0.5)
+    cosim, phases = [], []
+    for k in range(1, 2001):  # 20 s in the operator's 10 ms samples
+        assert execution.simulate_until(k * 10_000_000)
+        phases.append(observer.last_integer_values(slaves["operator"], [phase_ref])[0])
+        if any(abs(k * 0.01 - t) < 1e-9 for t in times):
+            cosim.append(observer.last_real_values(slaves["plant"], probe))
     sc.stop_time = 20.0
     result = master.run(sc, progress=False)
+    # the phases change within two operator samples of each other: libcosim hands a 10 ms FMU its inputs
+    # on one base step differently, so the operator may see the swing stop a sample later
+    def changes(values):
+        return [k for k in range(1, len(values)) if values[k] != values[k - 1]]
+    ours_phase = result["operator.phase"].astype(int)[1:2001]
+    assert len(changes(phases)) == len(changes(ours_phase)) == 4
+    assert max(abs(a - b) for a, b in zip(changes(phases), changes(ours_phase))) <= 2
     rows = [int(round(t / sc.record_interval)) for t in times]
     ours = np.array([[result["plant.theta1"][k], result["plant.theta2"][k], result["plant.rope_tension"][k]] for k in rows])
     cosim = np.array(cosim)
