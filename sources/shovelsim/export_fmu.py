@@ -1,0 +1,121 @@
+"""A scenario as one FMI co-simulation FMU, built with fmu-manipulation-toolbox's FMU containers.
+
+Why that engine: it builds FMI 2.0 and 3.0 containers from the FMUs as they are (no recompilation),
+nests containers (the 1 ms group of drives, plant and load pin inside a 10 ms container with the
+operator, the processor and the estimators: the master's multi-rate exchange, in C), sets start values
+and exposes parameters, inputs and outputs by name. fmpy's container_fmu (0.1.0) has one fixed step
+for every component and is configured through a hand-built model description; it cannot express the
+two rates.
+
+The container's exchange differs from the Python master's in one respect: it holds a 10 ms FMU's
+outputs until its next communication point, where the master hands them on from the next 1 ms tick
+(9 ms early). The first pass's estimates agree to 0.01 %; in the braked passes the scripted
+Operator, with that 10 ms more latency, overshoots the truck and corrects (the swing takes seconds
+longer), so later passes differ: the trusted estimates within 1 % (tests/test_export_fmu.py; the
+Operator's sensitivity is an open finding, docs/scenarios.md).
+
+What the FMU exposes: every parameter the scenario sets, as a parameter named ``instance.parameter``
+(its start value the scenario's); every recorded variable as ``instance.variable``, an output, or, where
+the variable also feeds another FMU of the same group, the container's local of that name.
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import tempfile
+from pathlib import Path
+
+from .scenario import Scenario, ScenarioError
+
+FAST = "fast.fmu"  # the nested container of the base-step FMUs
+
+
+def containable(sc: Scenario) -> str | None:
+    """Why the scenario cannot be one container, or None when it can."""
+    python = [n for n, s in sc.fmus.items() if _is_python_fmu(s.path)]
+    if python:
+        return (f"{', '.join(python)} is a Python FMU (pythonfmu): it needs the Python interpreter in the host's "
+                "step, which a C container does not give it")
+    rates = sorted({s.step for s in sc.fmus.values()})
+    if len(rates) > 2 or (len(rates) == 2 and rates[0] != sc.base_step):
+        return f"the FMUs step at {', '.join(f'{r:g}' for r in rates)} s: a container nests two rates, the base step and one other"
+    return None
+
+
+def _is_python_fmu(path: Path) -> bool:
+    import zipfile
+    with zipfile.ZipFile(path) as zf:
+        return any(n.startswith("resources/") and n.endswith("slavemodule.txt") for n in zf.namelist())
+
+
+def export(sc: Scenario, out: Path, fmi_version: int = 2) -> Path:
+    """Build ``out`` (a .fmu) from the scenario; ScenarioError when it cannot be contained."""
+    from fmu_manipulation_toolbox.assembly import AssemblyNode
+
+    reason = containable(sc)
+    if reason:
+        raise ScenarioError(f"{sc.path}: cannot be exported as one FMU: {reason}")
+    out = Path(out)
+    if out.suffix != ".fmu":
+        raise ScenarioError(f"{out}: the FMU to write must end in .fmu")
+    rates = sorted({s.step for s in sc.fmus.values()})
+    fast = {n for n, s in sc.fmus.items() if s.step == sc.base_step} if len(rates) == 2 else set()
+    wiring = dict(auto_link=False, auto_input=False, auto_output=False)
+    outer = AssemblyNode(f"{out.stem}.fmu", step_size=rates[-1], **wiring)
+    inner = AssemblyNode(FAST, step_size=sc.base_step, **wiring)
+    if fast:
+        outer.add_sub_node(inner)
+
+    def node(instance):
+        return inner if instance in fast else outer
+
+    exposed_out, exposed_in = set(), set()
+
+    def from_inner(instance, variable):  # an inner FMU's output, exposed by the inner container once
+        if (instance, variable) not in exposed_out:
+            inner.add_output(f"{instance}.fmu", variable, f"{instance}.{variable}")
+            exposed_out.add((instance, variable))
+        return FAST, f"{instance}.{variable}"
+
+    def into_inner(instance, variable):  # an inner FMU's input or parameter, exposed by the inner container once
+        if (instance, variable) not in exposed_in:
+            inner.add_input(f"{instance}.{variable}", f"{instance}.fmu", variable)
+            exposed_in.add((instance, variable))
+        return FAST, f"{instance}.{variable}"
+
+    with tempfile.TemporaryDirectory(prefix="shovelsim-export-") as folder:
+        stage = Path(folder)
+        for name, spec in sc.fmus.items():
+            shutil.copy2(spec.path, stage / f"{name}.fmu")
+            node(name).add_fmu(f"{name}.fmu")
+            for parameter, value in spec.parameters.items():
+                node(name).add_start_value(f"{name}.fmu", parameter, value if isinstance(value, bool) else str(value))
+                if spec.variables[parameter].causality == "parameter":  # the scenario's parameters, the FMU's
+                    target = into_inner(name, parameter) if name in fast else (f"{name}.fmu", parameter)
+                    outer.add_input(f"{name}.{parameter}", *target)
+        for c in sc.connections:
+            if c.source in fast and c.target in fast:
+                inner.add_link(f"{c.source}.fmu", c.output, f"{c.target}.fmu", c.input)
+            elif c.source in fast:
+                outer.add_link(*from_inner(c.source, c.output), f"{c.target}.fmu", c.input)
+            elif c.target in fast:
+                outer.add_link(f"{c.source}.fmu", c.output, *into_inner(c.target, c.input))
+            else:
+                outer.add_link(f"{c.source}.fmu", c.output, f"{c.target}.fmu", c.input)
+        linked = {(c.source, c.output) for c in sc.connections if c.source not in fast}
+        for instance, variable in sc.record:
+            if instance in fast:
+                outer.add_output(*from_inner(instance, variable), f"{instance}.{variable}")
+            elif (instance, variable) not in linked:  # a linked one is the container's local of that name
+                outer.add_output(f"{instance}.fmu", variable, f"{instance}.{variable}")
+        log = logging.getLogger("fmu_manipulation_toolbox")
+        level = log.level
+        log.setLevel(logging.CRITICAL)  # it lists every port left unconnected: most of them, by design
+        try:
+            outer.make_fmu(stage, fmi_version=fmi_version)
+        finally:
+            log.setLevel(level)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        shutil.move(stage / f"{out.stem}.fmu", out)
+    return out

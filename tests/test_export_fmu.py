@@ -1,0 +1,122 @@
+"""`shovelsim export-fmu`: the scenario as one FMU container, in fmpy, fmusim and libcosim, with the
+per-pass estimates of the Python master."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import fmpy
+import numpy as np
+import pytest
+from fmpy.validation import validate_fmu
+
+from shovelsim import cli, export_fmu, master, report_run, scenario
+
+FMUSIM = Path(__file__).resolve().parents[2] / "shared" / "tools" / "fmusim"
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    sc = scenario.load(scenario.default_scenario())
+    out = tmp_path_factory.mktemp("export") / "truck-loading.fmu"
+    assert cli.main(["export-fmu", str(scenario.default_scenario()), str(out)]) == 0
+    return sc, out
+
+
+def test_the_container_validates_and_exposes_the_scenarios_parameters_and_record(exported):
+    sc, path = exported
+    assert validate_fmu(str(path)) == []
+    md = fmpy.read_model_description(str(path))
+    variables = {v.name: v for v in md.modelVariables}
+    assert variables["method_iii.method"].causality == "parameter" and variables["method_iii.method"].start == "3"
+    assert variables["processor.filter_position"].start == "2"
+    assert all(f"{i}.{v}" in variables for i, v in sc.record)  # every recorded variable, by its own name
+
+
+def test_it_runs_the_masters_system_first_pass_to_0_01_percent(exported):
+    """The container holds a 10 ms FMU's outputs to its next step, the master hands them on 9 ms early
+    (docs/scenarios.md): the first pass agrees to 0.01 %, the operator's phase changes to one 10 ms sample,
+    the later trusted estimates to within 1 %."""
+    sc, path = exported
+    names = [f"{i}.{v}" for i, v in sc.record]
+    out = _in_a_child_process(path, sc.stop_time, sc.record_interval, names)
+    contained = master.Result(sc, out["time"], {n: np.asarray(out[n], dtype=float) for n in names}, 0.0)
+    ours = master.run(sc, progress=False)
+    rows_c, rows_m = report_run.passes(contained), report_run.passes(ours)
+    assert len(rows_c) == len(rows_m) == 4
+    for name, estimate in rows_m[0]["estimates"].items():
+        assert abs(rows_c[0]["estimates"][name]["payload_estimate"] / estimate["payload_estimate"] - 1) < 1e-4, name
+    for a, b in zip(rows_c, rows_m):
+        if not b["reported"]["flagged"]:
+            assert abs(a["reported"]["payload_estimate"] / b["reported"]["payload_estimate"] - 1) < 0.01, b["pass"]
+    def changes(phase):
+        return [k for k in range(1, len(phase)) if phase[k] != phase[k - 1]]
+    phase_c, phase_m = changes(contained["operator.phase"]), changes(ours["operator.phase"])
+    # the first pass's phases to two samples; the braked second pass's swing stop differs more (the
+    # operator's braking and the exchange latency, docs/scenarios.md), and every phase after it with it
+    assert len(phase_c) == len(phase_m) and max(abs(a - b) for a, b in zip(phase_c[:5], phase_m[:5])) <= 2
+
+
+def _in_a_child_process(path: Path, stop_time: float, interval: float, names: list[str]) -> dict:
+    """fmpy runs the container in a process of its own: a C host's crash must not take the test run along,
+    and the container's embedded FMUs must not meet the ones earlier tests loaded into this process."""
+    result = path.with_suffix(".npz")
+    script = ("import sys, json, numpy as np, fmpy\n"
+              "names = json.loads(sys.argv[4])\n"
+              "r = fmpy.simulate_fmu(sys.argv[1], stop_time=float(sys.argv[2]), step_size=0.01, "
+              "output_interval=float(sys.argv[3]), output=names)\n"
+              "np.savez(sys.argv[5], time=r['time'], **{n: np.asarray(r[n], dtype=float) for n in names})\n")
+    done = subprocess.run([sys.executable, "-c", script, str(path), str(stop_time), str(interval), json.dumps(names),
+                           str(result)], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    with np.load(result) as data:
+        return {key: data[key] for key in data.files}
+
+
+@pytest.mark.skipif(not FMUSIM.exists(), reason="fmusim lives in ../shared/tools (not in a user's clone)")
+def test_it_runs_in_fmusim_a_c_host(exported, tmp_path):
+    _, path = exported
+    result = tmp_path / "out.csv"
+    done = subprocess.run([str(FMUSIM), "--interface-type", "cs", "--stop-time", "20", "--output-interval", "0.1",
+                           "--output-file", str(result), str(path)], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    rows = list(csv.DictReader(result.open()))
+    theta = np.array([float(r["plant.theta1"]) for r in rows])
+    assert len(rows) >= 200 and np.ptp(theta) > 1.0  # the loaded swing happened in a C host
+
+
+LIBCOSIM = """
+import sys
+from libcosimpy.CosimExecution import CosimExecution
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+from libcosimpy.CosimObserver import CosimObserver
+from libcosimpy.CosimSlave import CosimLocalSlave
+log_output_level(CosimLogLevel.ERROR)
+execution = CosimExecution.from_step_size(step_size=int(1e7))
+slave = execution.add_local_slave(CosimLocalSlave(fmu_path=sys.argv[1], instance_name="shovel"))
+observer = CosimObserver.create_last_value()
+execution.add_observer(observer)
+refs = {v.name.decode(): v.reference for v in execution.slave_variables(slave)}
+assert execution.simulate_until(int(20e9))
+print(observer.last_real_values(slave, [refs["plant.theta1"]])[0])
+"""
+
+
+def test_it_runs_in_libcosim(exported):
+    _, path = exported
+    done = subprocess.run([sys.executable, "-c", LIBCOSIM, str(path)], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert abs(float(done.stdout.strip().splitlines()[-1])) > 1.0  # swung out to the truck
+
+
+def test_a_scenario_with_a_python_fmu_is_refused_with_one_line(tmp_path, capsys):
+    exudyn = Path(scenario.default_scenario()).with_name("truck-loading-exudyn.toml")
+    assert cli.main(["export-fmu", str(exudyn), str(tmp_path / "x.fmu")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "cannot be exported as one FMU: plant is a Python FMU" in err and "\n" not in err
+    assert not (tmp_path / "x.fmu").exists()
+    assert export_fmu.containable(scenario.load(scenario.default_scenario())) is None
