@@ -352,4 +352,15 @@ def test_tare_recovers_an_injected_dipper_mass_error_within_three_return_swings(
     first, last = rows[0]["estimates"]["method_ii"], rows[3]["estimates"]["method_ii"]
     assert abs(first["error_percent"]) > 1.0  # untared, the error shows
     assert abs(last["error_percent"]) < 0.3, last  # tared
-    assert result["method_ii.tare_status"][-1] in (1, 2)
+    assert result["method_ii.tare_status"][-1] in (1, 2)  # within the plausible envelope: no drift flag
+
+
+def test_a_dipper_changed_beyond_the_plausible_envelope_raises_the_drift_flag(tmp_path):
+    """6 % heavier than the model (past tare_drift_limit's 5 %): tare_status 3 once the tare has moved there."""
+    dipper_error = 0.06 * P["dipper_mass"]
+    result = master.run(truck_scenario(tmp_path, [90000.0, 70000.0, 100000.0, 80000.0],
+                                       {"plant.dipper_mass": P["dipper_mass"] + dipper_error,
+                                        "method_ii.tare_mode": 1}), progress=False)
+    status, tare = result["method_ii.tare_status"], result["method_ii.tare"]
+    assert status[-1] == 3 and abs(tare[-1]) > 2500.0
+    assert not np.any(status[np.abs(tare) < 2500.0 * 0.99] == 3)  # raised only past the limit

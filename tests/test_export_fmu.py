@@ -37,10 +37,9 @@ def test_the_container_validates_and_exposes_the_scenarios_parameters_and_record
     assert all(f"{i}.{v}" in variables for i, v in sc.record)  # every recorded variable, by its own name
 
 
-def test_it_runs_the_masters_system_first_pass_to_0_01_percent(exported):
-    """The container holds a 10 ms FMU's outputs to its next step, the master hands them on 9 ms early
-    (docs/scenarios.md): the first pass agrees to 0.01 %, the operator's phase changes to one 10 ms sample,
-    the later trusted estimates to within 1 %."""
+def test_its_per_pass_estimates_equal_the_python_masters(exported):
+    """The same exchange (a 10 ms FMU's outputs held to its next communication point): every estimate of
+    every pass within 0.1 % of the master's, and the operator's phases change at the same samples."""
     sc, path = exported
     names = [f"{i}.{v}" for i, v in sc.record]
     out = _in_a_child_process(path, sc.stop_time, sc.record_interval, names)
@@ -48,17 +47,18 @@ def test_it_runs_the_masters_system_first_pass_to_0_01_percent(exported):
     ours = master.run(sc, progress=False)
     rows_c, rows_m = report_run.passes(contained), report_run.passes(ours)
     assert len(rows_c) == len(rows_m) == 4
-    for name, estimate in rows_m[0]["estimates"].items():
-        assert abs(rows_c[0]["estimates"][name]["payload_estimate"] / estimate["payload_estimate"] - 1) < 1e-4, name
+    compared = 0
     for a, b in zip(rows_c, rows_m):
-        if not b["reported"]["flagged"]:
-            assert abs(a["reported"]["payload_estimate"] / b["reported"]["payload_estimate"] - 1) < 0.01, b["pass"]
+        for name, estimate in b["estimates"].items():
+            if estimate["payload_estimate"]:
+                assert abs(a["estimates"][name]["payload_estimate"] / estimate["payload_estimate"] - 1) < 1e-3, \
+                    (b["pass"], name)
+                compared += 1
+    assert compared >= 10
+
     def changes(phase):
         return [k for k in range(1, len(phase)) if phase[k] != phase[k - 1]]
-    phase_c, phase_m = changes(contained["operator.phase"]), changes(ours["operator.phase"])
-    # the first pass's phases to two samples; the braked second pass's swing stop differs more (the
-    # operator's braking and the exchange latency, docs/scenarios.md), and every phase after it with it
-    assert len(phase_c) == len(phase_m) and max(abs(a - b) for a, b in zip(phase_c[:5], phase_m[:5])) <= 2
+    assert changes(contained["operator.phase"]) == changes(ours["operator.phase"])
 
 
 def _in_a_child_process(path: Path, stop_time: float, interval: float, names: list[str]) -> dict:

@@ -66,9 +66,13 @@ static double swing_control(Instance *inst, double target, double dt)
     double speed = seen(v->swing_speed) * dir, remaining = fabs(error);
     double full = v->swing_torque_max * s->torque_scale, torque = 0.0;
     double *decel = &s->decel[s->phase == PHASE_RETURN ? 1 : 0]; /* the empty dipper swings differently */
-    if (s->last_braking && dt > 0.0) { /* learn the deceleration from the last braking step */
+    /* Learn the full-torque deceleration from the last interval, if it was braked throughout at full
+     * torque towards the same target side: the command reaches the motors a communication step after it
+     * is given (so the last two commands must both have been braking), a gentle correction's braking is
+     * mostly friction, and a crossing of the target flips the sign of the speed measured towards it. */
+    if (s->last_braking && s->braking_before && s->torque_scale == 1.0 && dir == s->last_dir && dt > 0.0) {
         double measured = (s->last_speed - speed) / dt;
-        if (measured > 0.0 && measured < 10.0 * *decel) *decel = 0.8 * *decel + 0.2 * measured / s->torque_scale;
+        if (measured > 0.0 && measured < 10.0 * *decel) *decel = 0.8 * *decel + 0.2 * measured;
     }
     bool braking = false;
     if (s->swing_mode != SWING_STOPPED && speed < -STOPPED_SPEED) {
@@ -100,6 +104,8 @@ static double swing_control(Instance *inst, double target, double dt)
         }
     }
     s->last_speed = speed;
+    s->last_dir = dir;
+    s->braking_before = s->last_braking;
     s->last_braking = braking;
     s->last_driving = torque * dir > 0.0;
     return torque;
@@ -114,6 +120,7 @@ static void start_phase(ModelState *s, int phase, double settle)
     s->swing_mode = SWING_ACCELERATE;
     s->torque_scale = 1.0;
     s->last_braking = false;
+    s->braking_before = false;
 }
 
 /* A pause that belongs to the phase before (the truth phase changes when the motion starts). */

@@ -28,6 +28,8 @@ typedef struct {
     double decel[2];      /* full-torque swing deceleration estimates, loaded and empty [rad/s^2] */
     double last_speed;    /* towards the target, at the last step [rad/s] */
     bool last_braking;    /* full reverse torque at the last step */
+    bool braking_before;  /* and at the step before it */
+    double last_dir;      /* the side of the target at the last step (+1, -1) */
     bool last_driving;    /* full torque towards the target at the last step */
     double start_time;    /* [s] the sample instants are start_time + k sample_period */
     long next_sample;     /* k of the next sample instant */

@@ -7,12 +7,9 @@ and exposes parameters, inputs and outputs by name. fmpy's container_fmu (0.1.0)
 for every component and is configured through a hand-built model description; it cannot express the
 two rates.
 
-The container's exchange differs from the Python master's in one respect: it holds a 10 ms FMU's
-outputs until its next communication point, where the master hands them on from the next 1 ms tick
-(9 ms early). The first pass's estimates agree to 0.01 %; in the braked passes the scripted
-Operator, with that 10 ms more latency, overshoots the truck and corrects (the swing takes seconds
-longer), so later passes differ: the trusted estimates within 1 % (tests/test_export_fmu.py; the
-Operator's sensitivity is an open finding, docs/scenarios.md).
+The container's exchange is the master's: at each communication point of an FMU its inputs are set
+from the outputs at that point, and a slower FMU's outputs are held between its points; the per-pass
+estimates equal the Python master's (0.003 % here; tests/test_export_fmu.py).
 
 What the FMU exposes: every parameter the scenario sets, as a parameter named ``instance.parameter``
 (its start value the scenario's); every recorded variable as ``instance.variable``, an output, or, where

@@ -123,13 +123,16 @@ def run(scenario: Scenario, progress: bool | None = None) -> Result:
         h = scenario.base_step
         for n in range(n_steps):
             t = n * h
-            # 1. every connected output at t
+            # 1. the connected outputs at t of the FMUs at a communication point of theirs: a slower FMU's
+            # outputs are held between its points (it reaches them only then), as libcosim and FMU
+            # containers hand them on
             k = 0
             for name, batch in get_batches.items():
-                buf = [None] * len(batch.names)
-                batch.get(buf)
-                exchanged[k:k + len(buf)] = buf
-                k += len(buf)
+                if n % ratios[name] == 0:
+                    buf = [None] * len(batch.names)
+                    batch.get(buf)
+                    exchanged[k:k + len(buf)] = buf
+                k += len(batch.names)
             # 2. inputs of the due FMUs, 3. step them
             for name, fmu in fmus.items():
                 if n % ratios[name]:
