@@ -51,7 +51,6 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("export-fmu", help="write a scenario as one FMI co-simulation FMU (an FMU container)")
     p.add_argument("scenario", type=Path)
     p.add_argument("out", type=Path, help="the .fmu file to write")
-    p.add_argument("--fmi-version", type=int, choices=(2, 3), default=2, help="the container's FMI version")
     p.add_argument("--set", action="append", default=[], metavar="FMU.VAR=VALUE",
                    help="override a parameter before exporting (repeatable)")
 
@@ -115,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"wrote {path}")
         elif args.command == "export-fmu":
             from . import export_fmu, scenario
-            path = export_fmu.export(scenario.load(args.scenario, _overrides(args.set)), args.out, args.fmi_version)
+            path = export_fmu.export(scenario.load(args.scenario, _overrides(args.set)), args.out)
             print(f"wrote {path}")
         elif args.command == "loadpin-demo":
             from .loadpin_chain import demo

@@ -46,9 +46,13 @@ def _is_python_fmu(path: Path) -> bool:
         return any(n.startswith("resources/") and n.endswith("slavemodule.txt") for n in zf.namelist())
 
 
-def export(sc: Scenario, out: Path, fmi_version: int = 2) -> Path:
-    """Build ``out`` (a .fmu) from the scenario; ScenarioError when it cannot be contained."""
-    from fmu_manipulation_toolbox.assembly import AssemblyNode
+def export(sc: Scenario, out: Path) -> Path:
+    """Build ``out`` (an FMI 2.0 .fmu) from the scenario; ScenarioError when it cannot be contained.
+
+    FMI 2.0 only: the toolbox's FMI 3.0 container does not find the nested container's Boolean inputs
+    ("Port 'fast.fmu/drives.hoist_brake' does not exist"), so an FMI 3.0 export waits for that."""
+    from fmu_manipulation_toolbox.assembly import AssemblyError, AssemblyNode
+    from fmu_manipulation_toolbox.container.errors import FMUContainerError
 
     reason = containable(sc)
     if reason:
@@ -110,7 +114,9 @@ def export(sc: Scenario, out: Path, fmi_version: int = 2) -> Path:
         level = log.level
         log.setLevel(logging.CRITICAL)  # it lists every port left unconnected: most of them, by design
         try:
-            outer.make_fmu(stage, fmi_version=fmi_version)
+            outer.make_fmu(stage, fmi_version=2)
+        except (AssemblyError, FMUContainerError) as err:
+            raise ScenarioError(f"{sc.path}: the FMU container cannot be built: {err}") from err
         finally:
             log.setLevel(level)
         out.parent.mkdir(parents=True, exist_ok=True)
