@@ -156,6 +156,14 @@ def test_a_record_the_report_needs_is_refused_before_the_run(tmp_path, capsys):
     assert not out.exists()
 
 
+def test_a_record_without_the_optional_plots_columns_runs_and_skips_that_plot(tmp_path):
+    path = short(tmp_path, TEXT.replace('"processor.rope_angle_filtered", ', ""))
+    out = tmp_path / "out"
+    assert cli.main(["run", str(path), "--out", str(out)]) == 0
+    assert (out / "summary.json").exists() and (out / "motions.png").exists()
+    assert not (out / "rope_tension.png").exists()  # it plots the rope angle the scenario no longer records
+
+
 def test_out_dir_is_checked_first_and_a_rerun_replaces_it_whole(tmp_path, capsys):
     path = short(tmp_path)
     afile = tmp_path / "a-file"

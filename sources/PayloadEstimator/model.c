@@ -110,24 +110,55 @@ static bool rk4(const Instance *inst, const double x[NX], const Inputs *u, doubl
     return true;
 }
 
+/* The rope tension's running mean (the static stretch) and the variance about it of the tension in the
+ * bounce's band (a low-pass at a tenth of bounce_time keeps most of the load pin's noise out). */
+static void track_tension(Instance *inst, double tension, double dt)
+{
+    const Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
+    if (!s->tension_started) {
+        s->tension_mean = s->tension_band = tension;
+        s->tension_var = 0.0;
+        s->tension_started = true;
+        return;
+    }
+    s->tension_band += (1.0 - exp(-dt / (0.1 * v->bounce_time))) * (tension - s->tension_band);
+    double deviation = s->tension_band - s->tension_mean;
+    s->tension_mean += (1.0 - exp(-dt / v->bounce_time)) * deviation;
+    s->tension_var += (1.0 - exp(-dt / (2.0 * v->bounce_time))) * (deviation * deviation - s->tension_var);
+}
+
+/* Variance of the rope tension's bounce [N^2]: the band's variance less what the load pin's white noise
+ * (tension_noise) leaves in it. */
+static double bounce_variance(const Instance *inst)
+{
+    const Variables *v = &inst->d.v;
+    const ModelState *s = &inst->d.s;
+    if (!v->bounce_allowance) return 0.0;
+    double a = 1.0 - exp(-v->sample_period / (0.1 * v->bounce_time)), noise = v->tension_noise * s->tension_mean;
+    return fmax(0.0, s->tension_var - noise * noise * a / (2.0 - a));
+}
+
 /* Measurement vector z and its noise variances from the resolvers and speeds; false if inconsistent.
- * tension [N]: the rope's, for its stretch (the resolver measures rope paid in, not the rope's length). */
-static bool measure(Instance *inst, double tension, double z[7], double r_diag[7])
+ * The hoist resolver and motor speed measure the drum: the rope's length is that plus its stretch, whose
+ * static part (T L / EA at the tension's running mean) can be corrected and whose dynamic part (the
+ * bounce) is the same unknown for every hypothesis: measurement noise of its rms (docs/estimator.md). */
+static bool measure(Instance *inst, double z[7], double r_diag[7])
 {
     Variables *v = &inst->d.v;
     ModelState *s = &inst->d.s;
     const double to_rad = 2.0 * M_PI / v->resolver_counts_per_rev, k = v->hoist_ratio;
     double theta1 = v->swing_resolver * to_rad / v->swing_ratio, d3 = v->crowd_resolver * to_rad / v->crowd_ratio;
     double target = s->rope_reference - v->hoist_resolver * to_rad / k;
-    double compliance = v->rope_stiffness > 0.0 ? 1.0 / v->rope_stiffness : 0.0; /* [1/N] */
+    double compliance = 1.0 / v->rope_stiffness; /* [1/N] */
+    double static_stretch = v->stretch_correction ? (s->tension_mean - v->resolver_reference_tension) * compliance : 0.0;
     double q[3] = {theta1, s->theta2_guess, d3}, zero[3] = {0, 0, 0}, rope[8];
     bool converged = false;
     for (int it = 0; it < 30 && !converged; it++) {
         shovel_rope(&s->p, q, zero, rope);
         /* The geometric rope length grows by the stretch beyond the resolver's reference. */
-        double stretch = (tension - v->resolver_reference_tension) * compliance *
-                         (v->cabin_leg_length + rope[SHOVEL_ROPE_LENGTH]);
-        double residual = rope[SHOVEL_ROPE_LENGTH] - (target + stretch);
+        double residual = rope[SHOVEL_ROPE_LENGTH] -
+                          (target + static_stretch * (v->cabin_leg_length + rope[SHOVEL_ROPE_LENGTH]));
         if (!(fabs(rope[SHOVEL_ROPE_GRAD_THETA2]) > 1e-9)) return false;
         q[1] -= residual / rope[SHOVEL_ROPE_GRAD_THETA2];
         converged = fabs(residual) < 1e-10;
@@ -140,15 +171,22 @@ static bool measure(Instance *inst, double tension, double z[7], double r_diag[7
     double g2 = rope[SHOVEL_ROPE_GRAD_THETA2], g3 = rope[SHOVEL_ROPE_GRAD_D3];
     double w1 = v->swing_speed / v->swing_ratio, v3 = v->crowd_speed / v->crowd_ratio;
     double w2 = (-v->hoist_speed / k - g3 * v3) / g2;
+    /* The bounce: the stretch's rms and its rate's at the bounce frequency sqrt(EA / (L m)), m the
+     * suspended mass that the mean tension holds. */
+    double length = v->cabin_leg_length + rope[SHOVEL_ROPE_LENGTH];
+    double bounce = sqrt(bounce_variance(inst)) * length * compliance; /* [m] */
+    v->rope_bounce = bounce;
+    double suspended = fmax(s->tension_mean, 1e4) / s->p.gravity;
+    double bounce_rate = bounce * sqrt(v->rope_stiffness / (length * suspended)); /* [m/s] */
     const double values[6] = {q[0], q[1], q[2], w1, w2, v3};
     memcpy(z, values, sizeof values);
     /* Resolver quantisation (uniform over one count) plus angle_noise, at the motor shafts. */
     double an = to_rad * to_rad / 12.0 + v->angle_noise * v->angle_noise, sn = v->speed_noise * v->speed_noise;
     r_diag[0] = an / (v->swing_ratio * v->swing_ratio);
-    r_diag[1] = an / (k * k * g2 * g2);
+    r_diag[1] = an / (k * k * g2 * g2) + bounce * bounce / (g2 * g2);
     r_diag[2] = an / (v->crowd_ratio * v->crowd_ratio);
     r_diag[3] = sn / (v->swing_ratio * v->swing_ratio);
-    r_diag[4] = sn / (k * k * g2 * g2) + g3 * g3 * sn / (v->crowd_ratio * v->crowd_ratio * g2 * g2);
+    r_diag[4] = sn / (k * k * g2 * g2) + bounce_rate * bounce_rate / (g2 * g2) + g3 * g3 * sn / (v->crowd_ratio * v->crowd_ratio * g2 * g2);
     r_diag[5] = sn / (v->crowd_ratio * v->crowd_ratio);
     return true; /* z[6], the rope tension, is set once the input method is chosen */
 }
@@ -543,13 +581,15 @@ static void process_sample(Instance *inst, double dt)
     double tension = loadpin_ok ? v->rope_tension
                                 : (s->loadpin_bad_time <= v->loadpin_grace ? s->held_tension : v->hoist_ratio * u.hoist);
     double z[7], r_diag[7];
-    if (!measure(inst, tension, z, r_diag)) {
+    track_tension(inst, tension, dt);
+    if (!measure(inst, z, r_diag)) {
         set_status(inst, STATUS_INVALID);
         write_outputs(inst);
         return;
     }
     z[6] = u.tension;
-    r_diag[6] = pow(v->tension_noise * fmax(fabs(u.tension), 1e5), 2);
+    /* Method III: the rigid model's tension has no bounce either. */
+    r_diag[6] = pow(v->tension_noise * fmax(fabs(u.tension), 1e5), 2) + bounce_variance(inst);
     bool started, ended, return_started, return_ended;
     detect(inst, z[3], tension, dt, &started, &ended, &return_started, &return_ended);
     if (v->tare_mode == TARE_FROM_INPUT && isfinite(v->tare_input) && isfinite(v->tare_input_sigma)) {

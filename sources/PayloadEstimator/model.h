@@ -34,6 +34,9 @@ typedef struct {
     bool tare_edge, at_edge;              /* the latest estimate lies on its hypotheses' edge */
     int tare_count, tare_status;
     Filter filter[MAX_FILTERS];
+    double tension_mean, tension_band, tension_var; /* the rope tension's running mean and its bounce band [N],
+                                                      * the band's variance about the mean [N^2] */
+    bool tension_started;
     double theta2_guess;     /* warm start of the inverse kinematics [rad] */
     int phase;
     double stop_timer;       /* time the swing has been still [s] */

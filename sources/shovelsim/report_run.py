@@ -253,7 +253,9 @@ def plot(result: master.Result, out_dir: Path) -> list[Path]:
     fig.savefig(paths[-1], dpi=100)
     plt.close(fig)
 
-    if "processor.rope_tension" in result.columns:
+    rope_columns = ("processor.rope_tension", "processor.rope_tension_filtered", "plant.rope_tension",
+                    "processor.rope_angle_filtered", "plant.rope_angle")
+    if all(c in result.columns for c in rope_columns):  # an optional plot: only what the scenario records
         fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(12, 7), sharex=True)
         _shade_phases(ax1, result)
         ax1.plot(t, result["processor.rope_tension"] / 1e6, color="tab:blue", alpha=0.3, lw=0.7, label="load pin, raw")
