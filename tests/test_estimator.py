@@ -133,6 +133,37 @@ def test_one_cdekf_step_matches_an_independent_numpy_implementation():
     assert np.allclose(state, posterior[likeliest], rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.parametrize("amplitude", [0.0, 4e5])
+def test_the_bounce_allowance_is_the_injected_bounce_as_stretch_and_the_pin_noise_is_not(amplitude):
+    """A tension ringing at 1.5 Hz about its mean, with the pin's white noise on top: the allowance's stretch rms
+    is the oscillation through the estimator's two first-order filters (scipy.signal.freqz), times L / EA."""
+    from scipy import signal
+    dt, frequency, mean, bounce_time, noise_level = 0.01, 1.5, 1.7e6, 0.5, 0.035
+    x = np.array([0.0, 0.25, 10.5, 0.0, 0.0, 0.0])  # at rest: no swing, the bank never runs
+    inputs, _, _ = inputs_for(x, 0.0, 0.0, mean)
+    rng = np.random.default_rng(7)
+    bounce = []
+    with fmu("PayloadEstimator", method=2, tension_noise=noise_level, bounce_time=bounce_time) as est:
+        for k in range(3000):
+            tension = mean + amplitude * math.sin(2 * math.pi * frequency * k * dt) + noise_level * mean * rng.normal()
+            est.set(**{**inputs, "rope_tension": tension})
+            est.step(dt)
+            bounce.append(est.get("rope_bounce"))
+    length = D["cabin_leg_length"] + model.rope(P, x[:3], (0, 0, 0))[0]
+    # the band: a = 1 - exp(-dt / (0.1 bounce_time)); the mean: the band through a_m = 1 - exp(-dt / bounce_time)
+    a, a_m = 1 - math.exp(-dt / (0.1 * bounce_time)), 1 - math.exp(-dt / bounce_time)
+    w = 2 * math.pi * frequency * dt
+    _, band = signal.freqz([a], [1, -(1 - a)], worN=[w])
+    _, mean_of_band = signal.freqz([a_m], [1, -(1 - a_m)], worN=[w])
+    expected = amplitude / math.sqrt(2) * abs(band[0] * (1 - mean_of_band[0])) * length / V["rope.axial_stiffness"]
+    late = np.array(bounce[1000:])  # after the running statistics have settled
+    if amplitude:
+        assert late.mean() == pytest.approx(expected, rel=0.1)
+        assert 0.01 < expected < 0.05  # a bounce of centimetres, as the Exudyn plant's at rope damping 0.02
+    else:
+        assert late.mean() < 1.5e-3  # the pin's 3.5 % noise alone leaves at most a millimetre or so
+
+
 # ---- closed loop with the model matching the plant ------------------------------------------------------
 
 MATCHED = {"loadpin.noise_rms": 0.0, "loadpin.conditioner_accuracy": 0.0, "drives.current_noise": 0.0,
@@ -158,6 +189,20 @@ def single_pass_scenario(tmp_path, payload: float, brake: bool = False, matched:
     sc = scenario.load(path, overrides)
     sc.stop_time = 22.0
     return sc
+
+
+def test_with_a_rigid_rope_the_bounce_allowance_changes_method_ii_by_less_than_a_tenth_of_a_percent():
+    """The rigid plant (its rope does not stretch), default noise and friction: Method II with the bounce allowance
+    reads as without it (Method III's slot runs Method II without it), per pass within 0.2 % of the payload (measured:
+    0.11 %: the load pin's noise beyond the assumed tension_noise leaves about 2.5 mm of allowance)."""
+    sc = scenario.load(scenario.default_scenario(), {"method_iii.method": 2, "method_iii.bounce_allowance": False,
+                                                     "method_iii.tare_mode": 0})
+    sc.stop_time = 60.0  # two or three passes
+    rows = report_run.passes(master.run(sc, progress=False))
+    assert len(rows) >= 2
+    for row in rows:
+        with_allowance, without = (row["estimates"][m]["payload_estimate"] for m in ("method_ii", "method_iii"))
+        assert abs(with_allowance - without) < 2e-3 * row["payload_true"], row["pass"]
 
 
 @pytest.fixture(scope="module")
