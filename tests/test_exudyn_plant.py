@@ -1,4 +1,4 @@
-"""The Exudyn multibody plant (work in progress, issue 5): held configurations against the rigid model,
+"""The Exudyn multibody plant: held configurations against the rigid model,
 rope stretch against F L / EA, the brake."""
 
 from __future__ import annotations
@@ -31,6 +31,26 @@ def test_held_configurations_match_the_rigid_model(theta2, d3, payload):
     assert out["pin_force_x"] == pytest.approx(tension * rope[6], rel=5e-3)  # sheave weight tared out
     assert out["pin_force_y"] == pytest.approx(tension * rope[7], rel=5e-3)
     assert (out["theta2"], out["d3"]) == pytest.approx((theta2, d3), abs=1e-4)
+
+
+def test_the_fmus_dipper_mass_reaches_the_multibody_model():
+    """The FMU's dipper_mass parameter (the field envelope spans it +-3 %): the held rope tension is the rigid
+    model's with that dipper, 1.5 % and more above the nominal dipper's."""
+    from conftest import fmu
+    theta2, d3 = 0.0, 8.77462120245875
+    p = machine.exudyn_parameters()
+    q = (0.0, theta2, d3)
+    heavier = {**p, "dipper_mass": 1.03 * p["dipper_mass"]}
+    rope = model.rope(p, q, (0, 0, 0))
+    tension = {k: -model.bias(pp, q, (0, 0, 0), 0.0)[1] / rope[2] for k, pp in (("nominal", p), ("heavier", heavier))}
+    crowd_force = model.bias(heavier, q, (0, 0, 0), 0.0)[2] + tension["heavier"] * rope[3]
+    with fmu("ShovelPlantExudyn", dipper_mass=heavier["dipper_mass"], theta2_start=theta2, d3_start=d3) as plant:
+        plant.set(payload_mass=0.0, hoist_brake=True, crowd_torque=crowd_force / p["crowd_ratio"])
+        for _ in range(50):
+            plant.step(0.01)
+        held = plant.get("rope_tension")
+    assert held == pytest.approx(tension["heavier"], rel=5e-3)
+    assert held > 1.015 * tension["nominal"]
 
 
 def test_rope_stretch_under_a_static_load_is_f_l_over_ea():

@@ -16,7 +16,7 @@ from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 
 # Exudyn plant parameters the FMU exposes (the rest are fixed at build time from the machine file):
 # the rigid plant's declaration where it has one (unit, bounds, description), else given here.
-PARAMETERS = ["rope_stiffness", "rope_damping_ratio", "theta1_start", "theta2_start", "d3_start",
+PARAMETERS = ["rope_stiffness", "rope_damping_ratio", "dipper_mass", "theta1_start", "theta2_start", "d3_start",
               "swing_coulomb", "swing_viscous", "crowd_coulomb", "crowd_viscous", "hoist_coulomb",
               "hoist_viscous", "brake_torque", "internal_step"]
 OWN_PARAMETERS = {
