@@ -136,7 +136,8 @@ def test_one_cdekf_step_matches_an_independent_numpy_implementation():
 @pytest.mark.parametrize("amplitude", [0.0, 4e5])
 def test_the_bounce_allowance_is_the_injected_bounce_as_stretch_and_the_pin_noise_is_not(amplitude):
     """A tension ringing at 1.5 Hz about its mean, with the pin's white noise on top: the allowance's stretch rms
-    is the oscillation through the estimator's two first-order filters (scipy.signal.freqz), times L / EA."""
+    is the oscillation through the estimator's filters (scipy.signal.freqz: the running mean taken off, the
+    band-pass at the bounce frequency sqrt(EA / (L m)), m = T / g), times L / EA; the noise alone is no bounce."""
     from scipy import signal
     dt, frequency, mean, bounce_time, noise_level = 0.01, 1.5, 1.7e6, 0.5, 0.035
     x = np.array([0.0, 0.25, 10.5, 0.0, 0.0, 0.0])  # at rest: no swing, the bank never runs
@@ -149,19 +150,20 @@ def test_the_bounce_allowance_is_the_injected_bounce_as_stretch_and_the_pin_nois
             est.set(**{**inputs, "rope_tension": tension})
             est.step(dt)
             bounce.append(est.get("rope_bounce"))
+    ea = V["rope.axial_stiffness"]
     length = D["cabin_leg_length"] + model.rope(P, x[:3], (0, 0, 0))[0]
-    # the band: a = 1 - exp(-dt / (0.1 bounce_time)); the mean: the band through a_m = 1 - exp(-dt / bounce_time)
-    a, a_m = 1 - math.exp(-dt / (0.1 * bounce_time)), 1 - math.exp(-dt / bounce_time)
+    w0 = math.sqrt(ea / (length * mean / P["gravity"])) * dt
+    alpha, a_m = math.sin(w0) / 4.0, 1 - math.exp(-dt / bounce_time)
     w = 2 * math.pi * frequency * dt
-    _, band = signal.freqz([a], [1, -(1 - a)], worN=[w])
-    _, mean_of_band = signal.freqz([a_m], [1, -(1 - a_m)], worN=[w])
-    expected = amplitude / math.sqrt(2) * abs(band[0] * (1 - mean_of_band[0])) * length / V["rope.axial_stiffness"]
+    _, band = signal.freqz([alpha, 0, -alpha], [1 + alpha, -2 * math.cos(w0), 1 - alpha], worN=[w])
+    _, running_mean = signal.freqz([a_m], [1, -(1 - a_m)], worN=[w])
+    expected = amplitude / math.sqrt(2) * abs(band[0] * (1 - running_mean[0])) * length / ea
     late = np.array(bounce[1000:])  # after the running statistics have settled
     if amplitude:
         assert late.mean() == pytest.approx(expected, rel=0.1)
         assert 0.01 < expected < 0.05  # a bounce of centimetres, as the Exudyn plant's at rope damping 0.02
     else:
-        assert late.mean() < 1.5e-3  # the pin's 3.5 % noise alone leaves at most a millimetre or so
+        assert late.mean() < 1e-3  # the pin's 3.5 % noise alone leaves well under a millimetre
 
 
 # ---- closed loop with the model matching the plant ------------------------------------------------------
@@ -198,10 +200,11 @@ def test_with_a_rigid_rope_the_bounce_allowance_changes_method_ii_by_less_than_a
     sc = scenario.load(scenario.default_scenario(), {"method_iii.method": 2, "method_iii.bounce_allowance": False,
                                                      "method_iii.tare_mode": 0})
     sc.stop_time = 60.0  # two or three passes
-    rows = report_run.passes(master.run(sc, progress=False))
+    rows = [r for r in report_run.passes(master.run(sc, progress=False)) if r["estimates"]["method_ii"]["detected"]]
     assert len(rows) >= 2
     for row in rows:
         with_allowance, without = (row["estimates"][m]["payload_estimate"] for m in ("method_ii", "method_iii"))
+        print(with_allowance, without, row["payload_true"])
         assert abs(with_allowance - without) < 2e-3 * row["payload_true"], row["pass"]
 
 

@@ -110,33 +110,51 @@ static bool rk4(const Instance *inst, const double x[NX], const Inputs *u, doubl
     return true;
 }
 
-/* The rope tension's running mean (the static stretch) and the variance about it of the tension in the
- * bounce's band (a low-pass at a tenth of bounce_time keeps most of the load pin's noise out). */
+/* Bounce frequency [rad/s] of the suspended mass (what the mean tension holds) on the rope's spring EA / L. */
+static double bounce_frequency(const Instance *inst, double rope_length)
+{
+    const ModelState *s = &inst->d.s;
+    double suspended = fmax(s->tension_mean, 1e4) / s->p.gravity;
+    return sqrt(inst->d.v.rope_stiffness / (fmax(rope_length, 1.0) * suspended));
+}
+
+/* The rope tension's running mean (the static stretch) and its bounce: a band-pass (peak gain 1, quality
+ * BOUNCE_Q) at the bounce frequency of the latest sample's rope length, so the load pin's broadband noise
+ * and the slow dynamic load of the swing stay out, and the running variance of its output. */
+#define BOUNCE_Q 2.0
 static void track_tension(Instance *inst, double tension, double dt)
 {
     const Variables *v = &inst->d.v;
     ModelState *s = &inst->d.s;
     if (!s->tension_started) {
-        s->tension_mean = s->tension_band = tension;
+        s->tension_mean = tension;
+        memset(s->bounce_in, 0, sizeof s->bounce_in);
+        memset(s->bounce_out, 0, sizeof s->bounce_out);
         s->tension_var = 0.0;
         s->tension_started = true;
-        return;
     }
-    s->tension_band += (1.0 - exp(-dt / (0.1 * v->bounce_time))) * (tension - s->tension_band);
-    double deviation = s->tension_band - s->tension_mean;
-    s->tension_mean += (1.0 - exp(-dt / v->bounce_time)) * deviation;
-    s->tension_var += (1.0 - exp(-dt / (2.0 * v->bounce_time))) * (deviation * deviation - s->tension_var);
+    s->tension_mean += (1.0 - exp(-dt / v->bounce_time)) * (tension - s->tension_mean);
+    double w0 = fmin(bounce_frequency(inst, s->rope_length) * dt, 0.5 * M_PI), alpha = sin(w0) / (2.0 * BOUNCE_Q);
+    double x = tension - s->tension_mean;
+    double y = (alpha * x - alpha * s->bounce_in[1] + 2.0 * cos(w0) * s->bounce_out[0] -
+                (1.0 - alpha) * s->bounce_out[1]) / (1.0 + alpha);
+    s->bounce_in[1] = s->bounce_in[0];
+    s->bounce_in[0] = x;
+    s->bounce_out[1] = s->bounce_out[0];
+    s->bounce_out[0] = y;
+    s->tension_var += (1.0 - exp(-dt / (2.0 * v->bounce_time))) * (y * y - s->tension_var);
 }
 
 /* Variance of the rope tension's bounce [N^2]: the band's variance less what the load pin's white noise
- * (tension_noise) leaves in it. */
+ * (tension_noise) leaves in it, the band-pass's noise gain alpha / (1 + alpha) of the noise's variance. */
 static double bounce_variance(const Instance *inst)
 {
     const Variables *v = &inst->d.v;
     const ModelState *s = &inst->d.s;
     if (!v->bounce_allowance) return 0.0;
-    double a = 1.0 - exp(-v->sample_period / (0.1 * v->bounce_time)), noise = v->tension_noise * s->tension_mean;
-    return fmax(0.0, s->tension_var - noise * noise * a / (2.0 - a));
+    double w0 = fmin(bounce_frequency(inst, s->rope_length) * v->sample_period, 0.5 * M_PI);
+    double alpha = sin(w0) / (2.0 * BOUNCE_Q), noise = v->tension_noise * s->tension_mean;
+    return fmax(0.0, s->tension_var - noise * noise * alpha / (1.0 + alpha));
 }
 
 /* Measurement vector z and its noise variances from the resolvers and speeds; false if inconsistent.
@@ -176,8 +194,8 @@ static bool measure(Instance *inst, double z[7], double r_diag[7])
     double length = v->cabin_leg_length + rope[SHOVEL_ROPE_LENGTH];
     double bounce = sqrt(bounce_variance(inst)) * length * compliance; /* [m] */
     v->rope_bounce = bounce;
-    double suspended = fmax(s->tension_mean, 1e4) / s->p.gravity;
-    double bounce_rate = bounce * sqrt(v->rope_stiffness / (length * suspended)); /* [m/s] */
+    double bounce_rate = bounce * bounce_frequency(inst, length); /* [m/s] */
+    s->rope_length = length;
     const double values[6] = {q[0], q[1], q[2], w1, w2, v3};
     memcpy(z, values, sizeof values);
     /* Resolver quantisation (uniform over one count) plus angle_noise, at the motor shafts. */

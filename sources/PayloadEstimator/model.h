@@ -34,8 +34,10 @@ typedef struct {
     bool tare_edge, at_edge;              /* the latest estimate lies on its hypotheses' edge */
     int tare_count, tare_status;
     Filter filter[MAX_FILTERS];
-    double tension_mean, tension_band, tension_var; /* the rope tension's running mean and its bounce band [N],
-                                                      * the band's variance about the mean [N^2] */
+    double tension_mean;     /* the rope tension's running mean [N] */
+    double bounce_in[2], bounce_out[2]; /* the bounce band-pass's last inputs and outputs [N] */
+    double tension_var;      /* the variance of its output [N^2] */
+    double rope_length;      /* drum to bail, at the latest sample [m] */
     bool tension_started;
     double theta2_guess;     /* warm start of the inverse kinematics [rad] */
     int phase;
