@@ -198,13 +198,12 @@ def test_with_a_rigid_rope_the_bounce_allowance_changes_method_ii_by_less_than_a
     reads as without it (Method III's slot runs Method II without it), per pass within 0.2 % of the payload (measured:
     0.11 %: the load pin's noise beyond the assumed tension_noise leaves about 2.5 mm of allowance)."""
     sc = scenario.load(scenario.default_scenario(), {"method_iii.method": 2, "method_iii.bounce_allowance": False,
-                                                     "method_iii.tare_mode": 0})
+                                                     "method_iii.tare_mode": 0, "method_ii.tare_mode": 0})
     sc.stop_time = 60.0  # two or three passes
     rows = [r for r in report_run.passes(master.run(sc, progress=False)) if r["estimates"]["method_ii"]["detected"]]
     assert len(rows) >= 2
     for row in rows:
         with_allowance, without = (row["estimates"][m]["payload_estimate"] for m in ("method_ii", "method_iii"))
-        print(with_allowance, without, row["payload_true"])
         assert abs(with_allowance - without) < 2e-3 * row["payload_true"], row["pass"]
 
 
