@@ -236,6 +236,92 @@ def test_wrong_token_and_model_exchange_are_refused():
         shutil.rmtree(unzip, ignore_errors=True)
 
 
+def test_fmi3_instantiation_errors_reach_the_importers_logger_in_full():
+    from fmpy.fmi3 import FMU3Slave
+    md = fmpy.read_model_description(str(build.fmu_path("LoadPinSensor", 3)))
+    unzip = fmpy.extract(str(build.fmu_path("LoadPinSensor", 3)))
+    try:
+        slave = FMU3Slave(guid="{00000000-0000-0000-0000-000000000000}", unzipDirectory=unzip,
+                          modelIdentifier=md.coSimulation.modelIdentifier)
+        log = []
+        with pytest.raises(Exception):
+            slave.instantiate(logMessage=lambda env, status, category, message: log.append(message.decode()))
+        assert any("does not match this FMU's" in m for m in log), log  # the reason, not a generic failure
+    finally:
+        shutil.rmtree(unzip, ignore_errors=True)
+
+
+def _processor_events(version: int, categories: list[str] | None) -> tuple[int, list[str]]:
+    """Instantiate the LoadPinProcessor with logging on, set the debug logging to `categories`, initialise:
+    the SetDebugLogging status and the messages logged (it logs its calibration table as an event)."""
+    md = fmpy.read_model_description(str(build.fmu_path("LoadPinProcessor", version)))
+    unzip = fmpy.extract(str(build.fmu_path("LoadPinProcessor", version)))
+    log: list[str] = []
+    try:
+        if version == 2:
+            from fmpy.fmi2 import FMU2Slave
+            slave = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier)
+            callbacks = _fmi2_callbacks(lambda env, name, status, cat, msg: log.append(f"{cat.decode()}: {msg.decode()}"))
+            slave.instantiate(loggingOn=True, callbacks=callbacks)
+            set_logging, names = slave.fmi2SetDebugLogging, (ctypes.c_char_p * max(1, len(categories or [])))()
+        else:
+            from fmpy.fmi3 import FMU3Slave
+            slave = FMU3Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier)
+            slave.instantiate(loggingOn=True, logMessage=lambda env, status, cat, msg: log.append(f"{cat.decode()}: {msg.decode()}"))
+            set_logging, names = slave.fmi3SetDebugLogging, (ctypes.c_char_p * max(1, len(categories or [])))()
+        for i, c in enumerate(categories or []):
+            names[i] = c.encode()
+        try:
+            status = set_logging(slave.component, True, len(categories or []), names)
+        except Exception:  # fmpy raises on an error status
+            status = 3
+        if version == 2:
+            slave.setupExperiment(startTime=0.0)
+        slave.enterInitializationMode()
+        slave.exitInitializationMode()
+        slave.terminate()
+        slave.freeInstance()
+    finally:
+        shutil.rmtree(unzip, ignore_errors=True)
+    return status, log
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_debug_logging_honours_the_categories_the_importer_chose(version):
+    status, log = _processor_events(version, None)  # none named: every category
+    assert status == 0 and any(m.startswith("logEvents: calibration table") for m in log)
+    status, log = _processor_events(version, ["logEvents"])
+    assert status == 0 and any(m.startswith("logEvents: calibration table") for m in log)
+    status, log = _processor_events(version, ["logStatusError", "logStatusWarning"])
+    assert status == 0 and not any(m.startswith("logEvents") for m in log)  # events left out
+    status, log = _processor_events(version, ["logEverything"])
+    assert status == 3
+    assert any("unknown log category 'logEverything' (this FMU has logStatusError, logStatusWarning, logEvents)" in m
+               for m in log)
+
+
+def test_fmi2_copies_the_logger_the_importer_may_free_its_callback_struct():
+    from fmpy.fmi2 import FMU2Slave, fmi2CallbackLoggerTYPE
+    md = fmpy.read_model_description(str(build.fmu_path("LoadPinSensor", 2)))
+    unzip = fmpy.extract(str(build.fmu_path("LoadPinSensor", 2)))
+    log = []
+    try:
+        slave = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier)
+        callbacks = _fmi2_callbacks(lambda env, name, status, cat, msg: log.append(msg.decode()))
+        slave.instantiate(callbacks=callbacks)
+        keep = dict(callbacks._objects)  # the Python logger stays alive; only the struct's field changes
+        callbacks.logger = fmi2CallbackLoggerTYPE()  # the importer reuses its struct: a NULL logger in it now
+        vp = ctypes.c_void_p
+        do_step = getattr(slave.dll, "fmi2DoStep")
+        do_step.argtypes, do_step.restype = [vp, ctypes.c_double, ctypes.c_double, ctypes.c_int], ctypes.c_int
+        assert do_step(slave.component, 0.0, 0.01, 1) == 3  # out of order: before initialisation
+        assert any("must not be called in state Instantiated" in m for m in log)  # through the copied logger
+        del keep
+        slave.freeInstance()
+    finally:
+        shutil.rmtree(unzip, ignore_errors=True)
+
+
 # ---- FMU state and instances ---------------------------------------------------------------------
 
 def _noisy_run(s: Fmu, steps: int):

@@ -425,11 +425,6 @@ static void process_sample(Instance *inst)
     v->rope_tension_bias_sigma = kinematic_tension ? 0.0 : fabs(tan(0.5 * s->good[3])) * sqrt(fmax(correction_var, 0.0));
 }
 
-void model_reset(Instance *inst)
-{
-    memset(&inst->d.s, 0, sizeof inst->d.s);
-}
-
 FmuStatus model_initialize(Instance *inst)
 {
     Variables *v = &inst->d.v;

@@ -85,11 +85,6 @@ static void update_outputs(Instance *inst, double t)
     v->Vm_y = out_current[1] * v->input_resistance;
 }
 
-void model_reset(Instance *inst)
-{
-    memset(&inst->d.s, 0, sizeof inst->d.s);
-}
-
 FmuStatus model_initialize(Instance *inst)
 {
     Variables *v = &inst->d.v;

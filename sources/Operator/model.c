@@ -209,11 +209,6 @@ static void act(Instance *inst, double dt)
     v->pass_payload = s->pass[s->current].payload;
 }
 
-void model_reset(Instance *inst)
-{
-    memset(&inst->d.s, 0, sizeof inst->d.s);
-}
-
 FmuStatus model_initialize(Instance *inst)
 {
     Variables *v = &inst->d.v;

@@ -681,11 +681,6 @@ static bool parse_hypotheses(Instance *inst)
     return true;
 }
 
-void model_reset(Instance *inst)
-{
-    memset(&inst->d.s, 0, sizeof inst->d.s);
-}
-
 FmuStatus model_initialize(Instance *inst)
 {
     Variables *v = &inst->d.v;

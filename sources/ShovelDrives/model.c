@@ -110,11 +110,6 @@ static void update_outputs(Instance *inst)
     }
 }
 
-void model_reset(Instance *inst)
-{
-    memset(&inst->d.s, 0, sizeof inst->d.s);
-}
-
 FmuStatus model_initialize(Instance *inst)
 {
     Variables *v = &inst->d.v;

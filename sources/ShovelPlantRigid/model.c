@@ -162,11 +162,6 @@ static void update_outputs(Instance *inst, const Evaluation *e)
     v->rope_slack = s->slack;
 }
 
-void model_reset(Instance *inst)
-{
-    memset(&inst->d.s, 0, sizeof inst->d.s);
-}
-
 FmuStatus model_initialize(Instance *inst)
 {
     Variables *v = &inst->d.v;

@@ -11,6 +11,11 @@
     if (!inst) return fmi2Error;                                                                                   \
     if (!fmu_allowed(inst, fn, states)) return fmi2Error
 
+/* The lifecycle calls: the shared function checks the state (once) and logs a call out of order. */
+#define LIFECYCLE_INSTANCE(fn)                                                                                     \
+    Instance *inst = (Instance *)(c);                                                                              \
+    if (!inst) return fmi2Error
+
 #define CHECK_ARRAY(fn, array, n)                                                                                  \
     if ((n) > 0 && !(array)) {                                                                                     \
         fmu_error(inst, "%s: " #array " is NULL.", fn);                                                            \
@@ -19,8 +24,8 @@
 
 static void log_sink(const Instance *inst, FmuStatus status, const char *category, const char *message)
 {
-    const fmi2CallbackFunctions *cb = inst->callbacks;
-    if (!cb || !cb->logger) return;
+    fmi2CallbackLogger logger = (fmi2CallbackLogger)inst->logger;
+    if (!logger) return;
     /* The FMI 2 logger takes a printf format: double any '%' so the message reads as written. */
     char escaped[2048];
     size_t n = 0;
@@ -29,7 +34,7 @@ static void log_sink(const Instance *inst, FmuStatus status, const char *categor
         escaped[n++] = *p;
     }
     escaped[n] = '\0';
-    cb->logger(inst->environment, inst->name, (fmi2Status)status, category, escaped);
+    logger(inst->environment, inst->name, (fmi2Status)status, category, escaped);
 }
 
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
@@ -39,10 +44,8 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
                                const fmi2String categories[])
 {
     INSTANCE("fmi2SetDebugLogging", STATES_ANY);
-    (void)categories;
-    (void)nCategories;
-    inst->logging_on = loggingOn != fmi2False;
-    return fmi2OK;
+    return (fmi2Status)fmu_set_debug_logging(inst, "fmi2SetDebugLogging", loggingOn != fmi2False, nCategories,
+                                             categories);
 }
 
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
@@ -63,8 +66,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                           "logStatusError", "fmi2Instantiate: this FMU supports co-simulation only.");
         return NULL;
     }
-    return fmu_instantiate(instanceName, fmuGUID, resource_dir, loggingOn != fmi2False, log_sink, functions,
-                           functions->componentEnvironment, "fmi2Instantiate");
+    return fmu_instantiate(instanceName, fmuGUID, resource_dir, loggingOn != fmi2False, log_sink,
+                           (ImporterLogger)functions->logger, functions->componentEnvironment, "fmi2Instantiate");
 }
 
 void fmi2FreeInstance(fmi2Component c)
@@ -90,125 +93,74 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 {
-    INSTANCE("fmi2EnterInitializationMode", STATE_INSTANTIATED);
+    LIFECYCLE_INSTANCE("fmi2EnterInitializationMode");
     return (fmi2Status)fmu_enter_initialization(inst, "fmi2EnterInitializationMode", inst->d.time);
 }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 {
-    INSTANCE("fmi2ExitInitializationMode", STATE_INITIALIZATION);
+    LIFECYCLE_INSTANCE("fmi2ExitInitializationMode");
     return (fmi2Status)fmu_exit_initialization(inst, "fmi2ExitInitializationMode");
 }
 
 fmi2Status fmi2Terminate(fmi2Component c)
 {
-    INSTANCE("fmi2Terminate", STATE_STEP | STATE_ERROR);
+    LIFECYCLE_INSTANCE("fmi2Terminate");
     return (fmi2Status)fmu_terminate(inst, "fmi2Terminate");
 }
 
 fmi2Status fmi2Reset(fmi2Component c)
 {
-    INSTANCE("fmi2Reset", STATES_ANY);
+    LIFECYCLE_INSTANCE("fmi2Reset");
     return (fmi2Status)fmu_reset(inst, "fmi2Reset");
 }
 
 /* FMI 2 lets getters run from Instantiated on (start values before initialization). */
 #define STATES_GET2 (STATE_INSTANTIATED | STATES_GET)
 
-fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
-{
-    INSTANCE("fmi2GetReal", STATES_GET2);
-    CHECK_ARRAY("fmi2GetReal", vr, nvr);
-    CHECK_ARRAY("fmi2GetReal", value, nvr);
-    for (size_t i = 0; i < nvr; i++) {
-        const double *v = fmu_variable(inst, "fmi2GetReal", vr[i], TYPE_FLOAT64, false);
-        if (!v) return fmi2Error;
-        value[i] = *v;
+/* The typed getters and setters, one definition each: ELEMENT reads the variable at v into the FMI type,
+ * STORE sets one value (status FMU_OK or an error it has logged). */
+#define GET_SCALARS(Name, CType, VAR_TYPE, FmiType, ELEMENT)                                                       \
+    fmi2Status fmi2Get##Name(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, FmiType value[])         \
+    {                                                                                                              \
+        INSTANCE("fmi2Get" #Name, STATES_GET2);                                                                    \
+        CHECK_ARRAY("fmi2Get" #Name, vr, nvr);                                                                     \
+        CHECK_ARRAY("fmi2Get" #Name, value, nvr);                                                                  \
+        for (size_t i = 0; i < nvr; i++) {                                                                         \
+            const CType *v = fmu_variable(inst, "fmi2Get" #Name, vr[i], VAR_TYPE, false);                          \
+            if (!v) return fmi2Error;                                                                              \
+            value[i] = ELEMENT;                                                                                    \
+        }                                                                                                          \
+        return fmi2OK;                                                                                             \
     }
-    return fmi2OK;
-}
 
-fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
-{
-    INSTANCE("fmi2GetInteger", STATES_GET2);
-    CHECK_ARRAY("fmi2GetInteger", vr, nvr);
-    CHECK_ARRAY("fmi2GetInteger", value, nvr);
-    for (size_t i = 0; i < nvr; i++) {
-        const int32_t *v = fmu_variable(inst, "fmi2GetInteger", vr[i], TYPE_INT32, false);
-        if (!v) return fmi2Error;
-        value[i] = *v;
+#define SET_SCALARS(Name, FmiType, STORE)                                                                          \
+    fmi2Status fmi2Set##Name(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const FmiType value[])   \
+    {                                                                                                              \
+        INSTANCE("fmi2Set" #Name, STATES_SET);                                                                     \
+        CHECK_ARRAY("fmi2Set" #Name, vr, nvr);                                                                     \
+        CHECK_ARRAY("fmi2Set" #Name, value, nvr);                                                                  \
+        for (size_t i = 0; i < nvr; i++)                                                                           \
+            if (STORE(inst, "fmi2Set" #Name, vr[i], value[i]) != FMU_OK) return fmi2Error;                         \
+        return fmi2OK;                                                                                             \
     }
-    return fmi2OK;
+
+static FmuStatus set_boolean(Instance *inst, const char *fn, fmi2ValueReference vr, fmi2Boolean value)
+{
+    bool *v = fmu_variable(inst, fn, vr, TYPE_BOOLEAN, true);
+    if (!v) return FMU_ERROR;
+    *v = value != fmi2False;
+    return FMU_OK;
 }
 
-fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[])
-{
-    INSTANCE("fmi2GetBoolean", STATES_GET2);
-    CHECK_ARRAY("fmi2GetBoolean", vr, nvr);
-    CHECK_ARRAY("fmi2GetBoolean", value, nvr);
-    for (size_t i = 0; i < nvr; i++) {
-        const bool *v = fmu_variable(inst, "fmi2GetBoolean", vr[i], TYPE_BOOLEAN, false);
-        if (!v) return fmi2Error;
-        value[i] = *v ? fmi2True : fmi2False;
-    }
-    return fmi2OK;
-}
-
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
-{
-    INSTANCE("fmi2GetString", STATES_GET2);
-    CHECK_ARRAY("fmi2GetString", vr, nvr);
-    CHECK_ARRAY("fmi2GetString", value, nvr);
-    for (size_t i = 0; i < nvr; i++) {
-        const char *v = fmu_variable(inst, "fmi2GetString", vr[i], TYPE_STRING, false);
-        if (!v) return fmi2Error;
-        value[i] = v;
-    }
-    return fmi2OK;
-}
-
-fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
-{
-    INSTANCE("fmi2SetReal", STATES_SET);
-    CHECK_ARRAY("fmi2SetReal", vr, nvr);
-    CHECK_ARRAY("fmi2SetReal", value, nvr);
-    for (size_t i = 0; i < nvr; i++)
-        if (fmu_set_float64(inst, "fmi2SetReal", vr[i], value[i]) != FMU_OK) return fmi2Error;
-    return fmi2OK;
-}
-
-fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[])
-{
-    INSTANCE("fmi2SetInteger", STATES_SET);
-    CHECK_ARRAY("fmi2SetInteger", vr, nvr);
-    CHECK_ARRAY("fmi2SetInteger", value, nvr);
-    for (size_t i = 0; i < nvr; i++)
-        if (fmu_set_int32(inst, "fmi2SetInteger", vr[i], value[i]) != FMU_OK) return fmi2Error;
-    return fmi2OK;
-}
-
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[])
-{
-    INSTANCE("fmi2SetBoolean", STATES_SET);
-    CHECK_ARRAY("fmi2SetBoolean", vr, nvr);
-    CHECK_ARRAY("fmi2SetBoolean", value, nvr);
-    for (size_t i = 0; i < nvr; i++) {
-        bool *v = fmu_variable(inst, "fmi2SetBoolean", vr[i], TYPE_BOOLEAN, true);
-        if (!v) return fmi2Error;
-        *v = value[i] != fmi2False;
-    }
-    return fmi2OK;
-}
-
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[])
-{
-    INSTANCE("fmi2SetString", STATES_SET);
-    CHECK_ARRAY("fmi2SetString", vr, nvr);
-    CHECK_ARRAY("fmi2SetString", value, nvr);
-    for (size_t i = 0; i < nvr; i++)
-        if (fmu_set_string(inst, "fmi2SetString", vr[i], value[i]) != FMU_OK) return fmi2Error;
-    return fmi2OK;
-}
+GET_SCALARS(Real, double, TYPE_FLOAT64, fmi2Real, *v)
+GET_SCALARS(Integer, int32_t, TYPE_INT32, fmi2Integer, *v)
+GET_SCALARS(Boolean, bool, TYPE_BOOLEAN, fmi2Boolean, *v ? fmi2True : fmi2False)
+GET_SCALARS(String, char, TYPE_STRING, fmi2String, v)
+SET_SCALARS(Real, fmi2Real, fmu_set_float64)
+SET_SCALARS(Integer, fmi2Integer, fmu_set_int32)
+SET_SCALARS(Boolean, fmi2Boolean, set_boolean)
+SET_SCALARS(String, fmi2String, fmu_set_string)
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
@@ -292,7 +244,7 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint)
 {
-    INSTANCE("fmi2DoStep", STATE_STEP);
+    LIFECYCLE_INSTANCE("fmi2DoStep");
     (void)noSetFMUStatePriorToCurrentPoint;
     return (fmi2Status)fmu_do_step(inst, "fmi2DoStep", currentCommunicationPoint, communicationStepSize);
 }

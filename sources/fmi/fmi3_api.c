@@ -12,6 +12,11 @@
     if (!inst) return fmi3Error;                                                                                   \
     if (!fmu_allowed(inst, fn, states)) return fmi3Error
 
+/* The lifecycle calls: the shared function checks the state (once) and logs a call out of order. */
+#define LIFECYCLE_INSTANCE(fn)                                                                                     \
+    Instance *inst = (Instance *)(instance);                                                                       \
+    if (!inst) return fmi3Error
+
 #define CHECK_ARRAY(fn, array, n)                                                                                  \
     if ((n) > 0 && !(array)) {                                                                                     \
         fmu_error(inst, "%s: " #array " is NULL.", fn);                                                            \
@@ -28,14 +33,10 @@
         return fmi3Error;                                                                                          \
     }
 
-typedef struct {
-    fmi3LogMessageCallback log_message;
-} Callbacks3;
-
 static void log_sink(const Instance *inst, FmuStatus status, const char *category, const char *message)
 {
-    const Callbacks3 *cb = inst->callbacks;
-    if (cb && cb->log_message) cb->log_message(inst->environment, (fmi3Status)status, category, message);
+    fmi3LogMessageCallback log_message = (fmi3LogMessageCallback)inst->logger;
+    if (log_message) log_message(inst->environment, (fmi3Status)status, category, message);
 }
 
 const char *fmi3GetVersion(void) { return fmi3Version; }
@@ -44,9 +45,7 @@ fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, siz
                                const fmi3String categories[])
 {
     INSTANCE("fmi3SetDebugLogging", STATES_ANY);
-    (void)nCategories, (void)categories;
-    inst->logging_on = loggingOn;
-    return fmi3OK;
+    return (fmi3Status)fmu_set_debug_logging(inst, "fmi3SetDebugLogging", loggingOn, nCategories, categories);
 }
 
 static void log_before_instance(fmi3InstanceEnvironment env, fmi3LogMessageCallback log, const char *message)
@@ -80,12 +79,6 @@ fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3Stri
     return NULL;
 }
 
-/* The logger pointer must outlive the call; keep one per instance inside it. */
-typedef struct {
-    Instance base;
-    Callbacks3 callbacks;
-} Instance3Box;
-
 fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
                                          fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
                                          fmi3Boolean eventModeUsed, fmi3Boolean earlyReturnAllowed,
@@ -106,28 +99,17 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
                             "fmi3InstantiateCoSimulation: intermediate update is not provided.");
         return NULL;
     }
-    static const Callbacks3 no_callbacks = {NULL};
+    /* fmu_instantiate logs why it fails (empty name, wrong token) through the importer's logger. */
     Instance *inst = fmu_instantiate(instanceName, instantiationToken, resourcePath, loggingOn, log_sink,
-                                     &no_callbacks, instanceEnvironment, "fmi3InstantiateCoSimulation");
-    if (!inst) {
-        log_before_instance(instanceEnvironment, logMessage,
-                            "fmi3InstantiateCoSimulation failed: empty instance name or wrong instantiation token.");
-        return NULL;
-    }
+                                     (ImporterLogger)logMessage, instanceEnvironment, "fmi3InstantiateCoSimulation");
+    if (!inst) return NULL;
     /* The resource path is native with a trailing separator; make sure of the separator. */
     size_t n = strlen(inst->resource_dir);
     if (n > 0 && n + 1 < sizeof inst->resource_dir && inst->resource_dir[n - 1] != '/') {
         inst->resource_dir[n] = '/';
         inst->resource_dir[n + 1] = '\0';
     }
-    Instance3Box *box = realloc(inst, sizeof *box);
-    if (!box) {
-        fmu_free(inst);
-        return NULL;
-    }
-    box->callbacks.log_message = logMessage;
-    box->base.callbacks = &box->callbacks;
-    return &box->base;
+    return inst;
 }
 
 void fmi3FreeInstance(fmi3Instance instance)
@@ -138,26 +120,26 @@ void fmi3FreeInstance(fmi3Instance instance)
 fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean toleranceDefined, fmi3Float64 tolerance,
                                        fmi3Float64 startTime, fmi3Boolean stopTimeDefined, fmi3Float64 stopTime)
 {
-    INSTANCE("fmi3EnterInitializationMode", STATE_INSTANTIATED);
+    LIFECYCLE_INSTANCE("fmi3EnterInitializationMode");
     (void)toleranceDefined, (void)tolerance, (void)stopTimeDefined, (void)stopTime;
     return (fmi3Status)fmu_enter_initialization(inst, "fmi3EnterInitializationMode", startTime);
 }
 
 fmi3Status fmi3ExitInitializationMode(fmi3Instance instance)
 {
-    INSTANCE("fmi3ExitInitializationMode", STATE_INITIALIZATION);
+    LIFECYCLE_INSTANCE("fmi3ExitInitializationMode");
     return (fmi3Status)fmu_exit_initialization(inst, "fmi3ExitInitializationMode");
 }
 
 fmi3Status fmi3Terminate(fmi3Instance instance)
 {
-    INSTANCE("fmi3Terminate", STATE_STEP | STATE_ERROR);
+    LIFECYCLE_INSTANCE("fmi3Terminate");
     return (fmi3Status)fmu_terminate(inst, "fmi3Terminate");
 }
 
 fmi3Status fmi3Reset(fmi3Instance instance)
 {
-    INSTANCE("fmi3Reset", STATES_ANY);
+    LIFECYCLE_INSTANCE("fmi3Reset");
     return (fmi3Status)fmu_reset(inst, "fmi3Reset");
 }
 
@@ -192,87 +174,49 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
     return fmi3OK;
 }
 
-fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
-                        fmi3Int32 values[], size_t nValues)
-{
-    INSTANCE("fmi3GetInt32", STATES_GET);
-    CHECK_SCALARS("fmi3GetInt32");
-    for (size_t i = 0; i < nValueReferences; i++) {
-        const int32_t *v = fmu_variable(inst, "fmi3GetInt32", valueReferences[i], TYPE_INT32, false);
-        if (!v) return fmi3Error;
-        values[i] = *v;
+/* The typed scalar getters and setters, one definition each (Float64 above: its outputs may be arrays):
+ * ELEMENT reads the variable at v into the FMI type, STORE sets one value (FMU_OK or a logged error). */
+#define GET_SCALARS(Name, CType, VAR_TYPE, FmiType, ELEMENT)                                                       \
+    fmi3Status fmi3Get##Name(fmi3Instance instance, const fmi3ValueReference valueReferences[],                    \
+                             size_t nValueReferences, FmiType values[], size_t nValues)                            \
+    {                                                                                                              \
+        INSTANCE("fmi3Get" #Name, STATES_GET);                                                                     \
+        CHECK_SCALARS("fmi3Get" #Name);                                                                            \
+        for (size_t i = 0; i < nValueReferences; i++) {                                                            \
+            const CType *v = fmu_variable(inst, "fmi3Get" #Name, valueReferences[i], VAR_TYPE, false);             \
+            if (!v) return fmi3Error;                                                                              \
+            values[i] = ELEMENT;                                                                                   \
+        }                                                                                                          \
+        return fmi3OK;                                                                                             \
     }
-    return fmi3OK;
-}
 
-fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                          size_t nValueReferences, fmi3Boolean values[], size_t nValues)
-{
-    INSTANCE("fmi3GetBoolean", STATES_GET);
-    CHECK_SCALARS("fmi3GetBoolean");
-    for (size_t i = 0; i < nValueReferences; i++) {
-        const bool *v = fmu_variable(inst, "fmi3GetBoolean", valueReferences[i], TYPE_BOOLEAN, false);
-        if (!v) return fmi3Error;
-        values[i] = *v;
+#define SET_SCALARS(Name, FmiType, STORE)                                                                          \
+    fmi3Status fmi3Set##Name(fmi3Instance instance, const fmi3ValueReference valueReferences[],                    \
+                             size_t nValueReferences, const FmiType values[], size_t nValues)                      \
+    {                                                                                                              \
+        INSTANCE("fmi3Set" #Name, STATES_SET);                                                                     \
+        CHECK_SCALARS("fmi3Set" #Name);                                                                            \
+        for (size_t i = 0; i < nValueReferences; i++)                                                              \
+            if (STORE(inst, "fmi3Set" #Name, valueReferences[i], values[i]) != FMU_OK) return fmi3Error;           \
+        return fmi3OK;                                                                                             \
     }
-    return fmi3OK;
+
+static FmuStatus set_boolean(Instance *inst, const char *fn, fmi3ValueReference vr, fmi3Boolean value)
+{
+    bool *v = fmu_variable(inst, fn, vr, TYPE_BOOLEAN, true);
+    if (!v) return FMU_ERROR;
+    *v = value;
+    return FMU_OK;
 }
 
-fmi3Status fmi3GetString(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                         size_t nValueReferences, fmi3String values[], size_t nValues)
-{
-    INSTANCE("fmi3GetString", STATES_GET);
-    CHECK_SCALARS("fmi3GetString");
-    for (size_t i = 0; i < nValueReferences; i++) {
-        const char *v = fmu_variable(inst, "fmi3GetString", valueReferences[i], TYPE_STRING, false);
-        if (!v) return fmi3Error;
-        values[i] = v;
-    }
-    return fmi3OK;
-}
-
-fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                          size_t nValueReferences, const fmi3Float64 values[], size_t nValues)
-{
-    INSTANCE("fmi3SetFloat64", STATES_SET);
-    CHECK_SCALARS("fmi3SetFloat64"); /* arrays are outputs only, so every settable Float64 is a scalar */
-    for (size_t i = 0; i < nValueReferences; i++)
-        if (fmu_set_float64(inst, "fmi3SetFloat64", valueReferences[i], values[i]) != FMU_OK) return fmi3Error;
-    return fmi3OK;
-}
-
-fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
-                        const fmi3Int32 values[], size_t nValues)
-{
-    INSTANCE("fmi3SetInt32", STATES_SET);
-    CHECK_SCALARS("fmi3SetInt32");
-    for (size_t i = 0; i < nValueReferences; i++)
-        if (fmu_set_int32(inst, "fmi3SetInt32", valueReferences[i], values[i]) != FMU_OK) return fmi3Error;
-    return fmi3OK;
-}
-
-fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                          size_t nValueReferences, const fmi3Boolean values[], size_t nValues)
-{
-    INSTANCE("fmi3SetBoolean", STATES_SET);
-    CHECK_SCALARS("fmi3SetBoolean");
-    for (size_t i = 0; i < nValueReferences; i++) {
-        bool *v = fmu_variable(inst, "fmi3SetBoolean", valueReferences[i], TYPE_BOOLEAN, true);
-        if (!v) return fmi3Error;
-        *v = values[i];
-    }
-    return fmi3OK;
-}
-
-fmi3Status fmi3SetString(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                         size_t nValueReferences, const fmi3String values[], size_t nValues)
-{
-    INSTANCE("fmi3SetString", STATES_SET);
-    CHECK_SCALARS("fmi3SetString");
-    for (size_t i = 0; i < nValueReferences; i++)
-        if (fmu_set_string(inst, "fmi3SetString", valueReferences[i], values[i]) != FMU_OK) return fmi3Error;
-    return fmi3OK;
-}
+GET_SCALARS(Int32, int32_t, TYPE_INT32, fmi3Int32, *v)
+GET_SCALARS(Boolean, bool, TYPE_BOOLEAN, fmi3Boolean, *v)
+GET_SCALARS(String, char, TYPE_STRING, fmi3String, v)
+/* Arrays are outputs only, so every settable Float64 is a scalar. */
+SET_SCALARS(Float64, fmi3Float64, fmu_set_float64)
+SET_SCALARS(Int32, fmi3Int32, fmu_set_int32)
+SET_SCALARS(Boolean, fmi3Boolean, set_boolean)
+SET_SCALARS(String, fmi3String, fmu_set_string)
 
 /* Types this FMU does not declare: any value reference is an error. */
 #define UNDECLARED_GET(Name, T)                                                                                    \
@@ -584,7 +528,7 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
                       fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation, fmi3Boolean *earlyReturn,
                       fmi3Float64 *lastSuccessfulTime)
 {
-    INSTANCE("fmi3DoStep", STATE_STEP);
+    LIFECYCLE_INSTANCE("fmi3DoStep");
     (void)noSetFMUStatePriorToCurrentPoint;
     if (!eventHandlingNeeded || !terminateSimulation || !earlyReturn || !lastSuccessfulTime) {
         fmu_error(inst, "fmi3DoStep: an output argument is NULL.");

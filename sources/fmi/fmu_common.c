@@ -20,16 +20,48 @@ static const char *state_name(FmuState state)
     return "unknown";
 }
 
-void fmu_log(const Instance *inst, FmuStatus status, const char *category, const char *fmt, ...)
+static const char *const LOG_CATEGORY[N_LOG_CATEGORIES] = LOG_CATEGORY_NAMES;
+#define ALL_LOG_CATEGORIES ((1u << N_LOG_CATEGORIES) - 1u)
+
+void fmu_log(const Instance *inst, FmuStatus status, int category, const char *fmt, ...)
 {
-    if (!inst || !inst->log_sink) return;
+    if (!inst || !inst->log_sink || category < 0 || category >= N_LOG_CATEGORIES) return;
+    bool enabled = (inst->log_categories >> category) & 1u;
+    if (status < FMU_ERROR && !enabled) return;
     if (status == FMU_OK && !inst->logging_on) return;
     char message[1024];
     va_list args;
     va_start(args, fmt);
     vsnprintf(message, sizeof message, fmt, args);
     va_end(args);
-    inst->log_sink(inst, status, category, message);
+    inst->log_sink(inst, status, LOG_CATEGORY[category], message);
+}
+
+FmuStatus fmu_set_debug_logging(Instance *inst, const char *fn, bool logging_on, size_t n,
+                                const char *const categories[])
+{
+    if (n > 0 && !categories) {
+        fmu_error(inst, "%s: categories is NULL.", fn);
+        return FMU_ERROR;
+    }
+    unsigned chosen = n == 0 ? ALL_LOG_CATEGORIES : 0u;
+    for (size_t i = 0; i < n; i++) {
+        int found = -1;
+        for (int c = 0; c < N_LOG_CATEGORIES && found < 0; c++)
+            if (categories[i] && strcmp(categories[i], LOG_CATEGORY[c]) == 0) found = c;
+        if (found < 0) {
+            char known[256] = "";
+            for (int c = 0; c < N_LOG_CATEGORIES; c++)
+                snprintf(known + strlen(known), sizeof known - strlen(known), "%s%s", c ? ", " : "", LOG_CATEGORY[c]);
+            fmu_error(inst, "%s: unknown log category '%s' (this FMU has %s).", fn,
+                      categories[i] ? categories[i] : "NULL", known);
+            return FMU_ERROR;
+        }
+        chosen |= 1u << found;
+    }
+    inst->logging_on = logging_on;
+    inst->log_categories = chosen;
+    return FMU_OK;
 }
 
 bool fmu_allowed(Instance *inst, const char *fn, unsigned states)
@@ -43,18 +75,18 @@ static void set_start(Instance *inst)
 {
     memset(&inst->d, 0, sizeof inst->d);
     variables_set_start(&inst->d.v);
-    model_reset(inst);
 }
 
 Instance *fmu_instantiate(const char *name, const char *token, const char *resource_dir, bool logging_on,
-                          LogSink sink, const void *callbacks, void *environment, const char *fn)
+                          LogSink sink, ImporterLogger logger, void *environment, const char *fn)
 {
     Instance *inst = calloc(1, sizeof *inst);
     if (!inst) return NULL;
     snprintf(inst->name, sizeof inst->name, "%s", name ? name : "");
     inst->logging_on = logging_on;
+    inst->log_categories = ALL_LOG_CATEGORIES;
     inst->log_sink = sink;
-    inst->callbacks = callbacks;
+    inst->logger = logger;
     inst->environment = environment;
     inst->state = STATE_INSTANTIATED;
     if (!name || !name[0]) {

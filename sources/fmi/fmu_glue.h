@@ -5,7 +5,7 @@
  *                                         value references, the VARIABLE_INFO table)
  *   model/model.h                         the ModelState struct: plain data, no pointers, so an
  *                                         FMU state is a byte copy of it
- *   model/model.c                         model_reset, model_initialize, model_step
+ *   model/model.c                         model_initialize, model_step
  * and fmi2_api.c / fmi3_api.c turn it into an FMI 2.0 / 3.0 co-simulation FMU.
  *
  * Only the FMI functions are exported: everything declared here is hidden.
@@ -72,6 +72,9 @@ typedef struct {
     ModelState s;
 } InstanceData;
 
+/* The importer's logger, as a generic function pointer: each FMI version's API file casts it back. */
+typedef void (*ImporterLogger)(void);
+
 struct Instance;
 typedef void (*LogSink)(const struct Instance *inst, FmuStatus status, const char *category, const char *message);
 
@@ -80,8 +83,9 @@ typedef struct Instance {
     char resource_dir[FMU_STRING_MAX]; /* native path ending in '/', or "" when the importer gave none */
     FmuState state;
     bool logging_on;
-    LogSink log_sink;      /* set by fmi2_api.c / fmi3_api.c */
-    const void *callbacks; /* the importer's logger and environment, as that FMI version defines them */
+    unsigned log_categories; /* bit i: category i (LOG_CATEGORY_NAMES) is logged */
+    LogSink log_sink;        /* set by fmi2_api.c / fmi3_api.c */
+    ImporterLogger logger;   /* a copy of the importer's logger: its struct need not outlive fmi2Instantiate */
     void *environment;
     InstanceData d;
 } Instance;
@@ -90,22 +94,27 @@ typedef struct Instance {
 FMU_INTERNAL extern const VariableInfo VARIABLE_INFO[N_VARIABLES];
 FMU_INTERNAL void variables_set_start(Variables *v);
 
-/* Implemented by each model (model/model.c). */
-FMU_INTERNAL void model_reset(Instance *inst);          /* start values are set; clear ModelState */
+/* Implemented by each model (model/model.c). At instantiation and reset the ModelState is all zeros and
+ * the variables hold their start values. */
 FMU_INTERNAL FmuStatus model_initialize(Instance *inst); /* exit initialization: check parameters, load
                                                             resources, compute the outputs at start time */
 FMU_INTERNAL FmuStatus model_step(Instance *inst, double t, double h); /* advance from t [s] by h [s] */
 
-/* Logging: errors and warnings always reach the importer; info only with logging on. */
-FMU_INTERNAL void fmu_log(const Instance *inst, FmuStatus status, const char *category, const char *fmt, ...)
+/* Logging. Errors always reach the importer (a call that fails says why); warnings unless the importer
+ * left their category out of fmi2SetDebugLogging/fmi3SetDebugLogging; events only with logging on and
+ * their category enabled. category: a LOG_* enumerator of the generated variables.h. */
+FMU_INTERNAL void fmu_log(const Instance *inst, FmuStatus status, int category, const char *fmt, ...)
     FMU_PRINTF(4, 5);
-#define fmu_error(inst, ...) fmu_log((inst), FMU_ERROR, "logStatusError", __VA_ARGS__)
-#define fmu_warning(inst, ...) fmu_log((inst), FMU_WARNING, "logStatusWarning", __VA_ARGS__)
-#define fmu_event(inst, ...) fmu_log((inst), FMU_OK, "logEvents", __VA_ARGS__)
+#define fmu_error(inst, ...) fmu_log((inst), FMU_ERROR, LOG_STATUS_ERROR, __VA_ARGS__)
+#define fmu_warning(inst, ...) fmu_log((inst), FMU_WARNING, LOG_STATUS_WARNING, __VA_ARGS__)
+#define fmu_event(inst, ...) fmu_log((inst), FMU_OK, LOG_EVENTS, __VA_ARGS__)
+/* SetDebugLogging of either FMI version: no categories means all of them; an unknown one is an error. */
+FMU_INTERNAL FmuStatus fmu_set_debug_logging(Instance *inst, const char *fn, bool logging_on, size_t n,
+                                             const char *const categories[]);
 
 /* Lifecycle, shared by both FMI versions. fn is the FMI function name, for the log. */
 FMU_INTERNAL Instance *fmu_instantiate(const char *name, const char *token, const char *resource_dir,
-                                       bool logging_on, LogSink sink, const void *callbacks, void *environment,
+                                       bool logging_on, LogSink sink, ImporterLogger logger, void *environment,
                                        const char *fn);
 FMU_INTERNAL void fmu_free(Instance *inst);
 FMU_INTERNAL bool fmu_allowed(Instance *inst, const char *fn, unsigned states);

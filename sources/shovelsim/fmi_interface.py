@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import re
 import tomllib
 import uuid
 from dataclasses import dataclass, field
@@ -539,6 +540,11 @@ def _c_literal(v: Variable) -> str:
     return '"' + (v.start or "").replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
+def log_category_enum(name: str) -> str:
+    """C enumerator of a log category: logStatusError -> LOG_STATUS_ERROR."""
+    return re.sub(r"(?<!^)(?=[A-Z])", "_", name).upper()
+
+
 def c_header(iface: Interface) -> str:
     """variables.h: the Variables struct and the value-reference enum."""
     lines = [
@@ -553,6 +559,13 @@ def c_header(iface: Interface) -> str:
         f'#define INSTANTIATION_TOKEN "{iface.token}"',
         f"#define N_VARIABLES {iface.variables[-1].vr + iface.variables[-1].dimension}  /* value references 0 (time) .. */",
         "#define FMU_STRING_MAX 1024",
+        "",
+        "/* The model description's log categories, in its order (fmi_interface.LOG_CATEGORIES). */",
+        "enum {",
+        *[f"    {log_category_enum(n)} = {i}," for i, (n, _) in enumerate(LOG_CATEGORIES)],
+        f"    N_LOG_CATEGORIES = {len(LOG_CATEGORIES)}",
+        "};",
+        f"#define LOG_CATEGORY_NAMES {{{', '.join(chr(34) + n + chr(34) for n, _ in LOG_CATEGORIES)}}}",
         "",
         "enum {",
         "    VR_time = 0,",
