@@ -75,7 +75,7 @@ class ExudynShovel:
 
     def __init__(self, p: dict, internal_step: float = 1e-3):
         import exudyn as exu
-        from exudyn.utilities import (AddRigidBody, CoordinateConstraint, GenericJoint, LoadCoordinate,
+        from exudyn.utilities import (CoordinateConstraint, GenericJoint, LoadCoordinate,
                                       LoadTorqueVector, MarkerBodyRigid, MarkerNodeCoordinate,
                                       Mass1D, NodeGenericODE2, NodePointGround, ObjectGround, ReevingSystemSprings,
                                       RigidBodyInertia)
@@ -96,8 +96,10 @@ class ExudynShovel:
 
         def body(mass, inertia, position, rotation, com=(0.0, 0.0, 0.0), gravity=True):
             inertia = RigidBodyInertia(mass=mass, inertiaTensor=np.diag(inertia), com=list(com)) if np.ndim(inertia) == 1 else inertia
-            return AddRigidBody(mainSys=mbs, inertia=inertia, nodeType=exu.NodeType.RotationEulerParameters,
-                                position=list(position), rotationMatrix=rotation, gravity=g if gravity else [0, 0, 0])
+            made = mbs.CreateRigidBody(inertia=inertia, nodeType=exu.NodeType.RotationEulerParameters,
+                                       referencePosition=list(position), referenceRotationMatrix=rotation,
+                                       gravity=g if gravity else [0, 0, 0], returnDict=True)
+            return made["nodeNumber"], made["bodyNumber"]
 
         def marker(b, local=(0.0, 0.0, 0.0)):
             return mbs.AddMarker(MarkerBodyRigid(bodyNumber=b, localPosition=list(local)))
@@ -198,8 +200,8 @@ class ExudynShovel:
         ti.newton.useModifiedNewton = True
         ti.generalizedAlpha.spectralRadius = 0.8
         ti.verboseMode = 0
-        self.settings.solutionSettings.writeSolutionToFile = False
-        self.settings.solutionSettings.sensorsWritePeriod = 1e9
+        self.settings.solution.file.write = False
+        self.settings.solution.sensors.writePeriod = 1e9
         self.solver = exu.MainSolverImplicitSecondOrder()
         self.solver.InitializeSolver(mbs, self.settings)
         self.time = 0.0
