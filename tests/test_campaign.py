@@ -157,6 +157,16 @@ def test_an_unreachable_dask_address_fails_in_seconds_with_one_line(tmp_path, ca
     assert not list((tmp_path / "o" / "runs").glob("*/result.json"))
 
 
+def test_dask_without_the_cluster_extra_says_which_extra_to_install(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)  # as if Dask were not installed
+    path = write(tmp_path)
+    code = cli.main(["campaign", str(path), "--out", str(tmp_path / "o"), "--dask", "tcp://127.0.0.1:1"])
+    err = capsys.readouterr().err.strip()
+    assert code == 1 and err == ("shovelsim campaign: error: --dask needs Dask's distributed scheduler: "
+                                 "pip install 'shovelsim[cluster]'"), err
+    assert not list((tmp_path / "o" / "runs").glob("*/result.json"))
+
+
 def test_grid_sampling_runs_every_combination(tmp_path):
     path = write(tmp_path)
     path.write_text(path.read_text().replace('name = "t"', 'name = "t"\nsampling = "grid"')

@@ -416,7 +416,10 @@ def run(campaign: Campaign, out_dir: Path, workers: int | None = None, progress:
 
     try:
         if dask_address is not None:
-            from distributed import Client, as_completed
+            try:
+                from distributed import Client, as_completed
+            except ImportError as err:
+                raise CampaignError("--dask needs Dask's distributed scheduler: pip install 'shovelsim[cluster]'") from err
             _check_reachable(dask_address)
             with Client(dask_address, timeout="10s") as client:
                 futures = [client.submit(run_one, *a, pure=False) for a in args]
