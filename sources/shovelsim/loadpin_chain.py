@@ -178,7 +178,7 @@ def plot_chain(run: ChainRun, path: Path) -> Path:
 
 
 def demo(out_dir: Path) -> dict:
-    """``make run``: run the chain, print the table, write results.csv, summary.json and the plot."""
+    """``make loadpin-demo``: run the chain, print the table, write results.csv, summary.json and the plot."""
     out_dir = Path(out_dir)
     run = run_chain()
     stats = steady_statistics(run)
