@@ -20,7 +20,7 @@
                    "operator.hoist_brake -> drives.hoist_brake", ...]  # output -> input
 
     [record]
-    variables = ["plant.theta1", "loadpin.rope_tension", ...]
+    variables = ["plant.theta1", "processor.rope_tension", ...]
 
 Every problem is one line naming the file and the key (:class:`ScenarioError`).
 """
