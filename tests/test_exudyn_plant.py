@@ -157,6 +157,9 @@ def test_the_fmu_validates_and_keeps_the_rigid_plants_interface():
             assert (exudyn[name].unit or None) == (var.unit or None), name
     md = read_model_description(str(path))
     assert not md.coSimulation.canGetAndSetFMUstate  # declared unsupported
+    rigid_md = read_model_description(str(build.fmu_path("ShovelPlantRigid", 2)))
+    assert (md.defaultExperiment.stopTime, md.defaultExperiment.stepSize) == (
+        rigid_md.defaultExperiment.stopTime, rigid_md.defaultExperiment.stepSize)  # the rigid plant's
 
 
 def test_scenarios_differ_only_in_the_plant():

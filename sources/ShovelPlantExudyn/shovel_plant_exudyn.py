@@ -102,6 +102,10 @@ class ShovelPlantExudyn(Fmi2Slave):
                 SubElement(unit, "DisplayUnit", name=display, factor=repr(factor))
         root.insert(list(root).index(cosim) + 1, definitions)
         root.set("generationTool", self.tool["generation_tool"])
+        experiment = self.tool["default_experiment"]  # the rigid plant's
+        root.insert(list(root).index(root.find("ModelVariables")),
+                    Element("DefaultExperiment", startTime="0.0", stopTime=repr(float(experiment["stopTime"])),
+                            stepSize=repr(float(experiment["stepSize"]))))
         vendor = Element("VendorAnnotations")  # required inputs and connector groups, as the rigid plant's
         tool = SubElement(vendor, "Tool", name=self.tool["name"])
         tool.append(fromstring(self.tool["annotation"]))

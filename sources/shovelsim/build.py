@@ -183,7 +183,8 @@ def build_python_fmu(name: str = "ShovelPlantExudyn") -> Path:
     (stage_dir / "tool.json").write_text(json.dumps(
         {"name": fmi_interface.TOOL, "copyright": fmi_interface.COPYRIGHT, "license": fmi_interface.LICENSE,
          "generation_tool": fmi_interface.generation_tool(),
-         "annotation": fmi_interface.tool_annotation(rigid.required_inputs(), rigid.groups)}, indent=1) + "\n")
+         "annotation": fmi_interface.tool_annotation(rigid.required_inputs(), rigid.groups),
+         "default_experiment": {"stopTime": rigid.default_stop, "stepSize": rigid.default_step}}, indent=1) + "\n")
     (stage_dir / "parameters.json").write_text(json.dumps(machine.exudyn_parameters(), indent=1) + "\n")
     (stage_dir / "units.json").write_text(json.dumps(fmi_interface.UNITS, indent=1) + "\n")
     dest = FMUS / "fmi2"
