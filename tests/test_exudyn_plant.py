@@ -3,6 +3,8 @@ rope stretch against F L / EA, the brake."""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -51,6 +53,18 @@ def test_the_fmus_dipper_mass_reaches_the_multibody_model():
         held = plant.get("rope_tension")
     assert held == pytest.approx(tension["heavier"], rel=5e-3)
     assert held > 1.015 * tension["nominal"]
+
+
+@pytest.mark.parametrize("parameter, value, message", [
+    ("rope_stiffness", -5e8, "rope_stiffness = -500000000.0 N is below its minimum 1.0 N"),
+    ("rope_damping_ratio", float("nan"), "rope_damping_ratio = nan 1 is not a finite number"),
+    ("dipper_mass", 0.0, "dipper_mass = 0.0 kg is below its minimum")])
+def test_a_non_physical_parameter_fails_initialisation_with_its_reason_at_error_level(parameter, value, message):
+    from conftest import fmu
+    from shovelsim.fmu import FmuError
+    with pytest.raises(FmuError, match=r"\[ERROR\] fmi2ExitInitializationMode: " + re.escape(message)):
+        with fmu("ShovelPlantExudyn", **{parameter: value}):
+            pass
 
 
 def test_rope_stretch_under_a_static_load_is_f_l_over_ea():

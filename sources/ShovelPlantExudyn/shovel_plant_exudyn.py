@@ -13,6 +13,7 @@ from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement, fromstring
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu.enums import Fmi2Status
 
 # Exudyn plant parameters the FMU exposes (the rest are fixed at build time from the machine file):
 # the rigid plant's declaration where it has one (unit, bounds, description), else given here.
@@ -79,8 +80,10 @@ class ShovelPlantExudyn(Fmi2Slave):
             else:
                 self.register_variable(RealWithUnit(name, unit=item.get("unit"), causality=caus,
                                                     description=item["description"]))
+        self.bounds = {}  # parameter: (min, max, unit), checked before the solver is built
         for name in PARAMETERS:
             item = OWN_PARAMETERS.get(name) or declared[name]
+            self.bounds[name] = (item.get("min"), item.get("max"), item.get("unit") or "")
             setattr(self, name, float(self.base[name]))
             self.register_variable(RealWithUnit(name, unit=item.get("unit"), min=item.get("min"), max=item.get("max"),
                                                 causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
@@ -118,16 +121,34 @@ class ShovelPlantExudyn(Fmi2Slave):
                 SubElement(initial, "Unknown", index=unknown.get("index"))
         return root
 
+    def _error(self, message: str):
+        """Log at error level (the importer sees why), then fail the call."""
+        self.log(message, Fmi2Status.error, "logStatusError")
+        raise RuntimeError(message)
+
     def exit_initialization_mode(self):
         import exudyn_plant
         import shovel_model_generated as model
 
         p = dict(self.base)
         p.update({name: float(getattr(self, name)) for name in PARAMETERS})
+        for name, (low, high, unit) in self.bounds.items():
+            value, problem = p[name], None
+            if value != value or value in (float("inf"), float("-inf")):
+                problem = "is not a finite number"
+            elif low is not None and value < low:
+                problem = f"is below its minimum {low!r} {unit}"
+            elif high is not None and value > high:
+                problem = f"is above its maximum {high!r} {unit}"
+            if problem:
+                self._error(f"fmi2ExitInitializationMode: {name} = {value!r} {unit} {problem}")
         p["payload_start"] = max(0.0, float(self.payload_mass))
         p["hoist_brake_start"] = bool(self.hoist_brake)
-        p.update(exudyn_plant.start_state(p, model))
-        self.plant = exudyn_plant.ExudynShovel(p, internal_step=p["internal_step"])
+        try:
+            p.update(exudyn_plant.start_state(p, model))
+            self.plant = exudyn_plant.ExudynShovel(p, internal_step=p["internal_step"])
+        except Exception as err:  # Exudyn's own reason, at error level rather than only in debug logging
+            self._error(f"fmi2ExitInitializationMode: the Exudyn model could not be built: {err}")
         self._inputs_to_plant()
         self._outputs_from_plant()
 

@@ -65,9 +65,13 @@ class Fmu:
         try:
             if self.fmi_version == 2:
                 self._callbacks = _fmi2_callbacks(self._record)
-                self.slave.instantiate(loggingOn=False, callbacks=self._callbacks)
+                self.slave.instantiate(loggingOn=True, callbacks=self._callbacks)
             else:
-                self.slave.instantiate(loggingOn=False, logMessage=self._record_fmi3)
+                self.slave.instantiate(loggingOn=True, logMessage=self._record_fmi3)
+            # Errors and warnings only: some FMUs (pythonfmu's) log nothing at all with logging off.
+            wanted = [c.name for c in md.logCategories if c.name in ("logStatusError", "logStatusWarning")]
+            if wanted:
+                self.slave.setDebugLogging(True, wanted)
         except Exception as err:
             raise FmuError(f"{self.path.name}: instantiation failed: {err}{self._log_tail()}") from None
         try:
