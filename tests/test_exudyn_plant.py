@@ -60,11 +60,14 @@ def test_the_fmus_dipper_mass_reaches_the_multibody_model():
     ("rope_damping_ratio", float("nan"), "rope_damping_ratio = nan 1 is not a finite number"),
     ("dipper_mass", 0.0, "dipper_mass = 0.0 kg is below its minimum")])
 def test_a_non_physical_parameter_fails_initialisation_with_its_reason_at_error_level(parameter, value, message):
-    from conftest import fmu
-    from shovelsim.fmu import FmuError
-    with pytest.raises(FmuError, match=r"\[ERROR\] fmi2ExitInitializationMode: " + re.escape(message)):
-        with fmu("ShovelPlantExudyn", **{parameter: value}):
-            pass
+    # In a child process: a Python FMU that failed inside the test process leaves objects that crash its GC later.
+    import subprocess
+    import sys
+    code = ("import sys\nfrom shovelsim import build\nfrom shovelsim.fmu import Fmu, FmuError\n"
+            f"try:\n    Fmu(build.fmu_path('ShovelPlantExudyn', 2), parameters={{{parameter!r}: float({str(value)!r})}})\n"
+            "except FmuError as err:\n    print(err)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120).stdout
+    assert re.search(r"\[ERROR\] fmi2ExitInitializationMode: " + re.escape(message), out), out
 
 
 def test_rope_stretch_under_a_static_load_is_f_l_over_ea():
