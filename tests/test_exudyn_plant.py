@@ -60,11 +60,13 @@ def test_the_fmus_dipper_mass_reaches_the_multibody_model():
     ("rope_damping_ratio", float("nan"), "rope_damping_ratio = nan 1 is not a finite number"),
     ("dipper_mass", 0.0, "dipper_mass = 0.0 kg is below its minimum")])
 def test_a_non_physical_parameter_fails_initialisation_with_its_reason_at_error_level(parameter, value, message):
-    # In a child process: a Python FMU that failed inside the test process leaves objects that crash its GC later.
+    # With logging on (a pythonfmu FMU logs nothing with it off), in a child process: a Python FMU that failed
+    # inside the test process leaves objects that crash its garbage collection later.
     import subprocess
     import sys
     code = ("import sys\nfrom shovelsim import build\nfrom shovelsim.fmu import Fmu, FmuError\n"
-            f"try:\n    Fmu(build.fmu_path('ShovelPlantExudyn', 2), parameters={{{parameter!r}: float({str(value)!r})}})\n"
+            f"try:\n    Fmu(build.fmu_path('ShovelPlantExudyn', 2), parameters={{{parameter!r}: float({str(value)!r})}},"
+            " logging=True)\n"
             "except FmuError as err:\n    print(err)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120).stdout
     assert re.search(r"\[ERROR\] fmi2ExitInitializationMode: " + re.escape(message), out), out

@@ -19,7 +19,7 @@ from pythonfmu.enums import Fmi2Status
 # the rigid plant's declaration where it has one (unit, bounds, description), else given here.
 PARAMETERS = ["rope_stiffness", "rope_damping_ratio", "dipper_mass", "theta1_start", "theta2_start", "d3_start",
               "swing_coulomb", "swing_viscous", "crowd_coulomb", "crowd_viscous", "hoist_coulomb",
-              "hoist_viscous", "brake_torque", "internal_step"]
+              "hoist_viscous", "brake_torque", "brake_lock_speed", "internal_step"]
 OWN_PARAMETERS = {
     "rope_stiffness": {"unit": "N", "min": 1.0, "description": "Axial stiffness EA of the hoist ropes together"},
     "rope_damping_ratio": {"unit": "1", "min": 0.0, "max": 10.0,

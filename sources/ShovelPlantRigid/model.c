@@ -19,7 +19,6 @@
 
 #include "fmi/fmu_glue.h"
 
-#define LOCK_SPEED 1e-3 /* [rad/s] drum speed below which a set brake takes hold */
 
 typedef struct {
     double qdd[3];
@@ -290,7 +289,7 @@ FmuStatus model_step(Instance *inst, double t, double h)
                                           : -v->hoist_ratio * (rope[1] * s->qd[0] + rope[2] * s->qd[1] + rope[3] * s->qd[2]);
             Evaluation held;
             bool can_hold = evaluate(inst, s->q, s->qd, 0.0, s->slack, true, &held) && !held.slipping;
-            if (can_hold && (fabs(speed_after) < LOCK_SPEED || speed_after * speed_before < 0.0)) {
+            if (can_hold && (fabs(speed_after) < v->brake_lock_speed || speed_after * speed_before < 0.0)) {
                 if (s->slack) {
                     s->drum_speed = 0.0; /* the drum stops; the links go on without the rope */
                 } else {

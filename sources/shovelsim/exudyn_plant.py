@@ -290,7 +290,7 @@ class ExudynShovel:
                 w, w_dot = self._winch()
                 speed = self.p["hoist_ratio"] * w_dot
                 # the drum has stopped: its speed is small or has just changed sign
-                stopped = abs(speed) < 1e-2 or speed * self.last_drum_speed < 0.0
+                stopped = abs(speed) < self.p["brake_lock_speed"] or speed * self.last_drum_speed < 0.0
                 self.last_drum_speed = speed
                 if stopped:
                     mbs.SetObjectParameter(self.brake, "offset", w)

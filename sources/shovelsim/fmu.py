@@ -42,10 +42,14 @@ def _fmi2_callbacks(record):
 
 
 class Fmu:
-    """One instance of a co-simulation FMU, set up to the start of step mode."""
+    """One instance of a co-simulation FMU, set up to the start of step mode. logging: instantiate with
+    logging on and errors and warnings asked for (off by default: the C FMUs log those anyway; a pythonfmu FMU
+    logs nothing with logging off; with it on for every FMU, one Exudyn run ended in a heap corruption at exit,
+    not reproduced)."""
 
     def __init__(self, path: str | Path, parameters: dict | None = None, start_time: float = 0.0,
-                 instance_name: str | None = None, logger=None, unzipdir: str | Path | None = None):
+                 instance_name: str | None = None, logger=None, unzipdir: str | Path | None = None,
+                 logging: bool = False):
         self.path = Path(path)
         if not self.path.exists():
             raise FmuError(f"{self.path}: no such FMU (run 'make fmus')")
@@ -65,13 +69,13 @@ class Fmu:
         try:
             if self.fmi_version == 2:
                 self._callbacks = _fmi2_callbacks(self._record)
-                self.slave.instantiate(loggingOn=True, callbacks=self._callbacks)
+                self.slave.instantiate(loggingOn=logging, callbacks=self._callbacks)
             else:
-                self.slave.instantiate(loggingOn=True, logMessage=self._record_fmi3)
-            # Errors and warnings only: some FMUs (pythonfmu's) log nothing at all with logging off.
-            wanted = [c.name for c in md.logCategories if c.name in ("logStatusError", "logStatusWarning")]
-            if wanted:
-                self.slave.setDebugLogging(True, wanted)
+                self.slave.instantiate(loggingOn=logging, logMessage=self._record_fmi3)
+            if logging:  # errors and warnings only (a pythonfmu FMU logs nothing at all with logging off)
+                wanted = [c.name for c in md.logCategories if c.name in ("logStatusError", "logStatusWarning")]
+                if wanted:
+                    self.slave.setDebugLogging(True, wanted)
         except Exception as err:
             raise FmuError(f"{self.path.name}: instantiation failed: {err}{self._log_tail()}") from None
         try:

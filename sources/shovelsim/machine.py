@@ -100,6 +100,7 @@ def fmu_defaults(v: dict[str, float] | None = None) -> dict[str, float]:
         "hoist_coulomb": v["hoist.motors"] * v["hoist.coulomb_friction"],
         "hoist_viscous": v["hoist.motors"] * v["hoist.viscous_friction"],
         "brake_torque": v["hoist.brake_torque"],
+        "brake_lock_speed": v["hoist.brake_lock_speed"],
         "crowd_min": v["geometry.crowd_min"],
         "crowd_max": v["geometry.crowd_max"],
         "pin_mount_angle": v["geometry.pin_mount_angle"],
