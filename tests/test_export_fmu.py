@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import csv
 import json
+import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -16,7 +18,8 @@ from fmpy.validation import validate_fmu
 
 from shovelsim import cli, export_fmu, master, report_run, scenario
 
-FMUSIM = Path(__file__).resolve().parents[2] / "shared" / "tools" / "fmusim"
+# fmusim, the FMI reference importer (modelica/Reference-FMUs), when this machine has it: $FMUSIM or on PATH.
+FMUSIM = Path(os.environ.get("FMUSIM") or shutil.which("fmusim") or "/nonexistent/fmusim")
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +80,7 @@ def _in_a_child_process(path: Path, stop_time: float, interval: float, names: li
         return {key: data[key] for key in data.files}
 
 
-@pytest.mark.skipif(not FMUSIM.exists(), reason="fmusim lives in ../shared/tools (not in a user's clone)")
+@pytest.mark.skipif(not FMUSIM.exists(), reason="no fmusim here (set FMUSIM to its path, or put it on PATH)")
 def test_it_runs_in_fmusim_a_c_host(exported, tmp_path):
     _, path = exported
     result = tmp_path / "out.csv"

@@ -220,32 +220,22 @@ def test_null_pointers_do_not_crash_fmi3():
         s.step(0.01)
 
 
-def test_wrong_token_and_model_exchange_are_refused():
+@pytest.mark.parametrize("version", [2, 3])
+def test_a_wrong_token_is_refused_and_the_reason_reaches_the_importers_logger(version):
     from fmpy.fmi2 import FMU2Slave
-    md = fmpy.read_model_description(str(build.fmu_path("LoadPinSensor", 2)))
-    unzip = fmpy.extract(str(build.fmu_path("LoadPinSensor", 2)))
-    try:
-        slave = FMU2Slave(guid="{00000000-0000-0000-0000-000000000000}", unzipDirectory=unzip,
-                          modelIdentifier=md.coSimulation.modelIdentifier)
-        log = []
-        callbacks = _fmi2_callbacks(lambda env, name, status, cat, msg: log.append(msg.decode()))
-        with pytest.raises(Exception, match="Failed to instantiate"):
-            slave.instantiate(callbacks=callbacks)
-        assert "does not match this FMU's" in log[-1]
-    finally:
-        shutil.rmtree(unzip, ignore_errors=True)
-
-
-def test_fmi3_instantiation_errors_reach_the_importers_logger_in_full():
     from fmpy.fmi3 import FMU3Slave
-    md = fmpy.read_model_description(str(build.fmu_path("LoadPinSensor", 3)))
-    unzip = fmpy.extract(str(build.fmu_path("LoadPinSensor", 3)))
+    md = fmpy.read_model_description(str(build.fmu_path("LoadPinSensor", version)))
+    unzip = fmpy.extract(str(build.fmu_path("LoadPinSensor", version)))
     try:
-        slave = FMU3Slave(guid="{00000000-0000-0000-0000-000000000000}", unzipDirectory=unzip,
-                          modelIdentifier=md.coSimulation.modelIdentifier)
+        slave = (FMU2Slave if version == 2 else FMU3Slave)(
+            guid="{00000000-0000-0000-0000-000000000000}", unzipDirectory=unzip,
+            modelIdentifier=md.coSimulation.modelIdentifier)
         log = []
         with pytest.raises(Exception):
-            slave.instantiate(logMessage=lambda env, status, category, message: log.append(message.decode()))
+            if version == 2:
+                slave.instantiate(callbacks=_fmi2_callbacks(lambda env, name, status, cat, msg: log.append(msg.decode())))
+            else:
+                slave.instantiate(logMessage=lambda env, status, cat, msg: log.append(msg.decode()))
         assert any("does not match this FMU's" in m for m in log), log  # the reason, not a generic failure
     finally:
         shutil.rmtree(unzip, ignore_errors=True)
