@@ -55,57 +55,118 @@ static double friction(double speed, double coulomb, double viscous, double smoo
     return coulomb * tanh(speed / smoothing) + viscous * speed;
 }
 
+/* d friction / d speed */
+static double friction_slope(double speed, double coulomb, double viscous, double smoothing)
+{
+    double t = tanh(speed / smoothing);
+    return coulomb * (1.0 - t * t) / smoothing + viscous;
+}
+
 static double dot3(const double *a, const double *b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
 
-/* xdot = f(x, u) for payload M; *tension: the model's rope tension (for Method III). */
+/* xdot = f(x, u) for payload M, from the generated terms A q'' + h = tau; *tension: the model's rope tension
+ * (Method III's measurement). With jacobian (NX x NX, row-major) also F = df/dx, exact from the generated
+ * partial derivatives (the chain rule through A^-1: d q''/dx = A^-1 (d tau/dx - dh/dx - dA/dx q'')), and
+ * with dtension (NX) dT/dx. */
 static bool dynamics(const Instance *inst, const double x[NX], const Inputs *u, double payload, double xdot[NX],
-                     double *tension)
+                     double *tension, double *jacobian, double *dtension)
 {
     const Variables *v = &inst->d.v;
-    const ShovelParams *p = &inst->d.s.p;
+    const ModelState *s = &inst->d.s;
     const double *q = x, *qd = x + 3;
-    double A[9], h[3], rope[8];
-    shovel_mass_matrix(p, q, payload, A);
-    shovel_bias(p, q, qd, payload, h);
-    shovel_rope(p, q, qd, rope);
-    const double grad[3] = {rope[SHOVEL_ROPE_GRAD_THETA1], rope[SHOVEL_ROPE_GRAD_THETA2], rope[SHOVEL_ROPE_GRAD_D3]};
-    const double k = v->hoist_ratio, jh = v->hoist_inertia, curvature = rope[SHOVEL_ROPE_CURVATURE];
-    double rhs[3];
-    rhs[0] = v->swing_ratio * (u->swing - friction(v->swing_ratio * qd[0], v->swing_coulomb, v->swing_viscous,
-                                                   v->friction_speed)) - h[0];
+    const bool partials = jacobian || dtension;
+    double t[SHOVEL_PARTIALS];
+    if (partials) shovel_dynamics_partials(&s->p, q, qd, payload, t);
+    else shovel_dynamics_terms(&s->p, q, qd, payload, t);
+    const double *grad = t + SHOVEL_TERM_GRAD, *h = t + SHOVEL_TERM_H;
+    const double *dgrad = t + SHOVEL_TERM_DGRAD_DQ; /* dgrad[3 i + k] = d grad_i / d q_k */
+    const double curvature = t[SHOVEL_TERM_CURVATURE];
+    const double k = v->hoist_ratio, jh = v->hoist_inertia, sr = v->swing_ratio, cr = v->crowd_ratio;
+    const bool rope_force = u->method == METHOD_II; /* else the hoist drive through the drum's inertia */
+    double A[9], rhs[3];
+    memcpy(A, t + SHOVEL_TERM_A, sizeof A);
+    rhs[0] = sr * (u->swing - friction(sr * qd[0], v->swing_coulomb, v->swing_viscous, v->friction_speed)) - h[0];
     rhs[1] = -h[1];
-    rhs[2] = v->crowd_ratio * (u->crowd - friction(v->crowd_ratio * qd[2], v->crowd_coulomb, v->crowd_viscous,
-                                                   v->friction_speed)) - h[2];
+    rhs[2] = cr * (u->crowd - friction(cr * qd[2], v->crowd_coulomb, v->crowd_viscous, v->friction_speed)) - h[2];
+    const double drum_speed = -k * dot3(grad, qd);
     double fh = 0.0;
-    if (u->method == METHOD_II) {
+    if (rope_force) {
         for (int i = 0; i < 3; i++) rhs[i] -= u->tension * grad[i];
     } else {
-        fh = friction(-k * dot3(grad, qd), v->hoist_coulomb, v->hoist_viscous, v->friction_speed);
+        fh = friction(drum_speed, v->hoist_coulomb, v->hoist_viscous, v->friction_speed);
         for (int i = 0; i < 3; i++) {
             for (int j = 0; j < 3; j++) A[3 * i + j] += jh * k * k * grad[i] * grad[j];
             rhs[i] += -k * grad[i] * (u->hoist - fh) - jh * k * k * grad[i] * curvature;
         }
     }
-    double qdd[3];
-    if (!mat_solve(3, 1, A, rhs, qdd, NULL)) return false;
+    double lu[9], qdd[3];
+    int perm[3];
+    if (!mat_lu(3, A, lu, perm, NULL)) return false;
+    mat_lu_solve(3, 1, lu, perm, rhs, qdd);
+    if (!(isfinite(qdd[0]) && isfinite(qdd[1]) && isfinite(qdd[2]))) return false;
     for (int i = 0; i < 3; i++) {
         xdot[i] = qd[i];
         xdot[3 + i] = qdd[i];
     }
     if (tension) *tension = k * (u->hoist - fh + jh * k * (dot3(grad, qdd) + curvature));
-    return isfinite(qdd[0]) && isfinite(qdd[1]) && isfinite(qdd[2]);
+    if (!partials) return true;
+    /* B[i][c] = d rhs_i / d x_c - sum_j dA_ij / dx_c qdd_j; then d qdd / dx = A^-1 B. */
+    double B[3 * NX], dfh[NX] = {0};
+    const double fh_slope = rope_force ? 0.0 : friction_slope(drum_speed, v->hoist_coulomb, v->hoist_viscous,
+                                                              v->friction_speed);
+    for (int c = 0; c < 3; c++) {
+        const double *dA = t + SHOVEL_TERM_DA_DQ + 9 * c;
+        const double dgrad_c[3] = {dgrad[c], dgrad[3 + c], dgrad[6 + c]}; /* d grad / d q_c */
+        dfh[c] = fh_slope * -k * dot3(dgrad_c, qd);
+        dfh[3 + c] = fh_slope * -k * grad[c];
+        for (int i = 0; i < 3; i++) {
+            double dq = -t[SHOVEL_TERM_DH_DQ + 3 * i + c], dqd = -t[SHOVEL_TERM_DH_DQD + 3 * i + c];
+            if (rope_force) {
+                dq -= u->tension * dgrad_c[i];
+            } else {
+                dq += -k * dgrad_c[i] * (u->hoist - fh) + k * grad[i] * dfh[c] -
+                      jh * k * k * (dgrad_c[i] * curvature + grad[i] * t[SHOVEL_TERM_DCURVATURE_DQ + c]);
+                dqd += k * grad[i] * dfh[3 + c] - jh * k * k * grad[i] * t[SHOVEL_TERM_DCURVATURE_DQD + c];
+            }
+            double dA_qdd = dot3(dA + 3 * i, qdd);
+            if (!rope_force) /* d (jh k^2 grad grad^T) / d q_c */
+                dA_qdd += jh * k * k * (dgrad_c[i] * dot3(grad, qdd) + grad[i] * dot3(dgrad_c, qdd));
+            B[i * NX + c] = dq - dA_qdd;
+            B[i * NX + 3 + c] = dqd;
+        }
+    }
+    B[0 * NX + 3] -= sr * sr * friction_slope(sr * qd[0], v->swing_coulomb, v->swing_viscous, v->friction_speed);
+    B[2 * NX + 5] -= cr * cr * friction_slope(cr * qd[2], v->crowd_coulomb, v->crowd_viscous, v->friction_speed);
+    double dqdd[3 * NX];
+    mat_lu_solve(3, NX, lu, perm, B, dqdd);
+    if (jacobian) {
+        memset(jacobian, 0, sizeof(double) * NX * NX);
+        for (int i = 0; i < 3; i++) {
+            jacobian[i * NX + 3 + i] = 1.0;
+            memcpy(jacobian + (3 + i) * NX, dqdd + i * NX, sizeof(double) * NX);
+        }
+    }
+    if (dtension)
+        for (int c = 0; c < NX; c++) {
+            double dgrad_qdd = c < 3 ? dgrad[c] * qdd[0] + dgrad[3 + c] * qdd[1] + dgrad[6 + c] * qdd[2] : 0.0;
+            double dcurvature = t[c < 3 ? SHOVEL_TERM_DCURVATURE_DQ + c : SHOVEL_TERM_DCURVATURE_DQD + c - 3];
+            double grad_dqdd = grad[0] * dqdd[c] + grad[1] * dqdd[NX + c] + grad[2] * dqdd[2 * NX + c];
+            dtension[c] = k * (-dfh[c] + jh * k * (dgrad_qdd + grad_dqdd + dcurvature));
+        }
+    return true;
 }
 
-static bool rk4(const Instance *inst, const double x[NX], const Inputs *u, double payload, double dt, double out[NX])
+/* x(t + dt) by RK4 from x, whose derivative k1 the caller has. */
+static bool rk4(const Instance *inst, const double x[NX], const double k1[NX], const Inputs *u, double payload,
+                double dt, double out[NX])
 {
-    double k1[NX], k2[NX], k3[NX], k4[NX], y[NX];
-    if (!dynamics(inst, x, u, payload, k1, NULL)) return false;
+    double k2[NX], k3[NX], k4[NX], y[NX];
     for (int i = 0; i < NX; i++) y[i] = x[i] + 0.5 * dt * k1[i];
-    if (!dynamics(inst, y, u, payload, k2, NULL)) return false;
+    if (!dynamics(inst, y, u, payload, k2, NULL, NULL, NULL)) return false;
     for (int i = 0; i < NX; i++) y[i] = x[i] + 0.5 * dt * k2[i];
-    if (!dynamics(inst, y, u, payload, k3, NULL)) return false;
+    if (!dynamics(inst, y, u, payload, k3, NULL, NULL, NULL)) return false;
     for (int i = 0; i < NX; i++) y[i] = x[i] + dt * k3[i];
-    if (!dynamics(inst, y, u, payload, k4, NULL)) return false;
+    if (!dynamics(inst, y, u, payload, k4, NULL, NULL, NULL)) return false;
     for (int i = 0; i < NX; i++) out[i] = x[i] + dt / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
     return true;
 }
@@ -235,17 +296,9 @@ static bool filter_step(Instance *inst, int j, const Inputs *u, const double z[7
     ModelState *s = &inst->d.s;
     Filter *f = &s->filter[j];
     double M = s->bank_hypothesis[j];
-    /* Prediction. */
+    /* Prediction: RK4 from x, Phi = expm(F dt) with F exact at x. */
     double x_pred[NX], f0[NX], F[NX * NX], Fdt[NX * NX], Phi[NX * NX];
-    if (!rk4(inst, f->x, u, M, dt, x_pred) || !dynamics(inst, f->x, u, M, f0, NULL)) return false;
-    for (int c = 0; c < NX; c++) {
-        double xp[NX], fp[NX];
-        memcpy(xp, f->x, sizeof xp);
-        double eps = 1e-6 * fmax(1.0, fabs(xp[c]));
-        xp[c] += eps;
-        if (!dynamics(inst, xp, u, M, fp, NULL)) return false;
-        for (int r = 0; r < NX; r++) F[r * NX + c] = (fp[r] - f0[r]) / eps;
-    }
+    if (!dynamics(inst, f->x, u, M, f0, NULL, F, NULL) || !rk4(inst, f->x, f0, u, M, dt, x_pred)) return false;
     for (int i = 0; i < NX * NX; i++) Fdt[i] = F[i] * dt;
     if (!mat_expm(NX, Fdt, Phi)) return false;
     double T1[NX * NX], P_pred[NX * NX];
@@ -275,9 +328,12 @@ static bool filter_step(Instance *inst, int j, const Inputs *u, const double z[7
             {0.0, 0.0, v->crowd_ratio, u->crowd_gain * sigma_i},
             {-k * grad[0], -k * grad[1], -k * grad[2], u->method == METHOD_II ? 0.0 : u->hoist_gain * sigma_i},
             {-grad[0], -grad[1], -grad[2], u->method == METHOD_II ? v->tension_noise * u->tension : 0.0}};
+        double lu[9];
+        int perm[3];
+        if (!mat_lu(3, A, lu, perm, NULL)) return false;
         for (int i = 0; i < 4; i++) {
             if (inputs[i][3] == 0.0) continue;
-            if (!mat_solve(3, 1, A, inputs[i], x3, NULL)) return false;
+            mat_lu_solve(3, 1, lu, perm, inputs[i], x3);
             double var = inputs[i][3] * inputs[i][3] * dt; /* white per sample: density var * dt */
             for (int r = 0; r < 3; r++)
                 for (int c = 0; c < 3; c++) Qc[3 * r + c] += var * x3[r] * x3[c];
@@ -298,17 +354,8 @@ static bool filter_step(Instance *inst, int j, const Inputs *u, const double z[7
         hx[i] = x_pred[i];
     }
     if (m == 7) { /* Method III: z[6] is the rope tension (held on a short dropout) */
-        double xdot[NX], t0;
-        if (!dynamics(inst, x_pred, u, M, xdot, &t0)) return false;
-        hx[6] = t0;
-        for (int c = 0; c < NX; c++) {
-            double xp[NX], tp;
-            memcpy(xp, x_pred, sizeof xp);
-            double eps = 1e-6 * fmax(1.0, fabs(xp[c]));
-            xp[c] += eps;
-            if (!dynamics(inst, xp, u, M, xdot, &tp)) return false;
-            H[6 * NX + c] = (tp - t0) / eps;
-        }
+        double xdot[NX];
+        if (!dynamics(inst, x_pred, u, M, xdot, &hx[6], NULL, H + 6 * NX)) return false;
     }
     double PHt[NX * 7], S[49], r[7], Sinv_r[7], logdet;
     mat_mul_bt(NX, NX, m, P_pred, H, PHt);
@@ -317,12 +364,15 @@ static bool filter_step(Instance *inst, int j, const Inputs *u, const double z[7
         S[i * m + i] += r_diag[i];
         r[i] = z[i] - hx[i];
     }
-    if (!mat_solve(m, 1, S, r, Sinv_r, &logdet)) return false;
-    /* K = P H^T S^-1: solve S K^T = H P. */
+    /* One factorisation of S for the likelihood and the gain K = P H^T S^-1 (S K^T = H P). */
+    double S_lu[49];
+    int S_perm[7];
+    if (!mat_lu(m, S, S_lu, S_perm, &logdet)) return false;
+    mat_lu_solve(m, 1, S_lu, S_perm, r, Sinv_r);
     double HP[7 * NX], Kt[7 * NX], K[NX * 7];
     for (int i = 0; i < m; i++)
         for (int c = 0; c < NX; c++) HP[i * NX + c] = PHt[c * m + i];
-    if (!mat_solve(m, NX, S, HP, Kt, NULL)) return false;
+    mat_lu_solve(m, NX, S_lu, S_perm, HP, Kt);
     for (int i = 0; i < NX; i++)
         for (int c = 0; c < m; c++) K[i * m + c] = Kt[c * NX + i];
     for (int i = 0; i < NX; i++) {

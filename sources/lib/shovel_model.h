@@ -68,6 +68,18 @@ typedef struct {
 #define SHOVEL_POINT_DIPPER_Z 3
 #define SHOVEL_POINT_PAYLOAD_X 4
 #define SHOVEL_POINT_PAYLOAD_Z 5
+#define SHOVEL_TERM_A 0
+#define SHOVEL_TERM_H 9
+#define SHOVEL_TERM_GRAD 12
+#define SHOVEL_TERM_CURVATURE 15
+#define SHOVEL_TERM_DA_DQ 16
+#define SHOVEL_TERM_DH_DQ 43
+#define SHOVEL_TERM_DH_DQD 52
+#define SHOVEL_TERM_DGRAD_DQ 61
+#define SHOVEL_TERM_DCURVATURE_DQ 70
+#define SHOVEL_TERM_DCURVATURE_DQD 73
+#define SHOVEL_TERMS 16
+#define SHOVEL_PARTIALS 76
 
 /* the reference configuration q: handle horizontal, bail pin under the sheave's front edge */
 FMU_INTERNAL void shovel_reference_configuration(const ShovelParams *p, double out[3]);
@@ -81,5 +93,9 @@ FMU_INTERNAL void shovel_rope(const ShovelParams *p, const double q[3], const do
 FMU_INTERNAL void shovel_points(const ShovelParams *p, const double q[3], double out[6]);
 /* kinetic and potential energy of the links [J] */
 FMU_INTERNAL void shovel_energy(const ShovelParams *p, const double q[3], const double qd[3], double payload, double out[2]);
+/* A, h, the rope's grad and curvature in one evaluation, at the SHOVEL_TERM_* offsets */
+FMU_INTERNAL void shovel_dynamics_terms(const ShovelParams *p, const double q[3], const double qd[3], double payload, double out[16]);
+/* the dynamics terms and their partial derivatives, at the SHOVEL_TERM_* offsets; dA_dq[9 k + 3 i + j] = dA_ij/dq_k, dh_dq[3 i + k] = dh_i/dq_k (likewise dh_dqd, dgrad_dq) */
+FMU_INTERNAL void shovel_dynamics_partials(const ShovelParams *p, const double q[3], const double qd[3], double payload, double out[76]);
 
 #endif

@@ -27,6 +27,8 @@ import sys
 from pathlib import Path
 
 import sympy as sp
+from sympy.printing.c import C99CodePrinter
+from sympy.printing.precedence import precedence
 
 ROOT = Path(__file__).resolve().parents[2]
 C_HEADER = ROOT / "sources" / "lib" / "shovel_model.h"
@@ -60,6 +62,11 @@ PARAMETERS = {
 ROPE_OUTPUTS = ("length", "grad_theta1", "grad_theta2", "grad_d3", "curvature", "alpha",
                 "pin_x", "pin_y")
 POINT_OUTPUTS = ("bail_x", "bail_z", "dipper_x", "dipper_z", "payload_x", "payload_z")
+# The estimator's per-sample terms in one function (shared subexpressions), and with their exact partial
+# derivatives for its Jacobian (docs/estimator.md): name, length; the C header gets each one's offset.
+TERM_OUTPUTS = (("A", 9), ("h", 3), ("grad", 3), ("curvature", 1))
+PARTIAL_OUTPUTS = TERM_OUTPUTS + (("dA_dq", 27), ("dh_dq", 9), ("dh_dqd", 9), ("dgrad_dq", 9),
+                                  ("dcurvature_dq", 3), ("dcurvature_dqd", 3))
 
 
 def derive():
@@ -117,10 +124,17 @@ def derive():
     points = {"bail_x": bail[0], "bail_z": bail[1], "dipper_x": dipper[0], "dipper_z": dipper[1],
               "payload_x": payload[0], "payload_z": payload[1]}
     energy = {"kinetic": kinetic, "potential": potential}
+    A_list = [A[i, j] for i in range(3) for j in range(3)]
+    terms = A_list + h + grad + [curvature]
+    # dA_dq[9 k + 3 i + j] = dA_ij/dq_k; dh_dq[3 i + k] = dh_i/dq_k (likewise dh_dqd, dgrad_dq).
+    partials = (terms + [sp.diff(a, x) for x in q for a in A_list]
+                + [sp.diff(h[i], x) for i in range(3) for x in q] + [sp.diff(h[i], x) for i in range(3) for x in qd]
+                + [sp.diff(grad[i], x) for i in range(3) for x in q]
+                + [sp.diff(curvature, x) for x in q] + [sp.diff(curvature, x) for x in qd])
     # The reference configuration: handle horizontal, the bail pin under the sheave's front edge, so the
     # dipper-side rope leg hangs vertically (the rope-length and crowd references of every FMU).
     reference = [sp.Integer(0), sp.Integer(0), P["sheave_x"] + P["sheave_radius"] - P["saddle_x"]]
-    return {"reference": reference, "A": [A[i, j] for i in range(3) for j in range(3)], "h": h, "rope": [rope[k] for k in ROPE_OUTPUTS],
+    return {"reference": reference, "A": A_list, "h": h, "terms": terms, "partials": partials, "rope": [rope[k] for k in ROPE_OUTPUTS],
             "points": [points[k] for k in POINT_OUTPUTS], "energy": [energy["kinetic"], energy["potential"]]}
 
 
@@ -133,7 +147,42 @@ FUNCTIONS = (
     ("rope", "rope", ("q", "qd"), len(ROPE_OUTPUTS), "hoist rope: " + ", ".join(ROPE_OUTPUTS)),
     ("points", "points", ("q",), len(POINT_OUTPUTS), "positions [m]: " + ", ".join(POINT_OUTPUTS)),
     ("energy", "energy", ("q", "qd", "payload"), 2, "kinetic and potential energy of the links [J]"),
+    ("dynamics_terms", "terms", ("q", "qd", "payload"), sum(n for _, n in TERM_OUTPUTS),
+     "A, h, the rope's grad and curvature in one evaluation, at the SHOVEL_TERM_* offsets"),
+    ("dynamics_partials", "partials", ("q", "qd", "payload"), sum(n for _, n in PARTIAL_OUTPUTS),
+     "the dynamics terms and their partial derivatives, at the SHOVEL_TERM_* offsets; dA_dq[9 k + 3 i + j] = "
+     "dA_ij/dq_k, dh_dq[3 i + k] = dh_i/dq_k (likewise dh_dqd, dgrad_dq)"),
 )
+
+
+def _offsets(outputs):
+    offsets, at = [], 0
+    for name, n in outputs:
+        offsets.append((name, at))
+        at += n
+    return offsets
+
+
+class _CPrinter(C99CodePrinter):
+    """C99 with small integer and half-integer powers as products of the base (and of its sqrt): exact
+    to the rounding, and no libm pow() call in the estimator's inner loop."""
+
+    def _print_Pow(self, expr):
+        exponent = expr.exp
+        if exponent.is_Rational and exponent.q in (1, 2) and 0 < abs(exponent.p) <= 12:
+            base = self.parenthesize(expr.base, precedence(expr))
+            factors = [base] * (abs(exponent.p) // exponent.q)  # x^(p/2) = x^((p-1)/2) sqrt(x)
+            if exponent.q == 2:
+                factors.append(f"sqrt({self._print(expr.base)})")
+            product = "*".join(factors)
+            if len(factors) > 1:
+                product = f"({product})"
+            return f"1.0/{product}" if exponent < 0 else product
+        return super()._print_Pow(expr)
+
+
+def _ccode(expr) -> str:
+    return _CPrinter().doprint(expr)
 
 
 def _uses(expressions, name):
@@ -155,7 +204,10 @@ def generate() -> dict[Path, str]:
         *[f"    .{name} = (v)->{name}, \\" for name in PARAMETERS],
         "})", "",
         *[f"#define SHOVEL_ROPE_{k.upper()} {i}" for i, k in enumerate(ROPE_OUTPUTS)],
-        *[f"#define SHOVEL_POINT_{k.upper()} {i}" for i, k in enumerate(POINT_OUTPUTS)], "",
+        *[f"#define SHOVEL_POINT_{k.upper()} {i}" for i, k in enumerate(POINT_OUTPUTS)],
+        *[f"#define SHOVEL_TERM_{k.upper()} {i}" for k, i in _offsets(PARTIAL_OUTPUTS)],
+        f"#define SHOVEL_TERMS {sum(n for _, n in TERM_OUTPUTS)}",
+        f"#define SHOVEL_PARTIALS {sum(n for _, n in PARTIAL_OUTPUTS)}", "",
     ]
     source = ["/* Generated by shovelsim.shovel_model (sympy): do not edit. */", "#include <math.h>", "",
               '#include "lib/shovel_model.h"', ""]
@@ -186,9 +238,9 @@ def generate() -> dict[Path, str]:
                     if f"{a}{i}" in used:
                         source.append(f"    const double {a}{i} = {a}[{i}];")
         for sym, expr in subs:
-            source.append(f"    const double {sym} = {sp.ccode(expr)};")
+            source.append(f"    const double {sym} = {_ccode(expr)};")
         for i, expr in enumerate(reduced):
-            source.append(f"    out[{i}] = {sp.ccode(expr)};")
+            source.append(f"    out[{i}] = {_ccode(expr)};")
         source.append("}")
         source.append("")
         py_args = ["p"] + list(args)
