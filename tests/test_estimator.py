@@ -7,8 +7,8 @@ import math
 
 import numpy as np
 import pytest
-from scipy.linalg import expm
 
+from shovelsim import estimator_reference as reference
 from shovelsim import kinematics, machine, master, report_run, scenario
 from shovelsim import shovel_model_generated as model
 
@@ -22,59 +22,6 @@ COUNTS = V["sensors.resolver_counts"]
 
 
 # ---- one step against numpy ------------------------------------------------------------------------
-
-def friction(w, coulomb, viscous, smoothing=0.5):
-    return coulomb * math.tanh(w / smoothing) + viscous * w
-
-
-def f_method_ii(x, u, M):
-    """Method II dynamics written here from docs/theory.md: A q'' + h = tau, tau from swing, crowd and rope tension."""
-    q, qd = x[:3], x[3:]
-    A = np.array(model.mass_matrix(P, q, M)).reshape(3, 3)
-    h = np.array(model.bias(P, q, qd, M))
-    grad = np.array(model.rope(P, q, qd)[1:4])
-    qdd = np.linalg.solve(A, swing_crowd_torques(qd, u) - h - u["tension"] * grad)
-    return np.concatenate([qd, qdd])
-
-
-def swing_crowd_torques(qd, u):
-    return np.array([P["swing_ratio"] * (u["swing"] - friction(P["swing_ratio"] * qd[0], D["swing_coulomb"], D["swing_viscous"])),
-                     0.0,
-                     P["crowd_ratio"] * (u["crowd"] - friction(P["crowd_ratio"] * qd[2], D["crowd_coulomb"], D["crowd_viscous"]))])
-
-
-def method_iii(x, u, M):
-    """Method III from docs/theory.md: the hoist drive's torque through the drum (inertia J_h, friction f_h) on
-    the rope, A q'' + h = tau - k grad (T_h - f_h - J_h k (grad . q'' + curvature)); returns (x', rope tension)."""
-    q, qd = x[:3], x[3:]
-    k, jh = D["hoist_ratio"], D["hoist_inertia"]
-    rope = model.rope(P, q, qd)
-    grad, curvature = np.array(rope[1:4]), rope[4]
-    fh = friction(-k * grad @ qd, D["hoist_coulomb"], D["hoist_viscous"])
-    A = np.array(model.mass_matrix(P, q, M)).reshape(3, 3) + jh * k * k * np.outer(grad, grad)
-    rhs = (swing_crowd_torques(qd, u) - np.array(model.bias(P, q, qd, M)) - k * grad * (u["hoist"] - fh)
-           - jh * k * k * grad * curvature)
-    qdd = np.linalg.solve(A, rhs)
-    return np.concatenate([qd, qdd]), k * (u["hoist"] - fh + jh * k * (grad @ qdd + curvature))
-
-
-def f_method_iii(x, u, M):
-    return method_iii(x, u, M)[0]
-
-
-def jacobian(f, x):
-    """df/dx by Richardson-extrapolated central differences (error ~1e-10, independent of the generated partials)."""
-    columns = []
-    for c in range(len(x)):
-        def central(e):
-            xp, xm = x.copy(), x.copy()
-            xp[c] += e
-            xm[c] -= e
-            return (np.asarray(f(xp)) - np.asarray(f(xm))) / (2 * e)
-        e = 1e-4 * max(1.0, abs(x[c]))
-        columns.append((4 * central(e / 2) - central(e)) / 3)
-    return np.array(columns).T
-
 
 def measurement(counts, speeds, theta2_guess=0.0):
     """z from resolver counts and motor speeds, as docs/theory.md says: q through the kinematics, q' through the Jacobian."""
@@ -107,8 +54,8 @@ def inputs_for(x_true, swing_current, crowd_current, tension):
 
 @pytest.mark.parametrize("method", [2, 3])
 def test_one_cdekf_step_matches_an_independent_numpy_implementation(method):
-    """Reset and one predict-update of a two-filter bank against numpy: RK4, F by central differences of the
-    dynamics written here (the FMU's F is generated from the sympy model's partials), scipy's expm, the exact
+    """Reset and one predict-update of a two-filter bank against numpy (shovelsim.estimator_reference): RK4, F
+    by central differences (the FMU's F is generated from the sympy model's partials), scipy's expm, the exact
     white-noise-acceleration Qd, the Kalman update; Method III with the tension's row in H."""
     from shovelsim import drive_tables
     hypotheses = (60000.0, 100000.0)
@@ -132,50 +79,17 @@ def test_one_cdekf_step_matches_an_independent_numpy_implementation(method):
         state = np.array([est.get(f"state[{i}]") for i in range(1, 7)])
         probabilities = np.array([est.get("probability[1]"), est.get("probability[2]")])
 
-    f = f_method_ii if method == 2 else f_method_iii
     z1, g1 = measurement(c1, s1)
     z2, g2 = measurement(c2, s2, theta2_guess=z1[1])
     R1, R2 = noise(g1), noise(g2)
     if method == 3:
-        z1, z2 = np.append(z1, tension), np.append(z2, tension)
-        R2 = np.append(R2, (0.035 * tension) ** 2)
+        z2, R2 = np.append(z2, tension), np.append(R2, (0.035 * tension) ** 2)
     posterior, logliks = [], []
     for M in hypotheses:
-        x, Pcov = z1[:6].copy(), np.diag(4 * R1)
-        # prediction: RK4 of the non-linear dynamics, Phi = expm(F dt), white-noise acceleration Qd
-        k1 = f(x, u, M)
-        k2 = f(x + dt / 2 * k1, u, M)
-        k3 = f(x + dt / 2 * k2, u, M)
-        k4 = f(x + dt * k3, u, M)
-        x_pred = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        Phi = expm(jacobian(lambda y: f(y, u, M), x) * dt)
-        # input noise (5 A on the measured currents, 3.5 % on the tension) through A^-1 at the middle hypothesis
-        A = np.array(model.mass_matrix(P, x[:3], hypotheses[1])).reshape(3, 3)
-        grad = np.array(model.rope(P, x[:3], x[3:])[1:4])
-        inputs = [(np.array([P["swing_ratio"], 0, 0]), 2 * V["swing.torque_constant"] * 5.0),
-                  (np.array([0, 0, P["crowd_ratio"]]), V["crowd.torque_constant"] * 5.0)]
-        if method == 2:
-            inputs.append((-grad, 0.035 * tension))
-        else:  # the drum's inertia on the rope, and the hoist current's noise
-            A = A + D["hoist_inertia"] * D["hoist_ratio"] ** 2 * np.outer(grad, grad)
-            inputs.append((-D["hoist_ratio"] * grad, hoist_gain * 5.0))
-        Qc = np.diag([0.003 ** 2, 0.001 ** 2, 0.015 ** 2])
-        for force, sigma in inputs:
-            b = np.linalg.solve(A, force)
-            Qc = Qc + sigma ** 2 * dt * np.outer(b, b)
-        Qd = np.block([[Qc * dt ** 3 / 3, Qc * dt ** 2 / 2], [Qc * dt ** 2 / 2, Qc * dt]])
-        P_pred = Phi @ Pcov @ Phi.T + Qd
-        # update
-        H, hx = np.eye(6), x_pred
-        if method == 3:
-            H = np.vstack([H, jacobian(lambda y: [method_iii(y, u, M)[1]], x_pred)])
-            hx = np.append(x_pred, method_iii(x_pred, u, M)[1])
-        S = H @ P_pred @ H.T + np.diag(R2)
-        r = z2 - hx
-        Kg = P_pred @ H.T @ np.linalg.inv(S)
-        x_new = x_pred + Kg @ r
-        posterior.append(x_new)
-        logliks.append(-0.5 * (r @ np.linalg.solve(S, r) + np.linalg.slogdet(S)[1] + len(r) * math.log(2 * math.pi)))
+        x, _, loglik = reference.cdekf_step(z1.copy(), np.diag(4 * R1), z2, R2, u, M, method, dt,
+                                            reference_mass=hypotheses[1], hoist_gain=hoist_gain)
+        posterior.append(x)
+        logliks.append(loglik)
     log_mu = np.log(0.5) + np.array(logliks)
     mu = np.exp(log_mu - log_mu.max())
     mu /= mu.sum()

@@ -61,3 +61,16 @@ def test_solve_and_log_determinant(lib):
     assert lib.mat_solve(6, 2, ptr(np.ascontiguousarray(a)), ptr(np.ascontiguousarray(b)), ptr(x), ctypes.byref(logdet))
     assert np.allclose(x, np.linalg.solve(a, b), rtol=1e-12)
     assert logdet.value == pytest.approx(np.linalg.slogdet(a)[1], rel=1e-12)
+
+
+@pytest.mark.parametrize("norm", [0.01, 0.0149, 0.016, 0.25, 0.26, 0.95, 0.96, 2.09, 2.1, 5.3, 5.4, 40.0])
+def test_expm_of_every_pade_degree_matches_scipy_to_the_rounding(lib, norm):
+    """Degrees 3, 5, 7, 9 and 13 with squaring, each side of the 1-norm bounds that choose them (Higham 2005);
+    the estimator's F dt has 1-norms of 0.01..0.5 over its operating range (degrees 3..7)."""
+    rng = np.random.default_rng(int(norm * 1000))
+    a = rng.normal(size=(6, 6))
+    a = np.ascontiguousarray(a * norm / np.abs(a).sum(axis=0).max())
+    e = np.zeros((6, 6))
+    assert lib.mat_expm(6, ptr(a), ptr(e))
+    ref = expm(a)
+    assert np.abs(e - ref).max() <= 1e-14 * max(1.0, np.abs(ref).max()) * max(1.0, norm)

@@ -347,32 +347,40 @@ static bool filter_step(Instance *inst, int j, const Inputs *u, const double z[7
             P_pred[(3 + r) * NX + c] += q * dt * dt / 2.0;
             P_pred[(3 + r) * NX + 3 + c] += q * dt;
         }
-    /* Update: H = [I; dTp/dx] (Method III adds the tension row). */
-    double H[7 * NX] = {0}, hx[7];
-    for (int i = 0; i < NX; i++) {
-        H[i * NX + i] = 1.0;
-        hx[i] = x_pred[i];
-    }
+    /* Update. H = [I; h], h (Method III's tension row, m == 7) dT/dx: P H^T = [P | P h^T] and
+     * S = H P H^T + R are written out rather than multiplied by the identity. */
+    double h[NX], hx[7], Ph[NX] = {0};
+    memcpy(hx, x_pred, sizeof x_pred);
     if (m == 7) { /* Method III: z[6] is the rope tension (held on a short dropout) */
         double xdot[NX];
-        if (!dynamics(inst, x_pred, u, M, xdot, &hx[6], NULL, H + 6 * NX)) return false;
+        if (!dynamics(inst, x_pred, u, M, xdot, &hx[6], NULL, h)) return false;
+        for (int a = 0; a < NX; a++) Ph[a] = dot3(P_pred + a * NX, h) + dot3(P_pred + a * NX + 3, h + 3);
     }
     double PHt[NX * 7], S[49], r[7], Sinv_r[7], logdet;
-    mat_mul_bt(NX, NX, m, P_pred, H, PHt);
-    mat_mul(m, NX, m, H, PHt, S);
+    for (int a = 0; a < NX; a++) {
+        for (int b = 0; b < NX; b++) PHt[a * m + b] = S[a * m + b] = P_pred[a * NX + b];
+        if (m == 7) PHt[a * m + 6] = S[a * m + 6] = S[6 * m + a] = Ph[a];
+    }
+    if (m == 7) S[48] = dot3(h, Ph) + dot3(h + 3, Ph + 3);
     for (int i = 0; i < m; i++) {
         S[i * m + i] += r_diag[i];
         r[i] = z[i] - hx[i];
     }
-    /* One factorisation of S for the likelihood and the gain K = P H^T S^-1 (S K^T = H P). */
-    double S_lu[49];
+    /* One factorisation of S for the likelihood and the gain K = P H^T S^-1 (S K^T = H P); each size its own
+     * call, so the inline kernels unroll for it. */
+    double S_lu[49], HP[7 * NX], Kt[7 * NX], K[NX * 7];
     int S_perm[7];
-    if (!mat_lu(m, S, S_lu, S_perm, &logdet)) return false;
-    mat_lu_solve(m, 1, S_lu, S_perm, r, Sinv_r);
-    double HP[7 * NX], Kt[7 * NX], K[NX * 7];
     for (int i = 0; i < m; i++)
         for (int c = 0; c < NX; c++) HP[i * NX + c] = PHt[c * m + i];
-    mat_lu_solve(m, NX, S_lu, S_perm, HP, Kt);
+    if (m == 7) {
+        if (!mat_lu(7, S, S_lu, S_perm, &logdet)) return false;
+        mat_lu_solve(7, 1, S_lu, S_perm, r, Sinv_r);
+        mat_lu_solve(7, NX, S_lu, S_perm, HP, Kt);
+    } else {
+        if (!mat_lu(6, S, S_lu, S_perm, &logdet)) return false;
+        mat_lu_solve(6, 1, S_lu, S_perm, r, Sinv_r);
+        mat_lu_solve(6, NX, S_lu, S_perm, HP, Kt);
+    }
     for (int i = 0; i < NX; i++)
         for (int c = 0; c < m; c++) K[i * m + c] = Kt[c * NX + i];
     for (int i = 0; i < NX; i++) {
@@ -382,9 +390,9 @@ static bool filter_step(Instance *inst, int j, const Inputs *u, const double z[7
     }
     /* Joseph form: P = (I - K H) P- (I - K H)^T + K R K^T. */
     double IKH[NX * NX], T2[NX * NX], P_new[NX * NX];
-    mat_mul(NX, m, NX, K, H, IKH);
-    for (int i = 0; i < NX * NX; i++) IKH[i] = -IKH[i];
-    for (int i = 0; i < NX; i++) IKH[i * NX + i] += 1.0;
+    for (int a = 0; a < NX; a++)
+        for (int b = 0; b < NX; b++)
+            IKH[a * NX + b] = (a == b) - K[a * m + b] - (m == 7 ? K[a * m + 6] * h[b] : 0.0);
     mat_mul(NX, NX, NX, IKH, P_pred, T2);
     mat_mul_bt(NX, NX, NX, T2, IKH, P_new);
     for (int a = 0; a < NX; a++)

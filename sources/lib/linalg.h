@@ -90,6 +90,97 @@ inline void mat_lu_solve(int n, int k, const double *lu, const int *perm, const 
 FMU_INTERNAL bool mat_solve(int n, int k, const double *a, const double *b, double *x, double *logdet);
 /* e = exp(a) for an n-by-n a (Higham 2005, as scipy.linalg.expm): the Pade approximant of the lowest degree
  * 3, 5, 7, 9 whose backward error bound holds at a's 1-norm, else degree 13 with scaling and squaring. */
-FMU_INTERNAL bool mat_expm(int n, const double *a, double *e);
+inline bool mat_expm(int n, const double *a, double *e)
+{
+    /* Pade coefficients b_0..b_m, and the 1-norm up to which degree m is accurate to the unit roundoff */
+    static const double pade3[] = {120.0, 60.0, 12.0, 1.0};
+    static const double pade5[] = {30240.0, 15120.0, 3360.0, 420.0, 30.0, 1.0};
+    static const double pade7[] = {17297280.0, 8648640.0, 1995840.0, 277200.0, 25200.0, 1512.0, 56.0, 1.0};
+    static const double pade9[] = {17643225600.0, 8821612800.0, 2075673600.0, 302702400.0, 30270240.0,
+                                   2162160.0, 110880.0, 3960.0, 90.0, 1.0};
+    static const double pade13[] = {64764752532480000.0, 32382376266240000.0, 7771770303897600.0,
+                                    1187353796428800.0,  129060195264000.0,   10559470521600.0,
+                                    670442572800.0,      33522128640.0,       1323241920.0,
+                                    40840800.0,          960960.0,            16380.0,
+                                    182.0,               1.0};
+    static const double *const low_b[] = {pade3, pade5, pade7, pade9};
+    static const int low_degree[] = {3, 5, 7, 9};
+    static const double low_theta[] = {1.495585217958292e-2, 2.539398330063230e-1, 9.504178996162932e-1,
+                                       2.097847961257068e0};
+    const double theta13 = 5.371920351148152;
+    if (n > LINALG_MAX) return false;
+    double norm = 0.0; /* 1-norm */
+    for (int j = 0; j < n; j++) {
+        double s = 0.0;
+        for (int i = 0; i < n; i++) s += fabs(a[i * n + j]);
+        norm = fmax(norm, s);
+    }
+    if (!isfinite(norm)) return false;
+    int nn = n * n;
+    /* zero-initialised: GCC cannot see that only the n x n corner is read */
+    double A[LINALG_MAX * LINALG_MAX] = {0}, pw[4][LINALG_MAX * LINALG_MAX] = {{0}}, U[LINALG_MAX * LINALG_MAX] = {0},
+           V[LINALG_MAX * LINALG_MAX] = {0}, T[LINALG_MAX * LINALG_MAX] = {0}, P[LINALG_MAX * LINALG_MAX] = {0},
+           Q[LINALG_MAX * LINALG_MAX] = {0};
+    double *A2 = pw[0], *A4 = pw[1], *A6 = pw[2];
+    int squarings = 0;
+    int low = -1;
+    for (int d = 0; d < 4 && low < 0; d++)
+        if (norm <= low_theta[d]) low = d;
+    if (low >= 0) {
+        /* U = A sum_odd b_k A^(k-1), V = sum_even b_k A^k over the powers A^2, A^4, ... the degree needs */
+        const double *b = low_b[low];
+        int half = low_degree[low] / 2; /* the powers A^2 .. A^(2 half) */
+        memcpy(A, a, sizeof(double) * nn);
+        mat_mul(n, n, n, A, A, pw[0]);
+        for (int k = 1; k < half; k++) mat_mul(n, n, n, pw[k - 1], pw[0], pw[k]);
+        for (int i = 0; i < nn; i++) {
+            T[i] = 0.0;
+            V[i] = 0.0;
+            for (int k = 1; k <= half; k++) {
+                T[i] += b[2 * k + 1] * pw[k - 1][i];
+                V[i] += b[2 * k] * pw[k - 1][i];
+            }
+        }
+        for (int i = 0; i < n; i++) {
+            T[i * n + i] += b[1];
+            V[i * n + i] += b[0];
+        }
+        mat_mul(n, n, n, A, T, U);
+    } else {
+        const double *b = pade13;
+        squarings = norm > theta13 ? (int)ceil(log2(norm / theta13)) : 0;
+        double scale = ldexp(1.0, -squarings);
+        for (int i = 0; i < nn; i++) A[i] = a[i] * scale;
+        mat_mul(n, n, n, A, A, A2);
+        mat_mul(n, n, n, A2, A2, A4);
+        mat_mul(n, n, n, A4, A2, A6);
+        /* U = A [A6 (b13 A6 + b11 A4 + b9 A2) + b7 A6 + b5 A4 + b3 A2 + b1 I] */
+        for (int i = 0; i < nn; i++) T[i] = b[13] * A6[i] + b[11] * A4[i] + b[9] * A2[i];
+        mat_mul(n, n, n, A6, T, U);
+        for (int i = 0; i < nn; i++) U[i] += b[7] * A6[i] + b[5] * A4[i] + b[3] * A2[i];
+        for (int i = 0; i < n; i++) U[i * n + i] += b[1];
+        mat_mul(n, n, n, A, U, T);
+        memcpy(U, T, sizeof(double) * nn);
+        /* V = A6 (b12 A6 + b10 A4 + b8 A2) + b6 A6 + b4 A4 + b2 A2 + b0 I */
+        for (int i = 0; i < nn; i++) T[i] = b[12] * A6[i] + b[10] * A4[i] + b[8] * A2[i];
+        mat_mul(n, n, n, A6, T, V);
+        for (int i = 0; i < nn; i++) V[i] += b[6] * A6[i] + b[4] * A4[i] + b[2] * A2[i];
+        for (int i = 0; i < n; i++) V[i * n + i] += b[0];
+    }
+    for (int i = 0; i < nn; i++) {
+        P[i] = V[i] + U[i];
+        Q[i] = V[i] - U[i];
+    }
+    double lu[LINALG_MAX * LINALG_MAX];
+    int perm[LINALG_MAX];
+    if (!mat_lu(n, Q, lu, perm, NULL)) return false;
+    mat_lu_solve(n, n, lu, perm, P, e); /* e = (V - U)^-1 (V + U) */
+    for (int s = 0; s < squarings; s++) {
+        mat_mul(n, n, n, e, e, T);
+        memcpy(e, T, sizeof(double) * nn);
+    }
+    return true;
+}
+
 
 #endif

@@ -3,7 +3,12 @@
 PayloadEstimator: wall time of one 10 ms sample for n = 8..128 filters, as a real-time factor at
 100 Hz (the cost per filter should stay flat: linear in n).
 
-Closed loop: the truck-loading scenarios' real-time factor per plant and where the wall time goes.
+PayloadEstimator against shovelsim.estimator_reference, the same filter step in numpy (the test oracle),
+one sample of a 64-filter bank each, in the same run.
+
+Closed loop: the truck-loading scenarios' real-time factor per plant, where the wall time goes and
+each FMU's cost per doStep. Engines: the same rigid scenario in the same run under the Python master,
+as one FMU container (``shovelsim export-fmu``, stepped by fmpy) and as SSP in libcosim, as ratios.
 Campaign: single-pass runs per minute per core. The last table collects every figure.
 
 LoadPinProcessor: cost per sample [us] for both solvers, Newton iterations (median, max) over
@@ -67,14 +72,14 @@ def closed_loop_real_time_factor(scenario_file: str = "truck-loading.toml", stop
             "step_time": result.step_time}
 
 
-def estimator_cost(n_filters: int, samples: int = 200) -> dict:
+def estimator_cost(n_filters: int, samples: int = 200, method: int = 3) -> dict:
     """Wall time of one estimator sample with n filters, inside a loaded swing (the bank running)."""
     import math
     from . import kinematics, machine
     p = machine.model_parameters()
     v = machine.load()
     k, counts = v["hoist.rope_force_per_torque"], v["sensors.resolver_counts"]
-    with Fmu(fmu_path("PayloadEstimator", 2), parameters={"n_filters": n_filters, "method": 3}) as est:
+    with Fmu(fmu_path("PayloadEstimator", 2), parameters={"n_filters": n_filters, "method": method}) as est:
         def feed(i):
             q = (0.3 + 0.002 * i, 0.25, 10.5)
             psi = kinematics.motors_from_q(p, q, k)
@@ -91,6 +96,68 @@ def estimator_cost(n_filters: int, samples: int = 200) -> dict:
             elapsed += time.perf_counter() - t0
     per_sample = elapsed / samples
     return {"n": n_filters, "us_per_sample": per_sample * 1e6, "real_time_factor": 0.01 / per_sample}
+
+
+def numpy_bank_cost(n_filters: int = 64, method: int = 2, samples: int = 1) -> float:
+    """Wall time [s] of one sample of an n-filter bank in numpy (shovelsim.estimator_reference; its F by
+    Richardson differences, 25 model evaluations a filter where the C FMU evaluates the generated partials once)."""
+    from . import estimator_reference as reference
+    x = np.array([0.3, 0.25, 10.5, 0.2, 0.01, -0.02])
+    m = 6 if method == 2 else 7
+    z, R = np.append(x, 1.7e6)[:m], np.append(np.full(6, 1e-6), (0.035 * 1.7e6) ** 2)[:m]
+    u = {"swing": 3.0e4, "crowd": 2.0e3, "tension": 1.7e6, "hoist": 2.0e4}
+    hypotheses = np.linspace(0.0, 150e3, n_filters)
+    t0 = time.perf_counter()
+    for _ in range(samples):
+        for M in hypotheses:
+            reference.cdekf_step(x, np.eye(6) * 1e-6, z, R, u, M, method, 0.01, reference_mass=75e3, hoist_gain=15.0)
+    return (time.perf_counter() - t0) / samples
+
+
+_CONTAINER_RUN = """
+import sys, time, fmpy
+names = sys.argv[4].split(",")
+t0 = time.perf_counter()
+fmpy.simulate_fmu(sys.argv[1], stop_time=float(sys.argv[2]), step_size=0.01, output_interval=float(sys.argv[3]),
+                  output=names)
+print(time.perf_counter() - t0)
+"""
+
+_LIBCOSIM_RUN = """
+import sys, time, zipfile, tempfile
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+log_output_level(CosimLogLevel.ERROR)
+from libcosimpy.CosimExecution import CosimExecution
+folder = tempfile.mkdtemp()
+zipfile.ZipFile(sys.argv[1]).extractall(folder)
+execution = CosimExecution.from_ssp_file(folder + "/SystemStructure.ssd")
+t0 = time.perf_counter()
+assert execution.simulate_until(int(round(float(sys.argv[2]) * 1e9)))
+print(time.perf_counter() - t0)
+"""
+
+
+def engines(scenario_file: str = "truck-loading.toml", stop_time: float = 30.0) -> dict:
+    """Wall time of the same scenario under the Python master, as one FMU container in fmpy, and as SSP in
+    libcosim, run one after the other (each host in a process of its own but the master)."""
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+    from . import export_fmu, master, scenario, ssp
+    sc = scenario.load(scenario.default_scenario().parent / scenario_file)
+    sc.stop_time = stop_time
+    walls = {"python master": master.run(sc, progress=False).wall_time}
+    with tempfile.TemporaryDirectory(prefix="shovelsim-bench-") as folder:
+        container = export_fmu.export(sc, Path(folder) / "system.fmu")
+        archive = ssp.export(sc, Path(folder) / "system.ssp")
+        names = ",".join(f"{i}.{v}" for i, v in sc.record)
+        runs = {"FMU container (fmpy)": [_CONTAINER_RUN, str(container), str(stop_time), str(sc.record_interval), names],
+                "libcosim (SSP)": [_LIBCOSIM_RUN, str(archive), str(stop_time)]}
+        for name, (script, *args) in runs.items():
+            done = subprocess.run([sys.executable, "-c", script, *args], capture_output=True, text=True, timeout=1800)
+            walls[name] = float(done.stdout.split()[-1]) if done.returncode == 0 else math.nan
+    return {"stop_time": stop_time, "wall_time": walls}
 
 
 def campaign_throughput(runs: int = 4) -> dict:
@@ -127,15 +194,36 @@ def main() -> None:
         print(f"{n:>5} {r['us_per_sample']:10.0f} {r['us_per_sample'] / n:10.1f} {r['real_time_factor']:27.1f}")
         table.append((f"estimator step, n = {n}: us (real-time factor at 100 Hz)",
                       f"{r['us_per_sample']:.0f} ({r['real_time_factor']:.1f})"))
-    print("\nclosed loop, 30 s of truck loading (fmpy master, 1 ms base step), and where the wall time goes")
+    for method in (2, 3):
+        c_cost = estimator_cost(64, method=method)["us_per_sample"] * 1e-6
+        numpy_cost = numpy_bank_cost(64, method=method)
+        print(f"  Method {'II' if method == 2 else 'III'}, n = 64: C {c_cost * 1e6:.0f} us, numpy reference "
+              f"{numpy_cost * 1e3:.1f} ms: {numpy_cost / c_cost:.0f}x")
+        table.append((f"estimator, Method {'II' if method == 2 else 'III'}, n = 64: numpy reference / C (same step)",
+                      f"{numpy_cost / c_cost:.0f}x"))
+    print("\nclosed loop, 30 s of truck loading (fmpy master, 1 ms base step), where the wall time goes, "
+          "and each FMU's cost per doStep")
     for scenario_file in ("truck-loading.toml", "truck-loading-exudyn.toml"):
+        from . import scenario
+        sc = scenario.load(scenario.default_scenario().parent / scenario_file)
         r = closed_loop_real_time_factor(scenario_file)
         steps = r["step_time"]
         master_time = r["wall_time"] - sum(steps.values())
         parts = ", ".join(f"{n} {t / r['wall_time']:.0%}" for n, t in sorted(steps.items(), key=lambda x: -x[1]))
         print(f"  {r['plant']:<18} real-time factor {r['real_time_factor']:5.1f} ({r['wall_time']:.1f} s): {parts}, "
               f"master (exchange, recording) {master_time / r['wall_time']:.0%}")
+        per_step = {n: t / round(r["stop_time"] / sc.fmus[n].step) for n, t in steps.items()}
+        print("    us per doStep: " + ", ".join(f"{n} {c * 1e6:.1f}" for n, c in sorted(per_step.items(), key=lambda x: -x[1])))
         table.append((f"closed loop, {r['plant']}: real-time factor", f"{r['real_time_factor']:.1f}"))
+        table.append((f"closed loop, {r['plant']}: plant us per 1 ms doStep", f"{per_step['plant'] * 1e6:.1f}"))
+    e = engines()
+    walls = e["wall_time"]
+    print(f"\nengines, the rigid truck-loading scenario, {e['stop_time']:g} s, same run: real-time factor")
+    for name, wall in walls.items():
+        print(f"  {name:<22} {e['stop_time'] / wall:6.1f}  ({wall:.2f} s)")
+    container = walls["FMU container (fmpy)"]
+    table.append(("engines: FMU container / Python master (speed)", f"{walls['python master'] / container:.1f}x"))
+    table.append(("engines: FMU container / libcosim (speed)", f"{walls['libcosim (SSP)'] / container:.1f}x"))
     c = campaign_throughput()
     table.append(("campaign (rigid plant, single-pass runs): runs per minute per core", f"{c['runs_per_minute_per_core']:.1f}"))
     width = max(len(name) for name, _ in table)

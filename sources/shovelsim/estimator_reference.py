@@ -1,0 +1,120 @@
+"""The payload estimator's filter step in numpy, written from docs/theory.md and docs/estimator.md
+independently of the C FMU: its test oracle (tests/test_estimator.py) and, in ``make bench``, the
+reference its cost is compared with.
+
+One continuous-discrete EKF step for payload hypothesis M: RK4 of the non-linear dynamics over dt,
+Phi = scipy's expm(F dt) with F by Richardson-extrapolated central differences (not the generated partial
+derivatives the FMU uses), the exact white-noise-acceleration Qd plus the input noise through A^-1 at a
+reference mass, the Kalman update with the Joseph form. SI units throughout.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.linalg import expm
+
+from . import machine
+from . import shovel_model_generated as model
+
+P = machine.model_parameters()
+V = machine.load()
+D = machine.fmu_defaults()
+ACCEL_NOISE = (0.003, 0.001, 0.015)  # the FMU's accel_noise_swing, _handle, _crowd defaults [rad/s^2, rad/s^2, m/s^2]
+
+
+def friction(w, coulomb, viscous, smoothing=0.5):
+    """Smoothed Coulomb plus viscous friction at motor speed w [rad/s]: torque [N m]."""
+    return coulomb * math.tanh(w / smoothing) + viscous * w
+
+
+def swing_crowd_torques(qd, u):
+    """Generalized forces of the swing and crowd drives less their friction [N m, N]."""
+    return np.array([P["swing_ratio"] * (u["swing"] - friction(P["swing_ratio"] * qd[0], D["swing_coulomb"], D["swing_viscous"])),
+                     0.0,
+                     P["crowd_ratio"] * (u["crowd"] - friction(P["crowd_ratio"] * qd[2], D["crowd_coulomb"], D["crowd_viscous"]))])
+
+
+def f_method_ii(x, u, M):
+    """Method II: A q'' + h = tau, tau from swing, crowd and the measured rope tension u["tension"] [N]."""
+    q, qd = x[:3], x[3:]
+    A = np.array(model.mass_matrix(P, q, M)).reshape(3, 3)
+    h = np.array(model.bias(P, q, qd, M))
+    grad = np.array(model.rope(P, q, qd)[1:4])
+    qdd = np.linalg.solve(A, swing_crowd_torques(qd, u) - h - u["tension"] * grad)
+    return np.concatenate([qd, qdd])
+
+
+def method_iii(x, u, M):
+    """Method III: the hoist drive's torque u["hoist"] [N m] through the drum (inertia J_h, friction f_h) on the
+    rope, A q'' + h = tau - k grad (T_h - f_h - J_h k (grad . q'' + curvature)); returns (x', rope tension)."""
+    q, qd = x[:3], x[3:]
+    k, jh = D["hoist_ratio"], D["hoist_inertia"]
+    rope = model.rope(P, q, qd)
+    grad, curvature = np.array(rope[1:4]), rope[4]
+    fh = friction(-k * grad @ qd, D["hoist_coulomb"], D["hoist_viscous"])
+    A = np.array(model.mass_matrix(P, q, M)).reshape(3, 3) + jh * k * k * np.outer(grad, grad)
+    rhs = (swing_crowd_torques(qd, u) - np.array(model.bias(P, q, qd, M)) - k * grad * (u["hoist"] - fh)
+           - jh * k * k * grad * curvature)
+    qdd = np.linalg.solve(A, rhs)
+    return np.concatenate([qd, qdd]), k * (u["hoist"] - fh + jh * k * (grad @ qdd + curvature))
+
+
+def f_method_iii(x, u, M):
+    return method_iii(x, u, M)[0]
+
+
+def jacobian(f, x):
+    """df/dx by Richardson-extrapolated central differences (error ~1e-10 relative)."""
+    columns = []
+    for c in range(len(x)):
+        def central(e):
+            xp, xm = x.copy(), x.copy()
+            xp[c] += e
+            xm[c] -= e
+            return (np.asarray(f(xp)) - np.asarray(f(xm))) / (2 * e)
+        e = 1e-4 * max(1.0, abs(x[c]))
+        columns.append((4 * central(e / 2) - central(e)) / 3)
+    return np.array(columns).T
+
+
+def cdekf_step(x, Pcov, z, R, u, M, method, dt, reference_mass, hoist_gain=0.0, tension_noise=0.035,
+               current_noise=5.0):
+    """One predict-update of the filter for payload M [kg] from state x, covariance Pcov to measurement z
+    (q, q', and for Method III the rope tension) with noise variances R; the input noise maps through A at
+    reference_mass (the bank's middle hypothesis). hoist_gain: d torque / d current of the hoist [N m/A].
+    Returns (x, P, log-likelihood)."""
+    f = f_method_ii if method == 2 else f_method_iii
+    k1 = f(x, u, M)
+    k2 = f(x + dt / 2 * k1, u, M)
+    k3 = f(x + dt / 2 * k2, u, M)
+    k4 = f(x + dt * k3, u, M)
+    x_pred = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    Phi = expm(jacobian(lambda y: f(y, u, M), x) * dt)
+    A = np.array(model.mass_matrix(P, x[:3], reference_mass)).reshape(3, 3)
+    grad = np.array(model.rope(P, x[:3], x[3:])[1:4])
+    inputs = [(np.array([P["swing_ratio"], 0, 0]), D["swing.motors"] * V["swing.torque_constant"] * current_noise),
+              (np.array([0, 0, P["crowd_ratio"]]), D["crowd.motors"] * V["crowd.torque_constant"] * current_noise)]
+    if method == 2:
+        inputs.append((-grad, tension_noise * u["tension"]))
+    else:  # the drum's inertia on the rope, and the hoist current's noise
+        A = A + D["hoist_inertia"] * D["hoist_ratio"] ** 2 * np.outer(grad, grad)
+        inputs.append((-D["hoist_ratio"] * grad, hoist_gain * current_noise))
+    Qc = np.diag(np.square(ACCEL_NOISE))
+    for force, sigma in inputs:
+        b = np.linalg.solve(A, force)
+        Qc = Qc + sigma ** 2 * dt * np.outer(b, b)
+    Qd = np.block([[Qc * dt ** 3 / 3, Qc * dt ** 2 / 2], [Qc * dt ** 2 / 2, Qc * dt]])
+    P_pred = Phi @ Pcov @ Phi.T + Qd
+    H, hx = np.eye(6), x_pred
+    if method == 3:
+        H = np.vstack([H, jacobian(lambda y: [method_iii(y, u, M)[1]], x_pred)])
+        hx = np.append(x_pred, method_iii(x_pred, u, M)[1])
+    S = H @ P_pred @ H.T + np.diag(R)
+    r = z - hx
+    K = P_pred @ H.T @ np.linalg.inv(S)
+    IKH = np.eye(6) - K @ H
+    P_new = IKH @ P_pred @ IKH.T + K @ np.diag(R) @ K.T
+    loglik = -0.5 * (r @ np.linalg.solve(S, r) + np.linalg.slogdet(S)[1] + len(r) * math.log(2 * math.pi))
+    return x_pred + K @ r, P_new, loglik
