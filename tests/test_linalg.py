@@ -74,3 +74,22 @@ def test_expm_of_every_pade_degree_matches_scipy_to_the_rounding(lib, norm):
     assert lib.mat_expm(6, ptr(a), ptr(e))
     ref = expm(a)
     assert np.abs(e - ref).max() <= 1e-14 * max(1.0, np.abs(ref).max()) * max(1.0, norm)
+
+
+def test_cholesky_solve_and_log_determinant(lib):
+    dp = ctypes.POINTER(ctypes.c_double)
+    lib.mat_cholesky.argtypes = [ctypes.c_int, dp, dp, dp]
+    lib.mat_cholesky.restype = ctypes.c_bool
+    lib.mat_cholesky_solve.argtypes = [ctypes.c_int, ctypes.c_int, dp, dp, dp]
+    rng = np.random.default_rng(3)
+    g = rng.normal(size=(7, 7))
+    a = np.ascontiguousarray(g @ g.T + 0.5 * np.eye(7))
+    b = np.ascontiguousarray(rng.normal(size=(7, 6)))
+    factor, x, logdet = np.zeros((7, 7)), np.zeros((7, 6)), ctypes.c_double()
+    assert lib.mat_cholesky(7, ptr(a), ptr(factor), ctypes.byref(logdet))
+    assert np.allclose(factor, np.linalg.cholesky(a), rtol=1e-12, atol=1e-14)
+    lib.mat_cholesky_solve(7, 6, ptr(factor), ptr(b), ptr(x))
+    assert np.allclose(x, np.linalg.solve(a, b), rtol=1e-11)
+    assert logdet.value == pytest.approx(np.linalg.slogdet(a)[1], rel=1e-12)
+    a[3, 3] = -1.0  # not positive definite
+    assert not lib.mat_cholesky(7, ptr(a), ptr(factor), None)

@@ -99,10 +99,9 @@ static bool dynamics(const Instance *inst, const double x[NX], const Inputs *u, 
             rhs[i] += -k * grad[i] * (u->hoist - fh) - jh * k * k * grad[i] * curvature;
         }
     }
-    double lu[9], qdd[3];
-    int perm[3];
-    if (!mat_lu(3, A, lu, perm, NULL)) return false;
-    mat_lu_solve(3, 1, lu, perm, rhs, qdd);
+    double chol[9], qdd[3]; /* A is symmetric positive definite: Cholesky */
+    if (!mat_cholesky(3, A, chol, NULL)) return false;
+    mat_cholesky_solve(3, 1, chol, rhs, qdd);
     if (!(isfinite(qdd[0]) && isfinite(qdd[1]) && isfinite(qdd[2]))) return false;
     for (int i = 0; i < 3; i++) {
         xdot[i] = qd[i];
@@ -138,7 +137,7 @@ static bool dynamics(const Instance *inst, const double x[NX], const Inputs *u, 
     B[0 * NX + 3] -= sr * sr * friction_slope(sr * qd[0], v->swing_coulomb, v->swing_viscous, v->friction_speed);
     B[2 * NX + 5] -= cr * cr * friction_slope(cr * qd[2], v->crowd_coulomb, v->crowd_viscous, v->friction_speed);
     double dqdd[3 * NX];
-    mat_lu_solve(3, NX, lu, perm, B, dqdd);
+    mat_cholesky_solve(3, NX, chol, B, dqdd);
     if (jacobian) {
         memset(jacobian, 0, sizeof(double) * NX * NX);
         for (int i = 0; i < 3; i++) {
@@ -328,12 +327,11 @@ static bool filter_step(Instance *inst, int j, const Inputs *u, const double z[7
             {0.0, 0.0, v->crowd_ratio, u->crowd_gain * sigma_i},
             {-k * grad[0], -k * grad[1], -k * grad[2], u->method == METHOD_II ? 0.0 : u->hoist_gain * sigma_i},
             {-grad[0], -grad[1], -grad[2], u->method == METHOD_II ? v->tension_noise * u->tension : 0.0}};
-        double lu[9];
-        int perm[3];
-        if (!mat_lu(3, A, lu, perm, NULL)) return false;
+        double chol[9];
+        if (!mat_cholesky(3, A, chol, NULL)) return false;
         for (int i = 0; i < 4; i++) {
             if (inputs[i][3] == 0.0) continue;
-            mat_lu_solve(3, 1, lu, perm, inputs[i], x3);
+            mat_cholesky_solve(3, 1, chol, inputs[i], x3);
             double var = inputs[i][3] * inputs[i][3] * dt; /* white per sample: density var * dt */
             for (int r = 0; r < 3; r++)
                 for (int c = 0; c < 3; c++) Qc[3 * r + c] += var * x3[r] * x3[c];
@@ -368,18 +366,17 @@ static bool filter_step(Instance *inst, int j, const Inputs *u, const double z[7
     }
     /* One factorisation of S for the likelihood and the gain K = P H^T S^-1 (S K^T = H P); each size its own
      * call, so the inline kernels unroll for it. */
-    double S_lu[49], HP[7 * NX], Kt[7 * NX], K[NX * 7];
-    int S_perm[7];
+    double S_chol[49], HP[7 * NX], Kt[7 * NX], K[NX * 7];
     for (int i = 0; i < m; i++)
         for (int c = 0; c < NX; c++) HP[i * NX + c] = PHt[c * m + i];
-    if (m == 7) {
-        if (!mat_lu(7, S, S_lu, S_perm, &logdet)) return false;
-        mat_lu_solve(7, 1, S_lu, S_perm, r, Sinv_r);
-        mat_lu_solve(7, NX, S_lu, S_perm, HP, Kt);
+    if (m == 7) { /* S is symmetric positive definite: Cholesky */
+        if (!mat_cholesky(7, S, S_chol, &logdet)) return false;
+        mat_cholesky_solve(7, 1, S_chol, r, Sinv_r);
+        mat_cholesky_solve(7, NX, S_chol, HP, Kt);
     } else {
-        if (!mat_lu(6, S, S_lu, S_perm, &logdet)) return false;
-        mat_lu_solve(6, 1, S_lu, S_perm, r, Sinv_r);
-        mat_lu_solve(6, NX, S_lu, S_perm, HP, Kt);
+        if (!mat_cholesky(6, S, S_chol, &logdet)) return false;
+        mat_cholesky_solve(6, 1, S_chol, r, Sinv_r);
+        mat_cholesky_solve(6, NX, S_chol, HP, Kt);
     }
     for (int i = 0; i < NX; i++)
         for (int c = 0; c < m; c++) K[i * m + c] = Kt[c * NX + i];

@@ -71,18 +71,59 @@ inline bool mat_lu(int n, const double *a, double *lu, int *perm, double *logdet
 /* Solve a x = b for k right-hand sides (b and x n-by-k) from mat_lu's factors. */
 inline void mat_lu_solve(int n, int k, const double *lu, const int *perm, const double *b, double *x)
 {
-    for (int col = 0; col < k; col++) {
-        double y[LINALG_MAX];
-        for (int i = 0; i < n; i++) {
-            double s = b[perm[i] * k + col];
-            for (int j = 0; j < i; j++) s -= lu[i * n + j] * y[j];
-            y[i] = s;
+    /* row by row, every right-hand side at once: the inner loops run along contiguous rows */
+    for (int i = 0; i < n; i++) {
+        double *xi = x + i * k;
+        memcpy(xi, b + perm[i] * k, sizeof(double) * k);
+        for (int j = 0; j < i; j++)
+            for (int c = 0; c < k; c++) xi[c] -= lu[i * n + j] * x[j * k + c];
+    }
+    for (int i = n - 1; i >= 0; i--) {
+        double *xi = x + i * k, inverse = 1.0 / lu[i * n + i];
+        for (int j = i + 1; j < n; j++)
+            for (int c = 0; c < k; c++) xi[c] -= lu[i * n + j] * x[j * k + c];
+        for (int c = 0; c < k; c++) xi[c] *= inverse;
+    }
+}
+
+/* Cholesky factor l (lower, row-major) of a symmetric positive definite a; log det a in logdet unless NULL;
+ * false if a is not positive definite. */
+inline bool mat_cholesky(int n, const double *a, double *l, double *logdet)
+{
+    double ld = 0.0;
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j <= i; j++) {
+            double s = a[i * n + j];
+            for (int c = 0; c < j; c++) s -= l[i * n + c] * l[j * n + c];
+            if (i == j) {
+                if (!(s > 0.0)) return false;
+                l[i * n + i] = sqrt(s);
+                ld += log(s);
+            } else {
+                l[i * n + j] = s / l[j * n + j];
+            }
         }
-        for (int i = n - 1; i >= 0; i--) {
-            double s = y[i];
-            for (int j = i + 1; j < n; j++) s -= lu[i * n + j] * x[j * k + col];
-            x[i * k + col] = s / lu[i * n + i];
-        }
+    for (int i = 0; i < n; i++)
+        for (int j = i + 1; j < n; j++) l[i * n + j] = 0.0;
+    if (logdet) *logdet = ld;
+    return true;
+}
+
+/* Solve a x = b for k right-hand sides (b and x n-by-k) from mat_cholesky's factor. */
+inline void mat_cholesky_solve(int n, int k, const double *l, const double *b, double *x)
+{
+    for (int i = 0; i < n; i++) {
+        double *xi = x + i * k, inverse = 1.0 / l[i * n + i];
+        memcpy(xi, b + i * k, sizeof(double) * k);
+        for (int j = 0; j < i; j++)
+            for (int c = 0; c < k; c++) xi[c] -= l[i * n + j] * x[j * k + c];
+        for (int c = 0; c < k; c++) xi[c] *= inverse;
+    }
+    for (int i = n - 1; i >= 0; i--) {
+        double *xi = x + i * k, inverse = 1.0 / l[i * n + i];
+        for (int j = i + 1; j < n; j++)
+            for (int c = 0; c < k; c++) xi[c] -= l[j * n + i] * x[j * k + c];
+        for (int c = 0; c < k; c++) xi[c] *= inverse;
     }
 }
 
