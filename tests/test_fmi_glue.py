@@ -130,6 +130,7 @@ def test_every_model_description_carries_the_licence_and_the_version():
      "models/ph4100.toml: dipper_mass = "),  # a machine value outside the declared physical bounds
     ('[fmu]\nmodel_name = "X"\n[[variable]]\nname = "a"\ncausality = "output"\nrequired = true\ndescription = "d"\n',
      "variable[0].required"),
+    ('[fmu]\nmodel_name = "X"\ncompiler_options = "-O3 -march=native"\n', "compiler_options"),  # not portable
 ])
 def test_broken_interface_declaration_names_file_and_key(tmp_path, bad, key):
     path = tmp_path / "interface.toml"

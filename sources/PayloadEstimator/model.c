@@ -392,12 +392,12 @@ static bool filter_step(Instance *inst, int j, const Inputs *u, const double z[7
             IKH[a * NX + b] = (a == b) - K[a * m + b] - (m == 7 ? K[a * m + 6] * h[b] : 0.0);
     mat_mul(NX, NX, NX, IKH, P_pred, T2);
     mat_mul_bt(NX, NX, NX, T2, IKH, P_new);
+    double KR[NX * 7], KRKt[NX * NX]; /* K R K^T, R diagonal; each size its own call (unrolled) */
     for (int a = 0; a < NX; a++)
-        for (int b = 0; b < NX; b++) {
-            double sum = 0.0;
-            for (int c = 0; c < m; c++) sum += K[a * m + c] * r_diag[c] * K[b * m + c];
-            P_new[a * NX + b] += sum;
-        }
+        for (int c = 0; c < m; c++) KR[a * m + c] = K[a * m + c] * r_diag[c];
+    if (m == 7) mat_mul_bt(NX, 7, NX, KR, K, KRKt);
+    else mat_mul_bt(NX, 6, NX, KR, K, KRKt);
+    for (int i = 0; i < NX * NX; i++) P_new[i] += KRKt[i];
     for (int a = 0; a < NX; a++) /* keep it symmetric */
         for (int b = 0; b < a; b++) P_new[a * NX + b] = P_new[b * NX + a] = 0.5 * (P_new[a * NX + b] + P_new[b * NX + a]);
     memcpy(f->P, P_new, sizeof P_new);

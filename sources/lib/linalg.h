@@ -90,22 +90,25 @@ inline void mat_lu_solve(int n, int k, const double *lu, const int *perm, const 
  * false if a is not positive definite. */
 inline bool mat_cholesky(int n, const double *a, double *l, double *logdet)
 {
-    double ld = 0.0;
-    for (int i = 0; i < n; i++)
-        for (int j = 0; j <= i; j++) {
+    double ld = 0.0, product = 1.0; /* log det = log of the pivots' product: one log, not n */
+    for (int i = 0; i < n; i++) {
+        for (int j = 0; j < i; j++) {
             double s = a[i * n + j];
             for (int c = 0; c < j; c++) s -= l[i * n + c] * l[j * n + c];
-            if (i == j) {
-                if (!(s > 0.0)) return false;
-                l[i * n + i] = sqrt(s);
-                ld += log(s);
-            } else {
-                l[i * n + j] = s / l[j * n + j];
-            }
+            l[i * n + j] = s / l[j * n + j];
+            l[j * n + i] = 0.0;
         }
-    for (int i = 0; i < n; i++)
-        for (int j = i + 1; j < n; j++) l[i * n + j] = 0.0;
-    if (logdet) *logdet = ld;
+        double s = a[i * n + i];
+        for (int c = 0; c < i; c++) s -= l[i * n + c] * l[i * n + c];
+        if (!(s > 0.0)) return false;
+        l[i * n + i] = sqrt(s);
+        product *= s;
+        if (product < 1e-200 || product > 1e200) { /* kept in range */
+            ld += log(product);
+            product = 1.0;
+        }
+    }
+    if (logdet) *logdet = ld + log(product);
     return true;
 }
 
@@ -158,10 +161,8 @@ inline bool mat_expm(int n, const double *a, double *e)
     }
     if (!isfinite(norm)) return false;
     int nn = n * n;
-    /* zero-initialised: GCC cannot see that only the n x n corner is read */
-    double A[LINALG_MAX * LINALG_MAX] = {0}, pw[4][LINALG_MAX * LINALG_MAX] = {{0}}, U[LINALG_MAX * LINALG_MAX] = {0},
-           V[LINALG_MAX * LINALG_MAX] = {0}, T[LINALG_MAX * LINALG_MAX] = {0}, P[LINALG_MAX * LINALG_MAX] = {0},
-           Q[LINALG_MAX * LINALG_MAX] = {0};
+    double A[LINALG_MAX * LINALG_MAX], pw[4][LINALG_MAX * LINALG_MAX], U[LINALG_MAX * LINALG_MAX],
+           V[LINALG_MAX * LINALG_MAX], T[LINALG_MAX * LINALG_MAX], P[LINALG_MAX * LINALG_MAX], Q[LINALG_MAX * LINALG_MAX];
     double *A2 = pw[0], *A4 = pw[1], *A6 = pw[2];
     int squarings = 0;
     int low = -1;

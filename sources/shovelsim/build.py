@@ -128,9 +128,10 @@ def compile_tree(tree: Path, name: str, fmi_version: int, cc: str = "gcc", extra
 
     md = read_model_description(str(tree))
     files = md.buildConfigurations[0].sourceFileSets[0].sourceFiles
+    own_flags = fmi_interface.load(SOURCES / name / "interface.toml").compiler_options.split()
     out = tree / "binaries" / PLATFORM[fmi_version] / f"{name}.so"
     out.parent.mkdir(parents=True, exist_ok=True)
-    cmd = ([cc, *CFLAGS, *(extra_flags or []), "-shared", "-I", str(tree / "sources"), "-I", str(FMI_HEADERS)]
+    cmd = ([cc, *CFLAGS, *own_flags, *(extra_flags or []), "-shared", "-I", str(tree / "sources"), "-I", str(FMI_HEADERS)]
            + [str(tree / "sources" / f) for f in files] + ["-o", str(out), "-lm"])
     result = subprocess.run(cmd, capture_output=True, text=True)
     if result.returncode != 0:

@@ -133,6 +133,7 @@ class Interface:
     default_step: float = 1e-3
     default_stop: float = 10.0
     sources: list[str] = field(default_factory=list)
+    compiler_options: str = ""  # beyond the build's common flags, e.g. "-O3" (never machine-specific)
     groups: list[Group] = field(default_factory=list)
 
     def by_causality(self, *causalities: str) -> list[Variable]:
@@ -174,7 +175,11 @@ def load(path: str | Path) -> Interface:
         default_step=float(fmu.get("default_step", 1e-3)),
         default_stop=float(fmu.get("default_stop", 10.0)),
         sources=list(fmu.get("sources", [])),
+        compiler_options=str(fmu.get("compiler_options", "")),
     )
+    if "-march" in iface.compiler_options or "-mtune" in iface.compiler_options or "native" in iface.compiler_options:
+        raise InterfaceError(f"{path}: [fmu] compiler_options: {iface.compiler_options!r} is machine-specific; a "
+                             "shipped FMU runs on any x86-64")
     seen = set()
     for where, item in items:
         name = item.get("name")
@@ -521,7 +526,7 @@ def fmi3_build_description(iface: Interface, source_files: list[str]) -> str:
         '<?xml version="1.0" encoding="UTF-8"?>',
         '<fmiBuildDescription fmiVersion="3.0">',
         f'  <BuildConfiguration modelIdentifier="{iface.model_name}">',
-        '    <SourceFileSet language="C99">',
+        f'    <SourceFileSet language="C99"{f" compilerOptions={quoteattr(iface.compiler_options)}" if iface.compiler_options else ""}>',
         *[f"      <SourceFile name={quoteattr(f)}/>" for f in source_files],
         "    </SourceFileSet>",
         "  </BuildConfiguration>",
