@@ -251,7 +251,7 @@ def _normalise(spec: dict) -> dict:
     return spec
 
 
-def run_specs(campaign: Campaign) -> list[dict]:
+def run_specs(campaign: Campaign, engine: str = "auto") -> list[dict]:
     """The runs' conditions, drawn from the campaign's seed (the same file gives the same runs).
 
     Each spec: the per-run variables, the varied FMU parameters under "parameters", and "passes", a
@@ -280,7 +280,7 @@ def run_specs(campaign: Campaign) -> list[dict]:
             for key in campaign.parameters:
                 spec["parameters"][key] = _draw(rng, campaign.vary[key])
             specs.append(_normalise(spec))
-    fingerprint = _fingerprint(campaign)
+    fingerprint = {**_fingerprint(campaign), "engine": engine}
     for spec in specs:
         digest = hashlib.sha256(json.dumps([spec, fingerprint], sort_keys=True).encode()).hexdigest()[:10]
         spec["id"] = f"{spec['number']:04d}-{digest}"
@@ -323,9 +323,9 @@ def read_result(run_dir: Path) -> dict | None:
         return None
 
 
-def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: str) -> dict:
-    """One run; writes result.json (or error.txt) in run_dir."""
-    from . import master, report_run, scenario as scenario_mod
+def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: str, engine: str = "auto") -> dict:
+    """One run with the engine asked (shovelsim.engine); writes result.json (or error.txt) in run_dir."""
+    from . import engine as engines, report_run, scenario as scenario_mod
     from .loadpin_chain import PSI2
 
     run_dir = Path(run_dir)
@@ -351,7 +351,7 @@ def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: str) -> d
                 sc.fmus[instance].parameters[name] = value
                 applied[key] = value
         sc.stop_time = stop_time
-        result = master.run(sc, progress=False)
+        result = engines.run(sc, engine, progress=False)
         rows = report_run.passes(result)
         if len(rows) != len(spec["passes"]):
             raise RuntimeError(f"expected {len(spec['passes'])} loaded swing(s), found {len(rows)}")
@@ -365,7 +365,8 @@ def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: str) -> d
         if "processor.mount_offset" in result.columns:
             extra = {"mount_offset_deg": math.degrees(float(result["processor.mount_offset"][-1])),
                      "mount_offset_sigma_deg": math.degrees(float(result["processor.mount_offset_sigma"][-1]))}
-        out = {"spec": spec, "passes": rows, "wall_time_s": result.wall_time, "plant": sc.fmus["plant"].path.stem,
+        out = {"spec": spec, "passes": rows, "wall_time_s": result.wall_time, "engine": engines.choose(sc, engine),
+               "plant": sc.fmus["plant"].path.stem,
                "reported": sc.raw["scenario"].get("reported"), "parameters_applied": applied, **extra}
         _write_atomically(run_dir / "result.json", json.dumps(out) + "\n")
         (run_dir / "error.txt").unlink(missing_ok=True)
@@ -395,17 +396,22 @@ def _check_reachable(address: str, timeout: float = 3.0) -> None:
 
 
 def run(campaign: Campaign, out_dir: Path, workers: int | None = None, progress: bool = True,
-        dask_address: str | None = None) -> dict:
+        dask_address: str | None = None, engine: str = "auto") -> dict:
     """Run every unfinished run of the campaign, on local processes or on an existing Dask cluster
-    (``dask_address``, e.g. "tcp://scheduler:8786"); returns counts."""
+    (``dask_address``, e.g. "tcp://scheduler:8786"), each with the engine asked (shovelsim.engine; a run's
+    identity includes it); returns counts."""
+    from .engine import ENGINES
+    if engine not in ENGINES:
+        raise CampaignError(f"engine {engine!r}: choose one of {', '.join(ENGINES)}")
     out_dir = Path(out_dir)
-    specs = run_specs(campaign)
+    specs = run_specs(campaign, engine)
     (out_dir / "runs").mkdir(parents=True, exist_ok=True)
     _write_atomically(out_dir / "campaign.json", json.dumps(
         {"name": campaign.name, "file": str(Path(campaign.path).resolve()), "runs": specs}, indent=1) + "\n")
     todo = [s for s in specs if read_result(out_dir / "runs" / s["id"]) is None]
     failed = 0
-    args = [(str(campaign.scenario), campaign.stop_time, s, str((out_dir / "runs" / s["id"]).resolve())) for s in todo]
+    args = [(str(campaign.scenario), campaign.stop_time, s, str((out_dir / "runs" / s["id"]).resolve()), engine)
+            for s in todo]
 
     def collect(results):
         nonlocal failed

@@ -23,6 +23,11 @@ def _overrides(items: list[str]) -> dict:
     return out
 
 
+ENGINES = ("auto", "container", "master")  # shovelsim.engine.ENGINES, without importing fmpy for --help
+ENGINE_HELP = ("auto (default): the scenario as one FMU container wherever it can be contained, else the Python "
+               "master; master: the Python master, every tick visible (debugging)")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="shovelsim", description="On-shovel payload estimation toolkit")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -32,12 +37,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=None, help="output folder (default out/<scenario name>/)")
     p.add_argument("--set", action="append", default=[], metavar="FMU.VAR=VALUE",
                    help="override a parameter, e.g. --set loadpin.noise_rms=0 (repeatable)")
+    p.add_argument("--engine", choices=ENGINES, default="auto", help=ENGINE_HELP)
 
     p = sub.add_parser("campaign", help="run a regression campaign, write its report, check its thresholds")
     p.add_argument("file", type=Path, help="campaign TOML, e.g. scenarios/campaigns/default.toml")
     p.add_argument("--out", type=Path, default=None, help="output folder (default out/campaigns/<name>/)")
     p.add_argument("--workers", type=int, default=None, help="parallel runs (default: all cores)")
     p.add_argument("--dask", default=None, metavar="ADDRESS", help="run on an existing Dask cluster (scheduler address)")
+    p.add_argument("--engine", choices=ENGINES, default="auto", help=ENGINE_HELP)
 
     p = sub.add_parser("report", help="write the accuracy report of a campaign folder")
     p.add_argument("dir", type=Path)
@@ -73,12 +80,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "run":
             from .report_run import run
-            run(args.scenario, args.out, _overrides(args.set))
+            run(args.scenario, args.out, _overrides(args.set), engine=args.engine)
         elif args.command == "campaign":
             from . import campaign, campaign_report
             c = campaign.load(args.file)
             out = args.out or Path("out") / "campaigns" / c.name
-            counts = campaign.run(c, out, workers=args.workers, dask_address=args.dask)
+            counts = campaign.run(c, out, workers=args.workers, dask_address=args.dask, engine=args.engine)
             print(f"{c.name}: {counts['ran']} runs done, {counts['skipped']} already done, {counts['failed']} failed")
             _, breached = campaign_report.write(out, c.name, c.thresholds, c.passes_per_truck)
             print(f"wrote {out / 'report.html'}, {out / 'report.md'}")

@@ -368,17 +368,21 @@ def replace_out_dir(staging: Path, out_dir: Path) -> None:
         shutil.rmtree(old, ignore_errors=True)
 
 
-def run(path: Path, out_dir: Path | None = None, overrides: dict | None = None, progress: bool | None = None) -> dict:
-    """Run a scenario and write results.csv, summary.json and the plots into ``out_dir`` (default
-    out/<scenario name>/), replacing an older run's folder whole only once everything is written."""
+def run(path: Path, out_dir: Path | None = None, overrides: dict | None = None, progress: bool | None = None,
+        engine: str = "auto") -> dict:
+    """Run a scenario with the engine chosen (shovelsim.engine: the FMU container where the scenario can be
+    contained, else the Python master) and write results.csv, summary.json and the plots into ``out_dir``
+    (default out/<scenario name>/), replacing an older run's folder whole only once everything is written."""
+    from . import engine as engines
     sc = scenario_mod.load(path, overrides)
     check_record(sc)
+    used = engines.choose(sc, engine)
     for line in plausibility_warnings(sc):
         print(f"warning: {line}", file=sys.stderr)
     out_dir = Path(out_dir) if out_dir else Path("out") / sc.name
     staging = prepare_out_dir(out_dir)
     try:
-        result = master.run(sc, progress=progress)
+        result = engines.run(sc, used, progress=progress)
         s = summary(result)
         write_csv(result, staging / "results.csv")
         (staging / "summary.json").write_text(json.dumps(s, indent=2) + "\n")
@@ -388,6 +392,7 @@ def run(path: Path, out_dir: Path | None = None, overrides: dict | None = None, 
         raise
     replace_out_dir(staging, out_dir)
     print_table(s)
+    print(f"engine: {used}" + ("" if used == "container" else f" ({engines.why_not_container(sc) or 'as asked'})"))
     print(f"wrote {out_dir / 'results.csv'}, {out_dir / 'summary.json'}, "
           + ", ".join(str(out_dir / p.name) for p in plots))
     return s

@@ -1,0 +1,150 @@
+"""Run a scenario with one of two engines; both give a master.Result with the same record.
+
+- ``container`` (the default wherever it can): the scenario as one FMU container (shovelsim.export_fmu:
+  the base-step FMUs nested in a container of the slower ones, the exchange in C), stepped by fmpy at the
+  slower rate in a process of its own, recorded at the scenario's record interval. The container is built
+  once per scenario structure (FMU binaries, wiring, which parameters are set, the record) and cached
+  under build/containers/; the parameters' values are set on it at each run.
+- ``master``: the Python master (shovelsim.master), every base tick visible from Python: for debugging,
+  and for what a container cannot hold (a Python FMU such as the Exudyn plant).
+
+``auto`` takes the container where the scenario can be contained and the master otherwise. The two
+engines exchange the same way (a slower FMU's outputs held to its next communication point), so their
+records agree to the rounding of the FMUs' own arithmetic: per-pass estimates within 0.1 % (tests).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import export_fmu, master
+from .build import BUILD
+from .scenario import Scenario, ScenarioError
+
+ENGINES = ("auto", "container", "master")
+CONTAINERS = BUILD / "containers"
+
+# The container's run, in a child process: a C host's failure must not take the caller along, and the
+# container's embedded FMUs must not meet FMUs the caller has loaded itself.
+_CHILD = """
+import json, sys
+import numpy as np
+import fmpy
+job = json.loads(sys.argv[1])
+errors = []  # what the contained FMUs logged at error level ("operator.fmu: ..."), less the container's banner
+
+
+def log(env, instance, status, category, message):
+    text = message.decode(errors="replace") if isinstance(message, bytes) else str(message)
+    if status >= 3 and not text.endswith("Solver configure...."):
+        errors.append(text)
+
+
+try:
+    r = fmpy.simulate_fmu(job["fmu"], stop_time=job["stop_time"], step_size=job["step"],
+                          output_interval=job["interval"], output=job["names"], start_values=job["start_values"],
+                          logger=log)
+except Exception as err:
+    sys.exit(f"{errors[-1] + ' (' if errors else ''}{err}{')' if errors else ''}")
+np.savez(job["out"], time=r["time"], **{n: np.asarray(r[n], dtype=float) for n in job["names"]})
+"""
+
+
+def why_not_container(sc: Scenario) -> str | None:
+    """Why the container engine cannot run the scenario, or None when it can."""
+    reason = export_fmu.containable(sc)
+    if reason:
+        return reason
+    slow = max(s.step for s in sc.fmus.values())
+    for name, value in (("record_interval", sc.record_interval), ("stop_time", sc.stop_time)):
+        if abs(value / slow - round(value / slow)) > 1e-9 or round(value / slow) < 1:
+            return f"{name} = {value:g} s is not a multiple of the container's step, {slow:g} s"
+    return None
+
+
+def choose(sc: Scenario, engine: str = "auto") -> str:
+    """The engine that runs the scenario: "container" or "master"; ScenarioError if "container" cannot."""
+    if engine not in ENGINES:
+        raise ScenarioError(f"engine {engine!r}: choose one of {', '.join(ENGINES)}")
+    if engine == "master":
+        return "master"
+    reason = why_not_container(sc)
+    if reason is None:
+        return "container"
+    if engine == "container":
+        raise ScenarioError(f"{sc.path}: the container engine cannot run it: {reason} (use --engine master)")
+    return "master"
+
+
+def run(sc: Scenario, engine: str = "auto", progress: bool | None = None) -> master.Result:
+    """Run the scenario to its stop time with the chosen engine (see choose)."""
+    if choose(sc, engine) == "master":
+        return master.run(sc, progress=progress)
+    return run_container(sc)
+
+
+def _structure_key(sc: Scenario) -> str:
+    """What the container depends on: the FMU binaries, steps, wiring, the parameters set (names), the record."""
+    doc = {
+        "fmus": {n: [hashlib.sha256(s.path.read_bytes()).hexdigest(), s.step, sorted(s.parameters)]
+                 for n, s in sc.fmus.items()},
+        "base_step": sc.base_step,
+        "connections": [[c.source, c.output, c.target, c.input] for c in sc.connections],
+        "record": [list(r) for r in sc.record],
+        "export": hashlib.sha256(Path(export_fmu.__file__).read_bytes()).hexdigest(),
+    }
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def container_for(sc: Scenario) -> Path:
+    """The scenario's FMU container, built on first use (atomically: parallel runs may ask at once)."""
+    path = CONTAINERS / f"{sc.name}-{_structure_key(sc)}.fmu"
+    if not path.exists():
+        CONTAINERS.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(prefix="container-", dir=CONTAINERS) as folder:
+            built = export_fmu.export(sc, Path(folder) / path.name)
+            os.replace(built, path)
+    return path
+
+
+def _start_values(sc: Scenario) -> dict:
+    """Every parameter the scenario sets, by the container's name for it."""
+    values = {}
+    for name, spec in sc.fmus.items():
+        for parameter, value in spec.parameters.items():
+            if spec.variables[parameter].causality == "parameter":
+                values[f"{name}.{parameter}"] = value
+    return values
+
+
+def run_container(sc: Scenario) -> master.Result:
+    """Run the scenario as its FMU container in a child process; a failure is a ScenarioError."""
+    fmu = container_for(sc)
+    names = [f"{i}.{v}" for i, v in sc.record]
+    started = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="shovelsim-run-") as folder:
+        out = Path(folder) / "record.npz"
+        job = {"fmu": str(fmu), "stop_time": sc.stop_time, "step": max(s.step for s in sc.fmus.values()),
+               "interval": sc.record_interval, "names": names, "start_values": _start_values(sc), "out": str(out)}
+        done = subprocess.run([sys.executable, "-c", _CHILD, json.dumps(job)], capture_output=True, text=True,
+                              timeout=max(600.0, 20.0 * sc.stop_time))
+        if done.returncode != 0 or not out.exists():
+            lines = [line for line in done.stderr.strip().splitlines() if line.strip()]
+            raise ScenarioError(f"{sc.path}: the FMU container's run failed (exit {done.returncode}): "
+                                f"{lines[-1] if lines else 'no message'}")
+        with np.load(out) as data:
+            record = {key: data[key] for key in data.files}
+    wall = time.perf_counter() - started
+    expected = int(round(sc.stop_time / sc.record_interval)) + 1
+    if len(record["time"]) != expected:
+        raise ScenarioError(f"{sc.path}: the FMU container recorded {len(record['time'])} instants, not {expected}")
+    return master.Result(sc, np.arange(expected) * sc.record_interval, {n: record[n] for n in names}, wall)

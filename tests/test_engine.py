@@ -1,0 +1,101 @@
+"""The engines: the FMU container (the default wherever a scenario can be contained) and the Python master give
+the same results; what cannot be contained runs on the master; a wrong choice or a failing container run is
+one line."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from shovelsim import cli, engine, report_run, scenario
+from shovelsim.scenario import ScenarioError
+
+RIGID = scenario.default_scenario()
+EXUDYN = RIGID.with_name("truck-loading-exudyn.toml")
+
+
+def test_auto_takes_the_container_for_the_rigid_plant_and_the_master_for_the_python_fmu():
+    assert engine.choose(scenario.load(RIGID)) == "container"
+    assert engine.choose(scenario.load(EXUDYN)) == "master"
+    assert engine.choose(scenario.load(RIGID), "master") == "master"
+    with pytest.raises(ScenarioError, match="plant is a Python FMU.*--engine master"):
+        engine.choose(scenario.load(EXUDYN), "container")
+    with pytest.raises(ScenarioError, match="engine 'fast'"):
+        engine.choose(scenario.load(RIGID), "fast")
+
+
+def test_a_record_interval_the_container_cannot_step_to_falls_back_to_the_master():
+    sc = scenario.load(RIGID)
+    sc.record_interval = 0.005  # the container steps at the estimators' 10 ms
+    assert "record_interval = 0.005 s is not a multiple" in engine.why_not_container(sc)
+    assert engine.choose(sc) == "master"
+
+
+def test_both_engines_write_the_same_results(tmp_path):
+    """results.csv with the same columns and instants, summary.json with the same passes and estimates (each
+    per-pass estimate within 0.1 % of payload: the engines exchange alike, the C FMUs' arithmetic is the same)."""
+    overrides = {"operator.cycle_file": str(RIGID.parent / "cycles" / "truck-loading.csv")}
+    summaries = {}
+    for name in ("container", "master"):
+        summaries[name] = report_run.run(RIGID, tmp_path / name, overrides, progress=False, engine=name)
+    heads = {n: (tmp_path / n / "results.csv").open().readline() for n in summaries}
+    assert heads["container"] == heads["master"]
+    rows = {n: sum(1 for _ in (tmp_path / n / "results.csv").open()) for n in summaries}
+    assert rows["container"] == rows["master"] > 10000
+    plots = {n: sorted(p.name for p in (tmp_path / n).glob("*.png")) for n in summaries}
+    assert plots["container"] == plots["master"] and plots["master"]
+    a, b = summaries["container"], summaries["master"]
+    assert set(a) == set(b) and len(a["passes"]) == len(b["passes"]) == 4
+    compared = 0
+    for pa, pb in zip(a["passes"], b["passes"]):
+        for est, value in pb["estimates"].items():
+            if value["payload_estimate"]:
+                assert abs(pa["estimates"][est]["payload_estimate"] - value["payload_estimate"]) < 1e-3 * pb["payload_true"]
+                compared += 1
+    assert compared >= 10
+
+
+def test_the_container_is_built_once_and_reused_with_other_parameter_values(tmp_path, monkeypatch):
+    monkeypatch.setattr(engine, "CONTAINERS", tmp_path / "containers")
+    one = engine.container_for(scenario.load(RIGID, {"loadpin.seed": 1}))
+    two = engine.container_for(scenario.load(RIGID, {"loadpin.seed": 2}))
+    assert one == two and len(list((tmp_path / "containers").glob("*.fmu"))) == 1
+    other = engine.container_for(scenario.load(RIGID, {"loadpin.seed": 1, "drives.seed": 3}))  # one more parameter
+    assert other != one
+
+
+def test_parameter_values_reach_the_contained_fmus():
+    """A seed set at the run, not baked into the cached container: a different noise gives a different record."""
+    records = []
+    for seed in (1, 2, 1):
+        sc = scenario.load(RIGID, {"loadpin.seed": seed})
+        sc.stop_time = 2.0
+        records.append(engine.run(sc)["processor.rope_tension"])
+    assert np.array_equal(records[0], records[2]) and not np.array_equal(records[0], records[1])
+
+
+def test_a_failing_container_run_is_one_line_naming_the_scenario(tmp_path, monkeypatch):
+    broken = tmp_path / "broken.fmu"
+    broken.write_bytes(b"not a zip")
+    monkeypatch.setattr(engine, "container_for", lambda sc: broken)
+    sc = scenario.load(RIGID)
+    sc.stop_time = 1.0
+    with pytest.raises(ScenarioError) as err:
+        engine.run(sc)
+    message = str(err.value)
+    assert str(RIGID) in message and "the FMU container's run failed" in message and "\n" not in message
+
+
+def test_the_cli_takes_the_engine_and_says_which_ran(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert cli.main(["run", str(RIGID), "--out", str(out), "--engine", "master", "--set", "operator.cycle_file="
+                     + str(RIGID.parent / "cycles" / "tare.csv")]) == 0
+    assert "engine: master (as asked)" in capsys.readouterr().out
+    assert json.loads((out / "summary.json").read_text())["scenario"] == "truck-loading"
+    assert cli.main(["run", str(EXUDYN), "--out", str(tmp_path / "x"), "--engine", "container"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "cannot run it: plant is a Python FMU" in err and "\n" not in err
+    assert not (tmp_path / "x").exists()
