@@ -38,7 +38,7 @@ def exported(so: Path) -> set[str]:
 
 @pytest.mark.parametrize("name,version", ALL)
 def test_exports_every_fmi_function_and_nothing_else(name, version):
-    so = build.BUILD / name / f"fmi{version}" / "binaries" / build.PLATFORM[version] / f"{name}.so"
+    so = build.binary(build.BUILD / name / f"fmi{version}", name, version)
     expected = api_functions(version)
     assert len(expected) == (44 if version == 2 else 75)
     assert exported(so) == expected

@@ -9,7 +9,8 @@ stages an FMU tree per FMI version under ``build/<Fmu>/fmi<N>/``::
     sources/model/...                    the model, plus the generated variables.h / variables.c
     sources/buildDescription.xml         (FMI 3)
     resources/...                        the files the model lists
-    binaries/<platform>/<Fmu>.so         compiled here with -Wall -Wextra -Werror
+    binaries/<platform>/<Fmu>.<suffix>   compiled here with CMake (sources/CMakeLists.txt: C99,
+                                         -Wall -Wextra -Werror with GCC and Clang), platform names fmpy's
 
 and zips it to ``fmus/fmi<N>/<Fmu>.fmu``. The FMI headers come from the installed fmpy.
 """
@@ -27,6 +28,7 @@ from pathlib import Path
 
 import fmpy
 
+from .errors import ShovelsimError
 from . import fmi_interface
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -42,11 +44,12 @@ C_FMUS = ["LoadPinSensor", "LoadPinProcessor", "ShovelPlantRigid", "ShovelDrives
 PYTHON_FMUS = ["ShovelPlantExudyn"]
 
 FMI_HEADERS = Path(fmpy.__file__).parent / "c-code"
-CFLAGS = ["-std=c99", "-O2", "-fPIC", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror"]
-PLATFORM = {2: "linux64", 3: "x86_64-linux"}
+# binaries/ folder names of this platform (fmpy's), per FMI version; the flags are in sources/CMakeLists.txt
+PLATFORM = {2: fmpy.platform, 3: fmpy.platform_tuple}
+CMAKE = shutil.which("cmake") or "cmake"
 
 
-class BuildError(RuntimeError):
+class BuildError(ShovelsimError, RuntimeError):
     pass
 
 
@@ -122,21 +125,40 @@ def _resources(model_dir: Path) -> list[Path]:
     return paths
 
 
-def compile_tree(tree: Path, name: str, fmi_version: int, cc: str = "gcc", extra_flags: list[str] | None = None) -> Path:
-    """Compile the staged sources into binaries/<platform>/<name>.so."""
+def compile_tree(tree: Path, name: str, fmi_version: int, cc: str | None = None,
+                 extra_flags: list[str] | None = None) -> Path:
+    """Compile the staged sources into binaries/<platform>/<name><suffix> with CMake (sources/CMakeLists.txt):
+    one build folder per FMU, FMI version, compiler and extra flags under build/cmake/, configured once."""
+    import hashlib
     from fmpy import read_model_description
 
     md = read_model_description(str(tree))
     files = md.buildConfigurations[0].sourceFileSets[0].sourceFiles
-    own_flags = fmi_interface.load(SOURCES / name / "interface.toml").compiler_options.split()
-    out = tree / "binaries" / PLATFORM[fmi_version] / f"{name}.so"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    cmd = ([cc, *CFLAGS, *own_flags, *(extra_flags or []), "-shared", "-I", str(tree / "sources"), "-I", str(FMI_HEADERS)]
-           + [str(tree / "sources" / f) for f in files] + ["-o", str(out), "-lm"])
-    result = subprocess.run(cmd, capture_output=True, text=True)
-    if result.returncode != 0:
-        raise BuildError(f"compiling {name} (FMI {fmi_version}) failed:\n{result.stderr}")
+    options = fmi_interface.load(SOURCES / name / "interface.toml").compiler_options
+    extra = " ".join(extra_flags or [])
+    variant = hashlib.sha256(f"{cc}|{extra}".encode()).hexdigest()[:8] if cc or extra else "default"
+    folder = BUILD / "cmake" / f"{name}-fmi{fmi_version}-{variant}"
+    settings = {"FMU_NAME": name, "FMU_TREE": tree.resolve().as_posix(), "FMU_SOURCES": ";".join(files),
+                "FMU_PLATFORM": PLATFORM[fmi_version], "FMU_SUFFIX": fmpy.sharedLibraryExtension,
+                "FMI_HEADERS": FMI_HEADERS.as_posix(), "FMU_OPTIONS": options, "FMU_EXTRA": extra}
+    configure = [CMAKE, "-S", str(SOURCES), "-B", str(folder), *[f"-D{k}={v}" for k, v in settings.items()]]
+    if cc:
+        configure.append(f"-DCMAKE_C_COMPILER={cc}")
+    if shutil.which(CMAKE) is None:
+        raise BuildError("cmake not found: the C FMUs build with CMake 3.16 or later (put it on PATH)")
+    for cmd in (configure, [CMAKE, "--build", str(folder), "--config", "Release"]):
+        result = subprocess.run(cmd, capture_output=True, text=True)
+        if result.returncode != 0:
+            raise BuildError(f"compiling {name} (FMI {fmi_version}) failed:\n{result.stdout[-4000:]}{result.stderr}")
+    out = binary(tree, name, fmi_version)
+    if not out.exists():
+        raise BuildError(f"compiling {name} (FMI {fmi_version}): CMake did not write {out}")
     return out
+
+
+def binary(tree: Path, name: str, fmi_version: int) -> Path:
+    """The compiled library of a staged tree."""
+    return tree / "binaries" / PLATFORM[fmi_version] / f"{name}{fmpy.sharedLibraryExtension}"
 
 
 def zip_tree(tree: Path, target: Path) -> Path:

@@ -54,6 +54,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from .errors import ShovelsimError
 from .scenario import SAFE_NAME
 
 PASS_VARIABLES = ("payload_kg", "swing_deg", "brake_in_swing", "dig_resistance_N")
@@ -86,7 +87,7 @@ class Campaign:
         return [k for k in self.vary if "." in k]
 
 
-class CampaignError(ValueError):
+class CampaignError(ShovelsimError, ValueError):
     """A broken campaign file: one line naming the file and the key."""
 
 

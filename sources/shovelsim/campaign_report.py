@@ -29,6 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import ShovelsimError
+
 STATISTICS = ("pass_mean", "pass_std", "pass_p95", "pass_max", "truck_p95", "coverage", "flagged_share")
 CONDITIONS = {"all": lambda r: True, "brake": lambda r: r["brake"], "nobrake": lambda r: not r["brake"]}
 REPORTED = "reported"
@@ -37,7 +39,7 @@ BASELINE_Z = 3.0         # a change beyond 3 combined standard errors is signifi
 BASELINE_RESAMPLES = 400
 
 
-class ReportError(ValueError):
+class ReportError(ShovelsimError, ValueError):
     """A campaign folder that cannot be reported: one line naming it."""
 
 

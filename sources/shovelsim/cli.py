@@ -145,13 +145,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"shovelsim {args.command}: interrupted", file=sys.stderr)
         return 130
     except Exception as err:  # one clear line for the user; the traceback is not for them
-        from .fmu import FmuError
-        from .scenario import ScenarioError
         from .campaign import CampaignInterrupted
+        from .errors import ShovelsimError
         if isinstance(err, CampaignInterrupted):
             print(f"shovelsim {args.command}: {err}", file=sys.stderr)
             return 130
-        if isinstance(err, (FmuError, ScenarioError, OSError, ValueError)):  # CampaignError is a ValueError
+        if isinstance(err, (ShovelsimError, OSError, ValueError)):
             print(f"shovelsim {args.command}: error: {err}", file=sys.stderr)
             return 1
         raise

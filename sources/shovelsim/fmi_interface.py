@@ -25,6 +25,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from xml.sax.saxutils import escape, quoteattr
 
+from .errors import ShovelsimError
+
 GENERATOR = "shovelsim.fmi_interface"
 TOOL = "shovelsim"  # the name of the tool annotations in the model descriptions
 COPYRIGHT = "Copyright (c) 2026 the shovelsim authors"
@@ -81,7 +83,7 @@ UNITS: dict[str, dict] = {
 }
 
 
-class InterfaceError(ValueError):
+class InterfaceError(ShovelsimError, ValueError):
     """A broken interface declaration; the message names the file and the key."""
 
 
@@ -153,7 +155,7 @@ def load(path: str | Path) -> Interface:
     try:
         doc = tomllib.loads(raw.decode())
     except tomllib.TOMLDecodeError as err:
-        raise InterfaceError(f"{path}: not valid TOML: {err}") from None
+        raise InterfaceError(f"{path}: not valid TOML: {err}") from err
     fmu = doc.get("fmu")
     if not isinstance(fmu, dict) or "model_name" not in fmu:
         raise InterfaceError(f"{path}: [fmu] model_name is missing")

@@ -18,9 +18,16 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
 
+from .errors import ShovelsimError
 
-class FmuError(RuntimeError):
+class FmuError(ShovelsimError, RuntimeError):
     pass
+
+
+def kind(var) -> str:
+    """A variable's type by its FMI 2 name (FMI 3's Float64 is Real, Int32 Integer): the one place the two
+    versions' type names meet."""
+    return {"Float64": "Real", "Int32": "Integer"}.get(var.type, var.type)
 
 
 def _fmi2_callbacks(record):
@@ -77,7 +84,7 @@ class Fmu:
                 if wanted:
                     self.slave.setDebugLogging(True, wanted)
         except Exception as err:
-            raise FmuError(f"{self.path.name}: instantiation failed: {err}{self._log_tail()}") from None
+            raise FmuError(f"{self.path.name}: instantiation failed: {err}{self.log_tail()}") from err
         try:
             if self.fmi_version == 2:
                 self.slave.setupExperiment(startTime=start_time)
@@ -89,7 +96,7 @@ class Fmu:
             self.slave.exitInitializationMode()
         except Exception as err:
             self.close()
-            raise FmuError(f"{self.path.name}: initialization failed: {err}{self._log_tail()}") from None
+            raise FmuError(f"{self.path.name}: initialization failed: {err}{self.log_tail()}") from err
 
     # -- the FMU's log -------------------------------------------------------------------------
     _LABELS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
@@ -103,7 +110,7 @@ class Fmu:
     def _record_fmi3(self, env, status, category, message):
         self._record(env, None, status, category, message)
 
-    def _log_tail(self) -> str:
+    def log_tail(self) -> str:
         errors = [m for m in self.log if not m.startswith("[OK]")]
         return (": " + " | ".join(errors[-3:])) if errors else ""
 
@@ -111,60 +118,76 @@ class Fmu:
     def variable(self, name: str):
         try:
             return self.variables[name]
-        except KeyError:
-            raise FmuError(f"{self.path.name} has no variable {name!r}") from None
+        except KeyError as err:
+            raise FmuError(f"{self.path.name} has no variable {name!r}") from err
 
+    # -- typed access, the one FMI 2 / FMI 3 switch ---------------------------------------------------
+    def get_values(self, type_: str, vrs: list[int], n_values: int | None = None) -> list:
+        """Values of one type ("Real", "Integer", "Boolean", "String") by value reference."""
+        s, v2 = self.slave, self.fmi_version == 2
+        if type_ == "Real":
+            if n_values is not None:
+                return list(s.getFloat64(vrs, nValues=n_values))
+            return list(s.getReal(vrs) if v2 else s.getFloat64(vrs))
+        if type_ == "Integer":
+            return list(s.getInteger(vrs) if v2 else s.getInt32(vrs))
+        if type_ == "Boolean":
+            return [bool(b) for b in s.getBoolean(vrs)]
+        return list(s.getString(vrs))
+
+    def set_values(self, type_: str, vrs: list[int], values: list) -> None:
+        """Set values of one type by value reference."""
+        s, v2 = self.slave, self.fmi_version == 2
+        if type_ == "Real":
+            values = [float(v) for v in values]
+            s.setReal(vrs, values) if v2 else s.setFloat64(vrs, values)
+        elif type_ == "Integer":
+            values = [int(v) for v in values]
+            s.setInteger(vrs, values) if v2 else s.setInt32(vrs, values)
+        elif type_ == "Boolean":
+            s.setBoolean(vrs, [bool(v) for v in values])
+        elif type_ == "String":
+            s.setString(vrs, [str(v) for v in values])
+        else:
+            raise FmuError(f"{self.path.name}: type {type_}, which shovelsim does not set")
+
+    # -- access by name ----------------------------------------------------------------------
     def set(self, **values) -> None:
         """Set variables by name; Real/Float64, Integer/Int32, Boolean and String are handled."""
         for name, value in values.items():
             var = self.variable(name)
-            vr = [var.valueReference]
-            t = var.type
             try:
-                if t in ("Real", "Float64"):
-                    self.slave.setReal(vr, [float(value)]) if self.fmi_version == 2 else self.slave.setFloat64(vr, [float(value)])
-                elif t in ("Integer", "Int32"):
-                    self.slave.setInteger(vr, [int(value)]) if self.fmi_version == 2 else self.slave.setInt32(vr, [int(value)])
-                elif t == "Boolean":
-                    self.slave.setBoolean(vr, [bool(value)])
-                elif t == "String":
-                    self.slave.setString(vr, [str(value)])
-                else:
-                    raise FmuError(f"{self.path.name}: {name} has type {t}, which shovelsim does not set")
+                self.set_values(kind(var), [var.valueReference], [value])
             except FmuError:
                 raise
             except Exception as err:
-                raise FmuError(f"{self.path.name}: setting {name} = {value!r} failed{self._log_tail()}") from None
+                raise FmuError(f"{self.path.name}: setting {name} = {value!r} failed{self.log_tail()}") from err
 
     def get(self, *names: str):
         """Values by name: one value for one name, a tuple for several; an FMI 3 array gives a list."""
         out = []
         for name in names:
             var = self.variable(name)
-            vr = [var.valueReference]
-            t = var.type
             size = 1
             for dim in getattr(var, "dimensions", None) or []:
                 size *= int(dim.start)
             if size > 1:
-                out.append(list(self.slave.getFloat64(vr, nValues=size)))
-            elif t in ("Real", "Float64"):
-                out.append(self.slave.getReal(vr)[0] if self.fmi_version == 2 else self.slave.getFloat64(vr)[0])
-            elif t in ("Integer", "Int32"):
-                out.append(self.slave.getInteger(vr)[0] if self.fmi_version == 2 else self.slave.getInt32(vr)[0])
-            elif t == "Boolean":
-                out.append(bool(self.slave.getBoolean(vr)[0]))
+                out.append(self.get_values(kind(var), [var.valueReference], n_values=size))
             else:
-                out.append(self.slave.getString(vr)[0])
+                out.append(self.get_values(kind(var), [var.valueReference])[0])
         return out[0] if len(out) == 1 else tuple(out)
 
     def step(self, h: float) -> None:
         """Advance from the current time by h [s]."""
+        self.step_from(self.time, h)
+
+    def step_from(self, t: float, h: float) -> None:
+        """doStep from communication point t [s] by h [s]; a failure is an FmuError with the FMU's log."""
         try:
-            self.slave.doStep(currentCommunicationPoint=self.time, communicationStepSize=h)
+            self.slave.doStep(currentCommunicationPoint=t, communicationStepSize=h)
         except Exception as err:
-            raise FmuError(f"{self.path.name}: doStep at t = {self.time} s failed{self._log_tail()}") from None
-        self.time += h
+            raise FmuError(f"{self.path.name}: doStep at t = {t:.6g} s failed: {err}{self.log_tail()}") from err
+        self.time = t + h
 
     # -- lifecycle -----------------------------------------------------------------------------
     def close(self) -> None:

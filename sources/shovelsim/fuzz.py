@@ -29,7 +29,7 @@ class Target:
     def __init__(self, name: str):
         tree = build.BUILD / name / "fmi2"
         self.md = read_model_description(str(tree))
-        self.lib = ctypes.CDLL(str(tree / "binaries" / build.PLATFORM[2] / f"{name}.so"))
+        self.lib = ctypes.CDLL(str(build.binary(tree, name, 2)))
         self.resources = ((tree / "resources").as_uri() + "/").encode()
         vp, d, u, sz, i = ctypes.c_void_p, ctypes.c_double, ctypes.c_uint, ctypes.c_size_t, ctypes.c_int
         sig = {

@@ -13,6 +13,8 @@ import math
 import tomllib
 from pathlib import Path
 
+from .errors import ShovelsimError
+
 ROOT = Path(__file__).resolve().parents[2]
 MACHINE_FILE = ROOT / "models" / "ph4100.toml"
 GRAVITY = 9.80665  # [m/s^2], standard gravity
@@ -21,7 +23,7 @@ GRAVITY = 9.80665  # [m/s^2], standard gravity
 OVERLOAD_MARGIN = 1.3  # the hypothesis range over the rated maximum payload
 
 
-class MachineError(ValueError):
+class MachineError(ShovelsimError, ValueError):
     pass
 
 
@@ -30,7 +32,7 @@ def load(path: Path = MACHINE_FILE) -> dict[str, float]:
     try:
         doc = tomllib.loads(Path(path).read_text())
     except tomllib.TOMLDecodeError as err:
-        raise MachineError(f"{path}: not valid TOML: {err}") from None
+        raise MachineError(f"{path}: not valid TOML: {err}") from err
     values = {}
     for section, entries in doc.items():
         for key, entry in entries.items():

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from tqdm import tqdm
 
-from .fmu import Fmu, FmuError
+from .fmu import Fmu, FmuError, kind
 from .scenario import Scenario, ScenarioError
 
 
@@ -40,37 +40,18 @@ class _Batch:
         self.groups: dict[str, tuple[list[int], list[int]]] = {}
         for k, name in enumerate(names):
             var = fmu.variable(name)
-            kind = {"Float64": "Real", "Int32": "Integer"}.get(var.type, var.type)
-            vrs, idx = self.groups.setdefault(kind, ([], []))
+            vrs, idx = self.groups.setdefault(kind(var), ([], []))
             vrs.append(var.valueReference)
             idx.append(k)
 
     def get(self, out: list) -> None:
-        s, v2 = self.fmu.slave, self.fmu.fmi_version == 2
-        for kind, (vrs, idx) in self.groups.items():
-            if kind == "Real":
-                values = s.getReal(vrs) if v2 else s.getFloat64(vrs)
-            elif kind == "Integer":
-                values = s.getInteger(vrs) if v2 else s.getInt32(vrs)
-            elif kind == "Boolean":
-                values = s.getBoolean(vrs)
-            else:
-                values = s.getString(vrs)
-            for k, value in zip(idx, values):
+        for type_, (vrs, idx) in self.groups.items():
+            for k, value in zip(idx, self.fmu.get_values(type_, vrs)):
                 out[k] = value
 
     def set(self, values: list) -> None:
-        s, v2 = self.fmu.slave, self.fmu.fmi_version == 2
-        for kind, (vrs, idx) in self.groups.items():
-            chunk = [values[k] for k in idx]
-            if kind == "Real":
-                s.setReal(vrs, chunk) if v2 else s.setFloat64(vrs, chunk)
-            elif kind == "Integer":
-                s.setInteger(vrs, chunk) if v2 else s.setInt32(vrs, chunk)
-            elif kind == "Boolean":
-                s.setBoolean(vrs, chunk)
-            else:
-                s.setString(vrs, chunk)
+        for type_, (vrs, idx) in self.groups.items():
+            self.fmu.set_values(type_, vrs, [values[k] for k in idx])
 
 
 def run(scenario: Scenario, progress: bool | None = None) -> Result:
@@ -82,7 +63,7 @@ def run(scenario: Scenario, progress: bool | None = None) -> Result:
             try:
                 fmus[name] = Fmu(spec.path, parameters=spec.parameters, instance_name=name)
             except FmuError as err:
-                raise ScenarioError(f"{scenario.path}: fmus.{name}: {err}") from None
+                raise ScenarioError(f"{scenario.path}: fmus.{name}: {err}") from err
         # Exchange plan: per source FMU one batched get, per target one batched set.
         sources = {n: [c for c in scenario.connections if c.source == n] for n in fmus}
         targets = {n: [c for c in scenario.connections if c.target == n] for n in fmus}
@@ -145,12 +126,9 @@ def run(scenario: Scenario, progress: bool | None = None) -> Result:
                 step = ratios[name] * h
                 started = time.perf_counter()
                 try:
-                    fmu.slave.doStep(currentCommunicationPoint=t, communicationStepSize=step)
-                except Exception as err:
-                    tail = fmu._log_tail()
-                    raise ScenarioError(f"{scenario.path}: fmus.{name}: doStep at t = {t:.6g} s failed: "
-                                        f"{err}{tail}") from None
-                fmu.time = t + step
+                    fmu.step_from(t, step)
+                except FmuError as err:
+                    raise ScenarioError(f"{scenario.path}: fmus.{name}: {err}") from err
                 step_time[name] += time.perf_counter() - started
             if (n + 1) % record_ratio == 0:
                 record((n + 1) // record_ratio)

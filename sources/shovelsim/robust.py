@@ -35,7 +35,7 @@ def valgrind(name: str, exe: Path) -> tuple[bool, str]:
     tree = build.BUILD / name / "fmi2"
     md = read_model_description(str(tree))
     vrs = [str(v.valueReference) for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
-    so = tree / "binaries" / build.PLATFORM[2] / f"{name}.so"
+    so = build.binary(tree, name, 2)
     cmd = ["valgrind", "--quiet", "--error-exitcode=3", "--leak-check=full", "--show-leak-kinds=definite,indirect,possible",
            "--errors-for-leak-kinds=definite,indirect,possible", str(exe), str(so), md.guid,
            (tree / "resources").as_uri() + "/", *vrs]

@@ -38,14 +38,16 @@ from xml.etree import ElementTree
 
 from fmpy import read_model_description
 
+from .errors import ShovelsimError
 from .build import ROOT, fmu_path
 from .fmi_interface import TOOL
+from .fmu import kind
 
 
 SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")  # a name that is one folder, never a path
 
 
-class ScenarioError(ValueError):
+class ScenarioError(ShovelsimError, ValueError):
     """A broken scenario: the message is one line that names the file and the key."""
 
 
@@ -84,8 +86,6 @@ class Scenario:
     raw: dict
 
 
-def _kind(var) -> str:
-    return {"Float64": "Real", "Int32": "Integer"}.get(var.type, var.type)
 
 
 def _require(doc: dict, key: str, types, where: str, path: Path):
@@ -113,11 +113,11 @@ def _finite_positive(value, key: str, path: Path) -> float:
 
 def check_value(var, value, key: str, path: Path):
     """A parameter or start value against its variable's declaration: type, finite, [min, max]."""
-    kind = _kind(var)
-    expected = {"Real": (int, float), "Integer": int, "Boolean": bool, "String": str}[kind]
-    if not isinstance(value, expected) or (isinstance(value, bool) and kind != "Boolean"):
-        raise ScenarioError(f"{path}: {key}: {value!r} is not a {kind}")
-    if kind in ("Real", "Integer"):
+    type_ = kind(var)
+    expected = {"Real": (int, float), "Integer": int, "Boolean": bool, "String": str}[type_]
+    if not isinstance(value, expected) or (isinstance(value, bool) and type_ != "Boolean"):
+        raise ScenarioError(f"{path}: {key}: {value!r} is not a {type_}")
+    if type_ in ("Real", "Integer"):
         unit = f" {var.unit}" if getattr(var, "unit", None) else ""
         if not math.isfinite(value):
             raise ScenarioError(f"{path}: {key}: {value!r} is not finite")
@@ -186,14 +186,14 @@ def _connect(src: str, out: str, dst: str, inp: str, connections: list, path: Pa
         raise ScenarioError(f"{path}: {where}: {left} is a {vo.causality}, not an output")
     if vi.causality != "input":
         raise ScenarioError(f"{path}: {where}: {right} is a {vi.causality}, not an input")
-    if _kind(vo) != _kind(vi):
-        raise ScenarioError(f"{path}: {where}: type mismatch, {left} is {_kind(vo)} but {right} is {_kind(vi)}")
-    if (vo.unit or vi.unit) and vo.unit != vi.unit and _kind(vo) == "Real":
+    if kind(vo) != kind(vi):
+        raise ScenarioError(f"{path}: {where}: type mismatch, {left} is {kind(vo)} but {right} is {kind(vi)}")
+    if (vo.unit or vi.unit) and vo.unit != vi.unit and kind(vo) == "Real":
         raise ScenarioError(f"{path}: {where}: unit mismatch, {left} is [{vo.unit or '-'}] but {right} is "
                             f"[{vi.unit or '-'}]")
     if any(c.target == dst and c.input == inp for c in connections):
         raise ScenarioError(f"{path}: {where}: {right} is already connected")
-    return Connection(src, out, dst, inp, _kind(vo))
+    return Connection(src, out, dst, inp, kind(vo))
 
 
 def _multiple(step: float, base: float) -> int | None:
@@ -302,7 +302,7 @@ def load(path: str | Path, overrides: dict | None = None) -> Scenario:
             md = read_model_description(str(fmu_file), validate=False)
         except Exception as err:
             raise ScenarioError(f"{path}: {where}fmu: {fmu_file} has no readable modelDescription.xml: "
-                                f"{str(err).splitlines()[0]}") from None
+                                f"{str(err).splitlines()[0]}") from err
         variables = {v.name: v for v in md.modelVariables}
         for pname, value in params.items():
             var = variables.get(pname)

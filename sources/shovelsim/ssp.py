@@ -12,6 +12,7 @@ import zipfile
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
+from .fmu import kind
 from .scenario import Scenario
 
 NAMESPACES = ('xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription" '
@@ -20,14 +21,10 @@ NAMESPACES = ('xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescriptio
               'xmlns:osp="http://opensimulationplatform.com/SSP/OSPAnnotations"')
 
 
-def _kind(var) -> str:
-    return {"Float64": "Real", "Int32": "Integer"}.get(var.type, var.type)
-
-
-def _value(kind: str, value) -> str:
-    if kind == "Boolean":
+def _value(type_: str, value) -> str:
+    if type_ == "Boolean":
         return "true" if value else "false"
-    if kind == "Real":
+    if type_ == "Real":
         return repr(float(value))
     return str(value)
 
@@ -45,16 +42,16 @@ def system_structure(scenario: Scenario) -> str:
         lines.append("        <ssd:Connectors>")
         for var in spec.variables.values():
             if var.name in used:
-                kind = "output" if var.causality == "output" else "input" if var.causality == "input" else "parameter"
-                lines.append(f'          <ssd:Connector name={quoteattr(var.name)} kind="{kind}"><ssc:{_kind(var)}/></ssd:Connector>')
+                role = "output" if var.causality == "output" else "input" if var.causality == "input" else "parameter"
+                lines.append(f'          <ssd:Connector name={quoteattr(var.name)} kind="{role}"><ssc:{kind(var)}/></ssd:Connector>')
         lines.append("        </ssd:Connectors>")
         if spec.parameters:
             lines += ["        <ssd:ParameterBindings>", "          <ssd:ParameterBinding>", "            <ssd:ParameterValues>",
                       f'              <ssv:ParameterSet version="1.0" name={quoteattr(name + "-parameters")}>',
                       "                <ssv:Parameters>"]
             for pname, value in spec.parameters.items():
-                kind = _kind(spec.variables[pname])
-                lines.append(f'                  <ssv:Parameter name={quoteattr(pname)}><ssv:{kind} value={quoteattr(_value(kind, value))}/></ssv:Parameter>')
+                type_ = kind(spec.variables[pname])
+                lines.append(f'                  <ssv:Parameter name={quoteattr(pname)}><ssv:{type_} value={quoteattr(_value(type_, value))}/></ssv:Parameter>')
             lines += ["                </ssv:Parameters>", "              </ssv:ParameterSet>", "            </ssd:ParameterValues>",
                       "          </ssd:ParameterBinding>", "        </ssd:ParameterBindings>"]
         lines += ["        <ssd:Annotations>", '          <ssc:Annotation type="com.opensimulationplatform">',

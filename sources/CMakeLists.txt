@@ -1,0 +1,48 @@
+# The binary of one staged C FMU tree (build/<Fmu>/fmi<N>/, written by shovelsim.build), for this platform.
+# shovelsim.build configures it once per FMU and FMI version and passes:
+#   FMU_NAME       model identifier (the library's name)
+#   FMU_TREE       the staged tree: sources/ holds fmi/, lib/, model/
+#   FMU_SOURCES    the C files, relative to FMU_TREE/sources (the model description's list)
+#   FMU_PLATFORM   binaries/ folder name (fmpy's: linux64 or x86_64-linux, darwin64, win64, ...)
+#   FMU_SUFFIX     shared library suffix (.so, .dylib, .dll)
+#   FMI_HEADERS    the FMI headers (fmpy's c-code folder)
+#   FMU_OPTIONS    the FMU's own compiler options (interface.toml compiler_options; GCC/Clang syntax)
+#   FMU_EXTRA      further flags (sanitizers, debug info), GCC/Clang syntax
+cmake_minimum_required(VERSION 3.16)
+project(shovelsim_fmu LANGUAGES C)
+
+foreach(required FMU_NAME FMU_TREE FMU_SOURCES FMU_PLATFORM FMU_SUFFIX FMI_HEADERS)
+    if(NOT DEFINED ${required})
+        message(FATAL_ERROR "${required} is not set: configure through shovelsim.build")
+    endif()
+endforeach()
+
+set(sources)
+foreach(file IN LISTS FMU_SOURCES)
+    list(APPEND sources "${FMU_TREE}/sources/${file}")
+endforeach()
+
+add_library(fmu SHARED ${sources})
+target_include_directories(fmu PRIVATE "${FMU_TREE}/sources" "${FMI_HEADERS}")
+set(out "${FMU_TREE}/binaries/${FMU_PLATFORM}")
+set_target_properties(fmu PROPERTIES
+    OUTPUT_NAME "${FMU_NAME}" PREFIX "" SUFFIX "${FMU_SUFFIX}"
+    C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF
+    C_VISIBILITY_PRESET hidden POSITION_INDEPENDENT_CODE ON
+    LIBRARY_OUTPUT_DIRECTORY "${out}" RUNTIME_OUTPUT_DIRECTORY "${out}")
+foreach(config IN LISTS CMAKE_CONFIGURATION_TYPES)  # multi-config generators (Visual Studio, Xcode)
+    string(TOUPPER "${config}" config)
+    set_target_properties(fmu PROPERTIES LIBRARY_OUTPUT_DIRECTORY_${config} "${out}"
+                                         RUNTIME_OUTPUT_DIRECTORY_${config} "${out}")
+endforeach()
+
+if(MSVC)
+    target_compile_options(fmu PRIVATE /O2 /W4)
+else()
+    separate_arguments(options UNIX_COMMAND "${FMU_OPTIONS}")
+    separate_arguments(extra UNIX_COMMAND "${FMU_EXTRA}")
+    # -O2 first: the FMU's own options and the extra flags come after it and win
+    target_compile_options(fmu PRIVATE -O2 -Wall -Wextra -Werror ${options} ${extra})
+    target_link_options(fmu PRIVATE ${extra})
+    target_link_libraries(fmu PRIVATE m)
+endif()

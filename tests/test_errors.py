@@ -1,0 +1,27 @@
+"""One error base: every error shovelsim reports in one line derives from ShovelsimError, and keeps its cause."""
+
+from __future__ import annotations
+
+import pytest
+
+from shovelsim import build, campaign, campaign_report, fmi_interface, fmu, machine, scenario
+from shovelsim.errors import ShovelsimError
+
+
+@pytest.mark.parametrize("error", [build.BuildError, campaign.CampaignError, campaign_report.ReportError,
+                                   fmi_interface.InterfaceError, fmu.FmuError, machine.MachineError,
+                                   scenario.ScenarioError])
+def test_every_reported_error_has_the_one_base(error):
+    assert issubclass(error, ShovelsimError)
+
+
+def test_a_re_raised_error_keeps_its_cause(tmp_path):
+    path = tmp_path / "interface.toml"
+    path.write_text("[fmu\n")
+    with pytest.raises(fmi_interface.InterfaceError) as err:
+        fmi_interface.load(path)
+    assert err.value.__cause__ is not None and "not valid TOML" in str(err.value)
+    with pytest.raises(fmu.FmuError) as err:
+        with fmu.Fmu(build.fmu_path("LoadPinSensor", 2)) as sensor:
+            sensor.get("no_such_variable")
+    assert isinstance(err.value.__cause__, KeyError)
