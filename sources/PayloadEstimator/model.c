@@ -287,55 +287,42 @@ static void reset_bank(Instance *inst, const double z[7], const double r_diag[7]
     s->nis_count = 0;
 }
 
-/* One predict-update cycle of filter j; returns false on a numerical failure. */
-static bool filter_step(Instance *inst, int j, const Inputs *u, const double z[7], const double r_diag[7], int m,
-                        double dt, double *loglik)
+/* Add to P- the process noise over dt at state x: white acceleration of density Qc (accel_noise_*) plus the
+ * input noise (measured currents; Method II: the measured tension) mapped to the accelerations,
+ * Qc += A^-1 b b^T A^-1 var dt per input, with A at one reference mass (the bank's middle hypothesis) for
+ * every filter: were it each filter's own M, a heavier hypothesis would expect less noise and win through
+ * log det S, a bias towards heavy payloads. Qc is integrated exactly over dt (white-noise acceleration). */
+static bool add_process_noise(const Instance *inst, const double x[NX], const Inputs *u, double dt,
+                              double P_pred[NX * NX])
 {
     const Variables *v = &inst->d.v;
-    ModelState *s = &inst->d.s;
-    Filter *f = &s->filter[j];
-    double M = s->bank_hypothesis[j];
-    /* Prediction: RK4 from x, Phi = expm(F dt) with F exact at x. */
-    double x_pred[NX], f0[NX], F[NX * NX], Fdt[NX * NX], Phi[NX * NX];
-    if (!dynamics(inst, f->x, u, M, f0, NULL, F, NULL) || !rk4(inst, f->x, f0, u, M, dt, x_pred)) return false;
-    for (int i = 0; i < NX * NX; i++) Fdt[i] = F[i] * dt;
-    if (!mat_expm(NX, Fdt, Phi)) return false;
-    double T1[NX * NX], P_pred[NX * NX];
-    mat_mul(NX, NX, NX, Phi, f->P, T1);
-    mat_mul_bt(NX, NX, NX, T1, Phi, P_pred);
-    /* Process noise: white acceleration with density Qc, exactly integrated over dt. */
+    const ModelState *s = &inst->d.s;
     double Qc[9] = {0};
     Qc[0] = v->accel_noise_swing * v->accel_noise_swing;
     Qc[4] = v->accel_noise_handle * v->accel_noise_handle;
     Qc[8] = v->accel_noise_crowd * v->accel_noise_crowd;
-    {
-        /* Input noise (measured currents; Method II: the measured tension) mapped to the accelerations:
-         * Qc += A^-1 b b^T A^-1 var dt per input, with A at one reference mass (the bank's middle
-         * hypothesis) for every filter. Were it each filter's own M, a heavier hypothesis would expect
-         * less noise and win through log det S: a bias towards heavy payloads. */
-        double A[9], rope[8], x3[3];
-        shovel_mass_matrix(&s->p, f->x, s->bank_hypothesis[s->n / 2], A);
-        shovel_rope(&s->p, f->x, f->x + 3, rope);
-        const double *grad = rope + SHOVEL_ROPE_GRAD_THETA1, k = v->hoist_ratio;
-        if (u->method != METHOD_II)
-            for (int r = 0; r < 3; r++)
-                for (int c = 0; c < 3; c++) A[3 * r + c] += v->hoist_inertia * k * k * grad[r] * grad[c];
-        double sigma_i = v->current_noise;
-        double inputs[4][4] = {
-            /* generalized force per unit input (3), input standard deviation */
-            {v->swing_ratio, 0.0, 0.0, u->swing_gain * sigma_i},
-            {0.0, 0.0, v->crowd_ratio, u->crowd_gain * sigma_i},
-            {-k * grad[0], -k * grad[1], -k * grad[2], u->method == METHOD_II ? 0.0 : u->hoist_gain * sigma_i},
-            {-grad[0], -grad[1], -grad[2], u->method == METHOD_II ? v->tension_noise * u->tension : 0.0}};
-        double chol[9];
-        if (!mat_cholesky(3, A, chol, NULL)) return false;
-        for (int i = 0; i < 4; i++) {
-            if (inputs[i][3] == 0.0) continue;
-            mat_cholesky_solve(3, 1, chol, inputs[i], x3);
-            double var = inputs[i][3] * inputs[i][3] * dt; /* white per sample: density var * dt */
-            for (int r = 0; r < 3; r++)
-                for (int c = 0; c < 3; c++) Qc[3 * r + c] += var * x3[r] * x3[c];
-        }
+    double A[9], rope[8], x3[3];
+    shovel_mass_matrix(&s->p, x, s->bank_hypothesis[s->n / 2], A);
+    shovel_rope(&s->p, x, x + 3, rope);
+    const double *grad = rope + SHOVEL_ROPE_GRAD_THETA1, k = v->hoist_ratio;
+    if (u->method != METHOD_II)
+        for (int r = 0; r < 3; r++)
+            for (int c = 0; c < 3; c++) A[3 * r + c] += v->hoist_inertia * k * k * grad[r] * grad[c];
+    double sigma_i = v->current_noise;
+    double inputs[4][4] = {
+        /* generalized force per unit input (3), input standard deviation */
+        {v->swing_ratio, 0.0, 0.0, u->swing_gain * sigma_i},
+        {0.0, 0.0, v->crowd_ratio, u->crowd_gain * sigma_i},
+        {-k * grad[0], -k * grad[1], -k * grad[2], u->method == METHOD_II ? 0.0 : u->hoist_gain * sigma_i},
+        {-grad[0], -grad[1], -grad[2], u->method == METHOD_II ? v->tension_noise * u->tension : 0.0}};
+    double chol[9];
+    if (!mat_cholesky(3, A, chol, NULL)) return false;
+    for (int i = 0; i < 4; i++) {
+        if (inputs[i][3] == 0.0) continue;
+        mat_cholesky_solve(3, 1, chol, inputs[i], x3);
+        double var = inputs[i][3] * inputs[i][3] * dt; /* white per sample: density var * dt */
+        for (int r = 0; r < 3; r++)
+            for (int c = 0; c < 3; c++) Qc[3 * r + c] += var * x3[r] * x3[c];
     }
     for (int r = 0; r < 3; r++)
         for (int c = 0; c < 3; c++) {
@@ -345,10 +332,32 @@ static bool filter_step(Instance *inst, int j, const Inputs *u, const double z[7
             P_pred[(3 + r) * NX + c] += q * dt * dt / 2.0;
             P_pred[(3 + r) * NX + 3 + c] += q * dt;
         }
+    return true;
+}
+
+/* The prediction of filter f for payload M over dt: RK4 of the non-linear dynamics from x, P- = Phi P Phi^T
+ * + Qd with Phi = expm(F dt), F exact at x. */
+static bool predict(const Instance *inst, const Filter *f, const Inputs *u, double M, double dt, double x_pred[NX],
+                    double P_pred[NX * NX])
+{
+    double f0[NX], F[NX * NX], Fdt[NX * NX], Phi[NX * NX], T1[NX * NX];
+    if (!dynamics(inst, f->x, u, M, f0, NULL, F, NULL) || !rk4(inst, f->x, f0, u, M, dt, x_pred)) return false;
+    for (int i = 0; i < NX * NX; i++) Fdt[i] = F[i] * dt;
+    if (!mat_expm(NX, Fdt, Phi)) return false;
+    mat_mul(NX, NX, NX, Phi, f->P, T1);
+    mat_mul_bt(NX, NX, NX, T1, Phi, P_pred);
+    return add_process_noise(inst, f->x, u, dt, P_pred);
+}
+
+/* The update of filter f from the prediction (x_pred, P_pred) with measurement z (m of them, noise
+ * variances r_diag) and its log-likelihood. */
+static bool correct(const Instance *inst, Filter *f, const Inputs *u, double M, const double x_pred[NX],
+                    const double P_pred[NX * NX], const double z[7], const double r_diag[7], int m, double *loglik)
+{
     /* Update. H = [I; h], h (Method III's tension row, m == 7) dT/dx: P H^T = [P | P h^T] and
      * S = H P H^T + R are written out rather than multiplied by the identity. */
     double h[NX], hx[7], Ph[NX] = {0};
-    memcpy(hx, x_pred, sizeof x_pred);
+    memcpy(hx, x_pred, sizeof(double) * NX);
     if (m == 7) { /* Method III: z[6] is the rope tension (held on a short dropout) */
         double xdot[NX];
         if (!dynamics(inst, x_pred, u, M, xdot, &hx[6], NULL, h)) return false;
@@ -405,6 +414,16 @@ static bool filter_step(Instance *inst, int j, const Inputs *u, const double z[7
     for (int i = 0; i < m; i++) f->nis += r[i] * Sinv_r[i];
     *loglik = -0.5 * (f->nis + logdet + m * log(2.0 * M_PI));
     return isfinite(*loglik);
+}
+
+/* One predict-update cycle of filter j; returns false on a numerical failure. */
+static bool filter_step(Instance *inst, int j, const Inputs *u, const double z[7], const double r_diag[7], int m,
+                        double dt, double *loglik)
+{
+    ModelState *s = &inst->d.s;
+    Filter *f = &s->filter[j];
+    double M = s->bank_hypothesis[j], x_pred[NX], P_pred[NX * NX];
+    return predict(inst, f, u, M, dt, x_pred, P_pred) && correct(inst, f, u, M, x_pred, P_pred, z, r_diag, m, loglik);
 }
 
 /* Probabilities, the weighted mean and the refined (log-likelihood vertex) estimate. */

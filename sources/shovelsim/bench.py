@@ -67,7 +67,7 @@ def closed_loop_real_time_factor(scenario_file: str = "truck-loading.toml", stop
     sc = scenario.load(scenario.default_scenario().parent / scenario_file)
     sc.stop_time = stop_time
     result = master.run(sc, progress=False)
-    return {"plant": sc.fmus["plant"].path.stem, "fmus": len(sc.fmus), "stop_time": stop_time,
+    return {"plant": sc.fmus[sc.role("plant")].path.stem, "fmus": len(sc.fmus), "stop_time": stop_time,
             "wall_time": result.wall_time, "real_time_factor": stop_time / result.wall_time,
             "step_time": result.step_time}
 

@@ -130,11 +130,10 @@ def compile_tree(tree: Path, name: str, fmi_version: int, cc: str | None = None,
     """Compile the staged sources into binaries/<platform>/<name><suffix> with CMake (sources/CMakeLists.txt):
     one build folder per FMU, FMI version, compiler and extra flags under build/cmake/, configured once."""
     import hashlib
-    from fmpy import read_model_description
 
-    md = read_model_description(str(tree))
-    files = md.buildConfigurations[0].sourceFileSets[0].sourceFiles
-    options = fmi_interface.load(SOURCES / name / "interface.toml").compiler_options
+    iface = fmi_interface.load(SOURCES / name / "interface.toml")
+    files = _source_files(iface, SOURCES / name, fmi_version)  # the list the model description carries
+    options = iface.compiler_options
     extra = " ".join(extra_flags or [])
     variant = hashlib.sha256(f"{cc}|{extra}".encode()).hexdigest()[:8] if cc or extra else "default"
     folder = BUILD / "cmake" / f"{name}-fmi{fmi_version}-{variant}"

@@ -105,11 +105,12 @@ def _check_vary(path: Path, vary: dict, sc) -> None:
         from .build import fmu_path
         variants.append(sc.fmus)
         for plant in vary.get("plant", []) if isinstance(vary.get("plant"), list) else []:
-            if plant in PLANTS and "plant" in sc.fmus:
+            if plant in PLANTS and "plant" in sc.roles:
                 from fmpy import read_model_description
                 md = read_model_description(str(fmu_path(plant, 2)), validate=False)
                 variables = {v.name: v for v in md.modelVariables}
-                variants.append({**sc.fmus, "plant": FmuSpec("plant", fmu_path(plant, 2), 0.0, 1, {}, variables)})
+                instance = sc.role("plant")
+                variants.append({**sc.fmus, instance: FmuSpec(instance, fmu_path(plant, 2), 0.0, 1, {}, variables)})
     for key, spec in vary.items():
         if key not in VARIABLES and "." not in key:
             raise CampaignError(f"{path}: vary.{key}: unknown variable (known: {', '.join(VARIABLES)}, or "
@@ -233,8 +234,8 @@ def load(path: str | Path) -> Campaign:
     if not isinstance(thresholds, dict):
         raise CampaignError(f"{path}: thresholds must be a table")
     methods = {"reported", *(i for i, f in sc.fmus.items() if f.path.stem == "PayloadEstimator")}
-    plants = list(vary["plant"]) if isinstance(vary.get("plant"), list) else [sc.fmus["plant"].path.stem] \
-        if "plant" in sc.fmus else []
+    plants = list(vary["plant"]) if isinstance(vary.get("plant"), list) else [sc.fmus[sc.role("plant")].path.stem] \
+        if "plant" in sc.roles else []
     return Campaign(path, name, scenario, runs, need("seed", int, 1), stop_time, need("passes_per_truck", int, 4), vary,
                     _check_thresholds(path, thresholds, methods, plants), sampling, passes_per_run)
 
@@ -334,16 +335,17 @@ def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: str, engi
     try:
         cycle = run_dir / "cycle.csv"
         cycle.write_text(_cycle_text(spec))
+        base = scenario_mod.load(scenario_path)  # who plays which role (scenario.ROLES)
         if spec.get("plant"):  # the same scenario with another plant
             derived = run_dir / "scenario.toml"
             derived.write_text(f"extends = {json.dumps(str(Path(scenario_path).resolve()))}\n"
-                               f"[fmus.plant]\nfmu = {json.dumps(spec['plant'])}\n")
+                               f"[fmus.{base.role('plant')}]\nfmu = {json.dumps(spec['plant'])}\n")
             scenario_path = str(derived)
-        overrides = {"operator.cycle_file": str(cycle), "loadpin.seed": spec["noise_seed"],
-                     "drives.seed": spec["noise_seed"] % 2147483647,
-                     "loadpin.mount_angle": PSI2 + math.radians(spec["mount_error_deg"])}
+        overrides = {base.column("operator", "cycle_file"): str(cycle), base.column("loadpin", "seed"): spec["noise_seed"],
+                     base.column("drives", "seed"): spec["noise_seed"] % 2147483647,
+                     base.column("loadpin", "mount_angle"): PSI2 + math.radians(spec["mount_error_deg"])}
         if spec.get("noise_rms") is not None:
-            overrides["loadpin.noise_rms"] = float(spec["noise_rms"])
+            overrides[base.column("loadpin", "noise_rms")] = float(spec["noise_rms"])
         sc = scenario_mod.load(scenario_path, overrides)
         applied = {}  # a varied parameter applies where the run's FMU has it (the rigid plant has no rope EA)
         for key, value in spec.get("parameters", {}).items():
@@ -363,11 +365,11 @@ def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: str, engi
                                      "payload": result[f"{name}.payload"][sel].round(1).tolist()}
                               for name in report_run.estimators(result)}
         extra = {}
-        if "processor.mount_offset" in result.columns:
-            extra = {"mount_offset_deg": math.degrees(float(result["processor.mount_offset"][-1])),
-                     "mount_offset_sigma_deg": math.degrees(float(result["processor.mount_offset_sigma"][-1]))}
+        if "processor" in sc.roles and sc.column("processor", "mount_offset") in result.columns:
+            extra = {"mount_offset_deg": math.degrees(float(result[sc.column("processor", "mount_offset")][-1])),
+                     "mount_offset_sigma_deg": math.degrees(float(result[sc.column("processor", "mount_offset_sigma")][-1]))}
         out = {"spec": spec, "passes": rows, "wall_time_s": result.wall_time, "engine": engines.choose(sc, engine),
-               "plant": sc.fmus["plant"].path.stem,
+               "plant": sc.fmus[sc.role("plant")].path.stem,
                "reported": sc.raw["scenario"].get("reported"), "parameters_applied": applied, **extra}
         _write_atomically(run_dir / "result.json", json.dumps(out) + "\n")
         (run_dir / "error.txt").unlink(missing_ok=True)

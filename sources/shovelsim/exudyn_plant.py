@@ -75,35 +75,47 @@ class ExudynShovel:
 
     def __init__(self, p: dict, internal_step: float = 1e-3):
         import exudyn as exu
-        from exudyn.utilities import (CoordinateConstraint, GenericJoint, LoadCoordinate,
-                                      LoadTorqueVector, MarkerBodyRigid, MarkerNodeCoordinate,
-                                      Mass1D, NodeGenericODE2, NodePointGround, ObjectGround, ReevingSystemSprings,
-                                      RigidBodyInertia)
 
         self.exu, self.p, self.h = exu, dict(p), internal_step
         self.inputs = {"swing_torque": 0.0, "crowd_torque": 0.0, "hoist_torque": 0.0, "hoist_brake": True,
                        "payload_mass": 0.0, "dig_resistance": 0.0}
         self.SC = exu.SystemContainer()
-        mbs = self.mbs = self.SC.AddSystem()
-        g = list(GRAVITY_DIRECTION * p["gravity"])
-        theta1, theta2, d3 = p["theta1_start"], p["theta2_start"], p["d3_start"]
-        R1 = _rot_z(theta1)
+        self.mbs = self.SC.AddSystem()
+        self._gravity = list(GRAVITY_DIRECTION * p["gravity"])
+        self._R1 = _rot_z(p["theta1_start"])
+        self._ground = self.mbs.AddObject(self._utilities().ObjectGround())
+        self._add_links(p)
+        mWinch, mFixed = self._add_hoist(p)
+        self._add_drives(p, mWinch, mFixed)
+        self._assemble_rope(p)
+        self._init_solver(internal_step)
 
-        def world(x, z):  # a point of the boom plane at the start
-            return list(R1 @ np.array([x, 0.0, z]))
+    @staticmethod
+    def _utilities():
+        import exudyn.utilities
+        return exudyn.utilities
 
-        ground = mbs.AddObject(ObjectGround())
+    def _world(self, x, z):
+        """A point of the boom plane at the start, in the world frame."""
+        return list(self._R1 @ np.array([x, 0.0, z]))
 
-        def body(mass, inertia, position, rotation, com=(0.0, 0.0, 0.0), gravity=True):
-            inertia = RigidBodyInertia(mass=mass, inertiaTensor=np.diag(inertia), com=list(com)) if np.ndim(inertia) == 1 else inertia
-            made = mbs.CreateRigidBody(inertia=inertia, nodeType=exu.NodeType.RotationEulerParameters,
-                                       referencePosition=list(position), referenceRotationMatrix=rotation,
-                                       gravity=g if gravity else [0, 0, 0], returnDict=True)
-            return made["nodeNumber"], made["bodyNumber"]
+    def _body(self, mass, inertia, position, rotation, com=(0.0, 0.0, 0.0), gravity=True):
+        u = self._utilities()
+        inertia = u.RigidBodyInertia(mass=mass, inertiaTensor=np.diag(inertia), com=list(com)) if np.ndim(inertia) == 1 else inertia
+        made = self.mbs.CreateRigidBody(inertia=inertia, nodeType=self.exu.NodeType.RotationEulerParameters,
+                                        referencePosition=list(position), referenceRotationMatrix=rotation,
+                                        gravity=self._gravity if gravity else [0, 0, 0], returnDict=True)
+        return made["nodeNumber"], made["bodyNumber"]
 
-        def marker(b, local=(0.0, 0.0, 0.0)):
-            return mbs.AddMarker(MarkerBodyRigid(bodyNumber=b, localPosition=list(local)))
+    def _marker(self, b, local=(0.0, 0.0, 0.0)):
+        return self.mbs.AddMarker(self._utilities().MarkerBodyRigid(bodyNumber=b, localPosition=list(local)))
 
+    def _add_links(self, p: dict) -> None:
+        """House, sheave, saddle, handle with the dipper, and the payload, at the start configuration."""
+        u = self._utilities()
+        GenericJoint, RigidBodyInertia = u.GenericJoint, u.RigidBodyInertia
+        mbs, body, marker, world, R1, ground = self.mbs, self._body, self._marker, self._world, self._R1, self._ground
+        theta2, d3 = p["theta2_start"], p["d3_start"]
         # house: revolute about z at the origin. The machine's house inertia includes the boom and its
         # sheave; the sheave and the saddle are separate bodies here, so what they add is taken off.
         i_z = (p["house_inertia"] + p["swing_inertia"] * p["swing_ratio"] ** 2
@@ -142,47 +154,65 @@ class ExudynShovel:
                                             R1 @ (bail + _rot_y(-theta2) @ np.array(payload_local)), R2)
         mbs.AddObject(GenericJoint(markerNumbers=[marker(self.bHandle, payload_local), marker(self.bPayload)],
                                    constrainedAxes=[1, 1, 1, 1, 1, 1]))
+
+    def _add_hoist(self, p: dict):
+        """The winch coordinate (the drum's inertia), its brake and the elastic rope drum -> sheave -> bail pin;
+        returns the winch's and the fixed coordinate's markers."""
+        u = self._utilities()
+        mbs, marker, exu = self.mbs, self._marker, self.exu
         # winch coordinate w: rope paid in [m]
         k = p["hoist_ratio"]
-        self.nWinch = mbs.AddNode(NodeGenericODE2(referenceCoordinates=[0.0], initialCoordinates=[0.0],
+        self.nWinch = mbs.AddNode(u.NodeGenericODE2(referenceCoordinates=[0.0], initialCoordinates=[0.0],
                                                   initialCoordinates_t=[0.0], numberOfODE2Coordinates=1))
-        mbs.AddObject(Mass1D(mass=p["hoist_inertia"] * k * k, nodeNumber=self.nWinch))
-        mWinch = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=self.nWinch, coordinate=0))
-        nFixed = mbs.AddNode(NodePointGround(referenceCoordinates=[0.0, 0.0, 0.0]))
-        mFixed = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=nFixed, coordinate=0))
+        mbs.AddObject(u.Mass1D(mass=p["hoist_inertia"] * k * k, nodeNumber=self.nWinch))
+        mWinch = mbs.AddMarker(u.MarkerNodeCoordinate(nodeNumber=self.nWinch, coordinate=0))
+        nFixed = mbs.AddNode(u.NodePointGround(referenceCoordinates=[0.0, 0.0, 0.0]))
+        mFixed = mbs.AddMarker(u.MarkerNodeCoordinate(nodeNumber=nFixed, coordinate=0))
         self.locked = bool(p.get("hoist_brake_start", True))
-        self.brake = mbs.AddObject(CoordinateConstraint(markerNumbers=[mFixed, mWinch], offset=0.0,
+        self.brake = mbs.AddObject(u.CoordinateConstraint(markerNumbers=[mFixed, mWinch], offset=0.0,
                                                         activeConnector=self.locked))
         # the rope: drum -> sheave -> bail pin, shortened by the winch coordinate
         axes = exu.Vector3DList()
         for _ in range(3):
             axes.Append([0.0, 1.0, 0.0])
         drum_local = [p["drum_x"], 0.0, p["drum_z"]]
-        self.rope = mbs.AddObject(ReevingSystemSprings(
+        self.rope = mbs.AddObject(u.ReevingSystemSprings(
             markerNumbers=[marker(self.bHouse, drum_local), marker(self.bSheave), marker(self.bHandle), mWinch, mFixed],
             hasCoordinateMarkers=True, coordinateFactors=[-1.0, 0.0], stiffnessPerLength=p["rope_stiffness"],
             dampingPerLength=0.0, referenceLength=1.0, sheavesAxes=axes,
             sheavesRadii=[p["drum_radius"], p["sheave_radius"], 0.0], regularizationForce=ROPE_REGULARIZATION))
+        return mWinch, mFixed
+
+    def _add_drives(self, p: dict, mWinch, mFixed) -> None:
+        """The swing torque, the crowd coordinate with its rack, the crowd and hoist loads."""
+        u = self._utilities()
+        mbs, marker, exu = self.mbs, self._marker, self.exu
+        d3, m_h, m_d = p["d3_start"], p["handle_mass"], p["dipper_mass"]
         # loads
         self.mHouse = marker(self.bHouse)
-        mbs.AddLoad(LoadTorqueVector(markerNumber=self.mHouse, loadVectorUserFunction=self._swing_load))
+        mbs.AddLoad(u.LoadTorqueVector(markerNumber=self.mHouse, loadVectorUserFunction=self._swing_load))
         # crowd: a coordinate c carrying the crowd motor's reflected inertia, tied to the saddle-to-bail-pin
         # distance by a stiff two-point link (the rack) so that d3 = d3_start - c
-        self.nCrowd = mbs.AddNode(NodeGenericODE2(referenceCoordinates=[0.0], initialCoordinates=[0.0],
+        self.nCrowd = mbs.AddNode(u.NodeGenericODE2(referenceCoordinates=[0.0], initialCoordinates=[0.0],
                                                   initialCoordinates_t=[0.0], numberOfODE2Coordinates=1))
-        mbs.AddObject(Mass1D(mass=p["crowd_inertia"] * p["crowd_ratio"] ** 2, nodeNumber=self.nCrowd))
-        mCrowd = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=self.nCrowd, coordinate=0))
+        mbs.AddObject(u.Mass1D(mass=p["crowd_inertia"] * p["crowd_ratio"] ** 2, nodeNumber=self.nCrowd))
+        mCrowd = mbs.AddMarker(u.MarkerNodeCoordinate(nodeNumber=self.nCrowd, coordinate=0))
         no_sheaves = exu.Vector3DList()
         no_sheaves.Append([0.0, 1.0, 0.0])
         no_sheaves.Append([0.0, 1.0, 0.0])
         link_mass = p["crowd_inertia"] * p["crowd_ratio"] ** 2 + m_h + m_d
-        self.crowd_link = mbs.AddObject(ReevingSystemSprings(
+        self.crowd_link = mbs.AddObject(u.ReevingSystemSprings(
             markerNumbers=[marker(self.bSaddle), marker(self.bHandle), mCrowd, mFixed], hasCoordinateMarkers=True,
             coordinateFactors=[-1.0, 0.0], stiffnessPerLength=RACK_STIFFNESS * d3,
             dampingPerLength=2.0 * 0.3 * math.sqrt(RACK_STIFFNESS * link_mass) * d3, referenceLength=d3,
             sheavesAxes=no_sheaves, sheavesRadii=[0.0, 0.0], regularizationForce=REGULARIZATION))
-        mbs.AddLoad(LoadCoordinate(markerNumber=mCrowd, loadUserFunction=self._crowd_load))
-        mbs.AddLoad(LoadCoordinate(markerNumber=mWinch, loadUserFunction=self._hoist_load))
+        mbs.AddLoad(u.LoadCoordinate(markerNumber=mCrowd, loadUserFunction=self._crowd_load))
+        mbs.AddLoad(u.LoadCoordinate(markerNumber=mWinch, loadUserFunction=self._hoist_load))
+
+    def _assemble_rope(self, p: dict) -> None:
+        """Assemble; the rope's unstretched length from the start tension and its damping from a damping ratio."""
+        mbs, exu = self.mbs, self.exu
+        m_h, m_d = p["handle_mass"], p["dipper_mass"]
         mbs.Assemble()
         # the rope's unstretched length: the rigid model's static tension at the start configuration
         length = mbs.GetObjectOutput(self.rope, exu.OutputVariableType.Distance)
@@ -193,6 +223,10 @@ class ExudynShovel:
         suspended = m_h + m_d + max(p.get("payload_start", 0.0), 0.0)
         mbs.SetObjectParameter(self.rope, "dampingPerLength",
                                2.0 * p["rope_damping_ratio"] * math.sqrt(stiffness * suspended) * length)
+
+    def _init_solver(self, internal_step: float) -> None:
+        exu, p = self.exu, self.p
+        theta1, k = p["theta1_start"], p["hoist_ratio"]
         self.settings = exu.SimulationSettings()
         ti = self.settings.timeIntegration
         ti.numberOfSteps = 1
@@ -203,12 +237,13 @@ class ExudynShovel:
         self.settings.solution.file.write = False
         self.settings.solution.sensors.writePeriod = 1e9
         self.solver = exu.MainSolverImplicitSecondOrder()
-        self.solver.InitializeSolver(mbs, self.settings)
+        self.solver.InitializeSolver(self.mbs, self.settings)
         self.time = 0.0
         self.last_drum_speed = 0.0
         self.theta1 = theta1
         self.unwrapped_theta1 = theta1
         self.hoist_offset = k * (p["rope_reference"] - p["rope_variable_length_start"])
+
 
     # -- loads (called by Exudyn inside the step) ---------------------------------------------------------
     def _house_omega(self):

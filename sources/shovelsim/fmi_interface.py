@@ -190,72 +190,78 @@ def load(path: str | Path) -> Interface:
         if name in seen:
             raise InterfaceError(f"{where}.name: {name!r} is declared twice")
         seen.add(name)
-        vtype = item.get("type", "Real")
-        if vtype not in TYPES:
-            raise InterfaceError(f"{where}.type: {vtype!r} is not one of {TYPES}")
-        causality = item.get("causality")
-        if causality not in CAUSALITIES:
-            raise InterfaceError(f"{where}.causality: {causality!r} is not one of {CAUSALITIES}")
-        if "description" not in item:
-            raise InterfaceError(f"{where}.description: every variable needs a description")
-        variability = item.get("variability")
-        if variability is None:
-            if causality in ("parameter", "calculatedParameter"):
-                variability = "fixed"
-            elif vtype == "Real":
-                variability = "continuous"
-            else:
-                variability = "discrete"
-        unit = item.get("unit")
-        if unit is not None and unit not in UNITS:
-            raise InterfaceError(f"{where}.unit: {unit!r} is not in the unit table of {GENERATOR}")
-        if vtype != "Real" and unit is not None:
-            raise InterfaceError(f"{where}.unit: only Real variables carry units")
-        display = item.get("display_unit")
-        if display is not None and (unit is None or display not in UNITS[unit]["display"]):
-            raise InterfaceError(f"{where}.display_unit: {display!r} is not a display unit of {unit!r}")
-        start = item.get("start")
-        if isinstance(start, dict):
-            key = start.get("machine")
-            if machine_defaults is None or key not in machine_defaults:
-                raise InterfaceError(f"{where}.start: machine value {key!r} is not in models/ph4100.toml "
-                                     "nor derived from it (shovelsim.machine.fmu_defaults)")
-            start = machine_defaults[key]
-            if vtype == "Real":
-                start = float(start)
-        if causality in ("parameter", "input") and start is None:
-            raise InterfaceError(f"{where}.start: parameters and inputs need a start value")
-        if causality in ("output", "calculatedParameter") and start is not None:
-            raise InterfaceError(f"{where}.start: outputs and calculated parameters are calculated, give no start")
-        if start is not None:
-            start = _check_start(where, vtype, start)
-        dimension = item.get("dimension", 1)
-        if not isinstance(dimension, int) or dimension < 1 or (dimension > 1 and (vtype != "Real" or causality != "output")):
-            raise InterfaceError(f"{where}.dimension: arrays must be Real outputs with a positive integer dimension")
-        required = item.get("required", False)
-        if not isinstance(required, bool) or (required and causality != "input"):
-            raise InterfaceError(f"{where}.required: only inputs can be required, as true or false")
-        next_vr = iface.variables[-1].vr + iface.variables[-1].dimension if iface.variables else 1
-        iface.variables.append(Variable(
-            name=name, vr=next_vr, causality=causality, type=vtype,
-            description=item["description"], variability=variability, unit=unit,
-            display_unit=display, start=start, min=item.get("min"), max=item.get("max"), dimension=dimension,
-            required=required,
-        ))
-        v = iface.variables[-1]
-        if v.start is not None and vtype in ("Real", "Integer"):
-            if (v.min is not None and v.start < v.min) or (v.max is not None and v.start > v.max):
-                bounds = f"[{'-inf' if v.min is None else _fmt(v.min)}, {'inf' if v.max is None else _fmt(v.max)}]"
-                unit = f" {v.unit}" if v.unit else ""
-                if isinstance(item.get("start"), dict):  # the machine file's value: name its key first
-                    from .machine import MACHINE_FILE
-                    raise InterfaceError(f"{MACHINE_FILE.relative_to(MACHINE_FILE.parents[1])}: {item['start']['machine']} = {_fmt(v.start)}{unit} is not "
-                                         f"physical: {name} must lie in {bounds} ({where})")
-                raise InterfaceError(f"{where}.start: {v.start} lies outside {bounds}")
+        vr = iface.variables[-1].vr + iface.variables[-1].dimension if iface.variables else 1
+        iface.variables.append(_variable(where, item, name, vr, machine_defaults))
     if not iface.variables:
         raise InterfaceError(f"{path}: no [[variable]] declared")
     iface.groups = _groups(path, doc.get("group", []), {v.name: v for v in iface.variables})
     return iface
+
+
+def _variable(where: str, item: dict, name: str, vr: int, machine_defaults: dict | None) -> Variable:
+    """One [[variable]] declaration, checked: type, causality, variability, unit, start (a machine value
+    resolved) within [min, max], dimension, required."""
+    vtype = item.get("type", "Real")
+    if vtype not in TYPES:
+        raise InterfaceError(f"{where}.type: {vtype!r} is not one of {TYPES}")
+    causality = item.get("causality")
+    if causality not in CAUSALITIES:
+        raise InterfaceError(f"{where}.causality: {causality!r} is not one of {CAUSALITIES}")
+    if "description" not in item:
+        raise InterfaceError(f"{where}.description: every variable needs a description")
+    variability = item.get("variability")
+    if variability is None:
+        if causality in ("parameter", "calculatedParameter"):
+            variability = "fixed"
+        elif vtype == "Real":
+            variability = "continuous"
+        else:
+            variability = "discrete"
+    unit = item.get("unit")
+    if unit is not None and unit not in UNITS:
+        raise InterfaceError(f"{where}.unit: {unit!r} is not in the unit table of {GENERATOR}")
+    if vtype != "Real" and unit is not None:
+        raise InterfaceError(f"{where}.unit: only Real variables carry units")
+    display = item.get("display_unit")
+    if display is not None and (unit is None or display not in UNITS[unit]["display"]):
+        raise InterfaceError(f"{where}.display_unit: {display!r} is not a display unit of {unit!r}")
+    start = item.get("start")
+    if isinstance(start, dict):
+        key = start.get("machine")
+        if machine_defaults is None or key not in machine_defaults:
+            raise InterfaceError(f"{where}.start: machine value {key!r} is not in models/ph4100.toml "
+                                 "nor derived from it (shovelsim.machine.fmu_defaults)")
+        start = machine_defaults[key]
+        if vtype == "Real":
+            start = float(start)
+    if causality in ("parameter", "input") and start is None:
+        raise InterfaceError(f"{where}.start: parameters and inputs need a start value")
+    if causality in ("output", "calculatedParameter") and start is not None:
+        raise InterfaceError(f"{where}.start: outputs and calculated parameters are calculated, give no start")
+    if start is not None:
+        start = _check_start(where, vtype, start)
+    dimension = item.get("dimension", 1)
+    if not isinstance(dimension, int) or dimension < 1 or (dimension > 1 and (vtype != "Real" or causality != "output")):
+        raise InterfaceError(f"{where}.dimension: arrays must be Real outputs with a positive integer dimension")
+    required = item.get("required", False)
+    if not isinstance(required, bool) or (required and causality != "input"):
+        raise InterfaceError(f"{where}.required: only inputs can be required, as true or false")
+    v = Variable(
+        name=name, vr=vr, causality=causality, type=vtype,
+        description=item["description"], variability=variability, unit=unit,
+        display_unit=display, start=start, min=item.get("min"), max=item.get("max"), dimension=dimension,
+        required=required,
+    )
+    if v.start is not None and vtype in ("Real", "Integer"):
+        if (v.min is not None and v.start < v.min) or (v.max is not None and v.start > v.max):
+            bounds = f"[{'-inf' if v.min is None else _fmt(v.min)}, {'inf' if v.max is None else _fmt(v.max)}]"
+            unit = f" {v.unit}" if v.unit else ""
+            if isinstance(item.get("start"), dict):  # the machine file's value: name its key first
+                from .machine import MACHINE_FILE
+                raise InterfaceError(f"{MACHINE_FILE.relative_to(MACHINE_FILE.parents[1])}: {item['start']['machine']} = {_fmt(v.start)}{unit} is not "
+                                     f"physical: {name} must lie in {bounds} ({where})")
+            raise InterfaceError(f"{where}.start: {v.start} lies outside {bounds}")
+    return v
 
 
 def _groups(path: Path, items, variables: dict[str, Variable]) -> list[Group]:

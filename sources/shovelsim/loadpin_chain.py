@@ -239,14 +239,15 @@ def closed_loop_error(result, edge: float = 0.5) -> dict:
     ``filtered``: the filtered against the plant's now (adds the FIR's delay);
     ``filtered_delayed``: the filtered against the plant's as delayed as the FIR and the sampling delay it."""
     t = result.time
-    swing = result["operator.phase"] == 2
+    sc = result.scenario
+    swing = result[sc.column("operator", "phase")] == 2
     core = np.zeros_like(swing)
     edges = np.flatnonzero(np.diff(np.concatenate([[0], swing.astype(int), [0]])))
     for a, b in zip(edges[::2], edges[1::2]):
         core |= (t >= t[a] + edge) & (t <= t[b - 1] - edge)
-    truth = result["plant.rope_tension"]
+    truth = result[sc.column("plant", "rope_tension")]
     record = t[1] - t[0]
-    processor = result.scenario.fmus["processor"]
+    processor = sc.fmus[sc.role("processor")]
     order = int(processor.parameters.get("fir_order", processor.variables["fir_order"].start))
     period = float(processor.parameters.get("sample_period", processor.variables["sample_period"].start))
 
@@ -258,7 +259,8 @@ def closed_loop_error(result, edge: float = 0.5) -> dict:
         e = (x[core] / ref[core] - 1) * 100
         return {"mean_percent": float(e.mean()), "p95_percent": float(np.percentile(np.abs(e), 95)),
                 "max_percent": float(np.abs(e).max())}
-    unfiltered, filtered = result["processor.rope_tension"], result["processor.rope_tension_filtered"]
+    unfiltered = result[sc.column("processor", "rope_tension")]
+    filtered = result[sc.column("processor", "rope_tension_filtered")]
     return {"chain": figures(unfiltered, delayed(1)), "sampled": figures(unfiltered, truth),
             "filtered": figures(filtered, truth), "filtered_delayed": figures(filtered, delayed(1 + 0.5 * order))}
 
@@ -270,10 +272,11 @@ def error_budget(scenario_path: Path, out: Path | None = None) -> dict:
 
     budget = {"static": {"table_model_1_bilinear": static_error({"table_model": 1}),
                          "table_model_2_cubic": static_error({"table_model": 2})}, "closed_loop": {}}
-    quiet = {"loadpin.noise_rms": 0.0, "loadpin.conditioner_accuracy": 0.0}
+    roles = scenario_mod.load(scenario_path)
+    quiet = {roles.column("loadpin", "noise_rms"): 0.0, roles.column("loadpin", "conditioner_accuracy"): 0.0}
     cases = [("as shipped", scenario_path, {}),
-             ("without the centripetal correction", scenario_path, {"processor.sheave_mass": 0.0}),
-             ("bilinear table", scenario_path, {"processor.table_model": 1})]
+             ("without the centripetal correction", scenario_path, {roles.column("processor", "sheave_mass"): 0.0}),
+             ("bilinear table", scenario_path, {roles.column("processor", "table_model"): 1})]
     for label, path, extra in cases:
         sc = scenario_mod.load(path, {**quiet, **extra})
         sc.stop_time = min(sc.stop_time, 45.0)  # two passes

@@ -32,10 +32,11 @@ LOADED_SWING = 2
 EDGE = 0.5  # [s] left out at both ends of a swing when comparing tensions (FIR delay, transients)
 
 
-# What the run report reads: the scenario must record these (checked before the run starts).
-REPORT_RECORD = ("operator.phase", "operator.pass_number", "operator.pass_payload", "operator.swing_target",
-                 "operator.hoist_brake", "plant.theta1", "plant.theta2", "plant.d3", "plant.rope_tension",
-                 "plant.payload_true", "drives.hoist_current", "drives.crowd_current", "drives.swing_current")
+# What the run report reads, by role (scenario.ROLES): the scenario must record these (checked before the run).
+REPORT_RECORD = (("operator", "phase"), ("operator", "pass_number"), ("operator", "pass_payload"),
+                 ("operator", "swing_target"), ("operator", "hoist_brake"), ("plant", "theta1"), ("plant", "theta2"),
+                 ("plant", "d3"), ("plant", "rope_tension"), ("plant", "payload_true"), ("drives", "hoist_current"),
+                 ("drives", "crowd_current"), ("drives", "swing_current"))
 ESTIMATOR_RECORD = ("payload", "payload_sigma", "pass_count", "pass_payload", "pass_payload_sigma", "status",
                     "pass_flags", "pass_trusted", "pass_method")
 SMALLEST_TRUCK = 1000.0  # [kg] a truck target or payload below this is tonnes given as kilograms
@@ -46,7 +47,8 @@ def check_record(sc: scenario_mod.Scenario) -> None:
     recorded = {f"{i}.{v}" for i, v in sc.record}
     estimators = {i for i, spec in sc.fmus.items() if spec.path.stem == "PayloadEstimator"
                   and any(r.startswith(f"{i}.") for r in recorded)}
-    needed = [*REPORT_RECORD, *(f"{e}.{v}" for e in sorted(estimators) for v in ESTIMATOR_RECORD)]
+    needed = [*(sc.column(role, v) for role, v in REPORT_RECORD),
+              *(f"{e}.{v}" for e in sorted(estimators) for v in ESTIMATOR_RECORD)]
     missing = [name for name in needed if name not in recorded]
     if missing:
         raise scenario_mod.ScenarioError(f"{sc.path}: record.variables: the run report reads {', '.join(missing)}; "
@@ -103,8 +105,13 @@ def _latches(result: master.Result, name: str) -> list[int]:
 def passes(result: master.Result) -> list[dict]:
     """Per-pass figures from the truth, the load-pin chain and each estimator."""
     t = result.time
-    phase = result["operator.phase"]
-    number = result["operator.pass_number"]
+    sc = result.scenario
+
+    def col(role, variable):
+        return result[sc.column(role, variable)]
+
+    phase = col("operator", "phase")
+    number = col("operator", "pass_number")
     out = []
     for start, end in _windows(t, phase == LOADED_SWING):
         k = int(number[start])
@@ -112,18 +119,18 @@ def passes(result: master.Result) -> list[dict]:
         core = (t >= t[start] + EDGE) & (t <= t[end - 1] - EDGE)
         core[:start] = False
         core[end:] = False
-        true_tension = result["plant.rope_tension"][core].mean()
+        true_tension = col("plant", "rope_tension")[core].mean()
         row = {"pass": k,
-               "payload_true": float(result["operator.pass_payload"][start]),
+               "payload_true": float(col("operator", "pass_payload")[start]),
                "swing_start_s": float(t[start]), "swing_end_s": float(t[end - 1]),
-               "swing_target_deg": math.degrees(result["operator.swing_target"][start]),
-               "swing_stop_error_deg": math.degrees(result["plant.theta1"][end - 1] - result["operator.swing_target"][start]),
-               "hoist_brake_in_swing": bool(result["operator.hoist_brake"][sel].mean() > 0.5),
-               "hoist_current_in_swing_A": float(np.abs(result["drives.hoist_current"][core]).mean()),
+               "swing_target_deg": math.degrees(col("operator", "swing_target")[start]),
+               "swing_stop_error_deg": math.degrees(col("plant", "theta1")[end - 1] - col("operator", "swing_target")[start]),
+               "hoist_brake_in_swing": bool(col("operator", "hoist_brake")[sel].mean() > 0.5),
+               "hoist_current_in_swing_A": float(np.abs(col("drives", "hoist_current")[core]).mean()),
                "rope_tension_true_N": float(true_tension),
                "estimates": {}}
-        if "processor.rope_tension_filtered" in result.columns:
-            lp = result["processor.rope_tension_filtered"][core].mean()
+        if "processor" in sc.roles and sc.column("processor", "rope_tension_filtered") in result.columns:
+            lp = col("processor", "rope_tension_filtered")[core].mean()
             row["rope_tension_loadpin_N"] = float(lp)
             row["rope_tension_error_percent"] = float((lp / true_tension - 1) * 100)
         out.append(row)
@@ -202,7 +209,7 @@ def write_csv(result, path: Path) -> Path:
 
 
 def _shade_phases(ax, result):
-    phase = result["operator.phase"]
+    phase = result[result.scenario.column("operator", "phase")]
     colors = {1: "#f4e3c1", 2: "#d6e9f8", 3: "#e3d6f8", 4: "#e8e8e8"}
     for value, color in colors.items():
         for start, end in _windows(result.time, phase == value):
@@ -210,95 +217,123 @@ def _shade_phases(ax, result):
 
 
 def plot(result: master.Result, out_dir: Path) -> list[Path]:
+    """motions.png; rope_tension.png where the scenario records the load-pin chain; payload_estimates.png
+    where it has estimators. Returns the files written."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    paths = [_plot_motions(plt, result, out_dir / "motions.png")]
+    rope = _plot_rope(plt, result, out_dir / "rope_tension.png")
+    estimates = _plot_estimates(plt, result, out_dir / "payload_estimates.png")
+    return paths + [p for p in (rope, estimates) if p is not None]
+
+
+def _column(result: master.Result, role: str, variable: str) -> np.ndarray:
+    return result[result.scenario.column(role, variable)]
+
+
+def _save(plt, fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def _plot_motions(plt, result: master.Result, path: Path) -> Path:
+    """Motions, drive currents and payload over the run, the phases shaded (cf. the report's Figure F.1)."""
     from matplotlib.patches import Patch
 
+    def col(role, variable):
+        return _column(result, role, variable)
+
     t = result.time
-    paths = []
     legend = [Patch(color=c, label=l) for c, l in (("#f4e3c1", "dig"), ("#d6e9f8", "loaded swing"),
                                                     ("#e3d6f8", "dump"), ("#e8e8e8", "return"))]
     fig, axes = plt.subplots(4, 1, figsize=(12, 11), sharex=True)
+    for ax in axes:
+        _shade_phases(ax, result)
     ax = axes[0]
-    _shade_phases(ax, result)
-    ax.plot(t, np.degrees(result["plant.theta1"]), label="swing theta1")
-    ax.plot(t, np.degrees(result["operator.swing_target"]), "k:", lw=0.8, label="swing target")
+    ax.plot(t, np.degrees(col("plant", "theta1")), label="swing theta1")
+    ax.plot(t, np.degrees(col("operator", "swing_target")), "k:", lw=0.8, label="swing target")
     ax.set_ylabel("swing [deg]")
     ax.legend(handles=ax.get_lines() + legend, loc="upper right", fontsize=8, ncol=2)
     ax = axes[1]
-    _shade_phases(ax, result)
-    ax.plot(t, np.degrees(result["plant.theta2"]), label="handle angle theta2 [deg]")
-    ax.plot(t, result["plant.d3"] * 10, label="crowd extension d3 [dm]")
+    ax.plot(t, np.degrees(col("plant", "theta2")), label="handle angle theta2 [deg]")
+    ax.plot(t, col("plant", "d3") * 10, label="crowd extension d3 [dm]")
     ax.set_ylabel("handle")
     ax.legend(loc="upper right", fontsize=8)
     ax = axes[2]
-    _shade_phases(ax, result)
     for axis in ("hoist", "crowd", "swing"):
-        ax.plot(t, result[f"drives.{axis}_current"], lw=0.9, label=f"{axis} armature current (per motor)")
-    brake = result["operator.hoist_brake"] > 0.5
-    for start, end in _windows(t, brake):
+        ax.plot(t, col("drives", f"{axis}_current"), lw=0.9, label=f"{axis} armature current (per motor)")
+    for start, end in _windows(t, col("operator", "hoist_brake") > 0.5):
         ax.axvspan(t[start], t[end - 1], ymin=0.0, ymax=0.04, color="tab:red", lw=0)
     ax.set_ylabel("current [A]")
     ax.legend(loc="upper right", fontsize=8, title="red bar: hoist brake set", title_fontsize=8)
     ax = axes[3]
-    _shade_phases(ax, result)
-    ax.plot(t, result["plant.payload_true"] / 1e3, color="tab:brown", label="payload in the dipper (truth)")
+    ax.plot(t, col("plant", "payload_true") / 1e3, color="tab:brown", label="payload in the dipper (truth)")
     ax.set_ylabel("payload [t]")
     ax.set_xlabel("time [s]")
     ax.legend(loc="upper right", fontsize=8)
     fig.suptitle(f"{result.scenario.name}: motions, drive currents and payload (cf. report Figure F.1)")
-    fig.tight_layout()
-    paths.append(out_dir / "motions.png")
-    fig.savefig(paths[-1], dpi=100)
-    plt.close(fig)
+    return _save(plt, fig, path)
 
-    rope_columns = ("processor.rope_tension", "processor.rope_tension_filtered", "plant.rope_tension",
-                    "processor.rope_angle_filtered", "plant.rope_angle")
-    if all(c in result.columns for c in rope_columns):  # an optional plot: only what the scenario records
-        fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(12, 7), sharex=True)
-        _shade_phases(ax1, result)
-        ax1.plot(t, result["processor.rope_tension"] / 1e6, color="tab:blue", alpha=0.3, lw=0.7, label="load pin, raw")
-        ax1.plot(t, result["processor.rope_tension_filtered"] / 1e6, color="tab:blue", lw=1.2, label="load pin, FIR")
-        ax1.plot(t, result["plant.rope_tension"] / 1e6, "k--", lw=1.0, label="plant (truth)")
-        ax1.set_ylabel("rope tension [MN]")
-        ax1.legend(loc="upper right", fontsize=8)
-        _shade_phases(ax2, result)
-        ax2.plot(t, np.degrees(result["processor.rope_angle_filtered"]), color="tab:green", lw=1.0, label="load pin, FIR")
-        ax2.plot(t, np.degrees(result["plant.rope_angle"]), "k--", lw=1.0, label="plant (truth)")
-        ax2.set_ylabel("included rope angle [deg]")
-        ax2.set_xlabel("time [s]")
-        ax2.legend(loc="upper right", fontsize=8)
-        fig.suptitle(f"{result.scenario.name}: rope tension and angle from the load-pin chain (cf. report Figure 2.10)")
-        fig.tight_layout()
-        paths.append(out_dir / "rope_tension.png")
-        fig.savefig(paths[-1], dpi=100)
-        plt.close(fig)
-    methods = estimators(result)
-    rows = passes(result)
-    if methods and rows:
-        fig, axes = plt.subplots(1, len(rows), figsize=(3.2 * len(rows) + 1, 4), sharey=True, squeeze=False)
-        colors = ["tab:blue", "tab:orange", "tab:green", "tab:purple"]
-        for ax, row in zip(axes[0], rows):
-            sel = (t >= row["swing_start_s"]) & (t <= row["swing_end_s"] + 0.3)
-            tt = t[sel] - row["swing_start_s"]
-            for m, color in zip(methods, colors):
-                est, sig = result[f"{m}.payload"][sel] / 1e3, result[f"{m}.payload_sigma"][sel] / 1e3
-                ax.plot(tt, est, color=color, lw=1.2, label=m)
-                ax.fill_between(tt, est - sig, est + sig, color=color, alpha=0.2, lw=0)
-            ax.axhline(row["payload_true"] / 1e3, color="k", ls="--", lw=1, label="truth")
-            ax.set_title(f"pass {row['pass']}" + (" (hoist brake set)" if row["hoist_brake_in_swing"] else ""), fontsize=9)
-            ax.set_xlabel("time into the loaded swing [s]")
-            ax.set_ylim(0, 130)
-            ax.grid(alpha=0.3)
-        axes[0][0].set_ylabel("payload [t]")
-        axes[0][0].legend(fontsize=8, loc="lower right")
-        fig.suptitle(f"{result.scenario.name}: payload estimate during each loaded swing, +-1 sigma (cf. report Figure 3.2)")
-        fig.tight_layout()
-        paths.append(out_dir / "payload_estimates.png")
-        fig.savefig(paths[-1], dpi=100)
-        plt.close(fig)
-    return paths
+
+def _plot_rope(plt, result: master.Result, path: Path) -> Path | None:
+    """The load-pin chain's rope tension and angle against the plant's (cf. the report's Figure 2.10); None
+    where the scenario does not record them (an optional plot)."""
+    sc = result.scenario
+    needed = (("processor", "rope_tension"), ("processor", "rope_tension_filtered"), ("plant", "rope_tension"),
+              ("processor", "rope_angle_filtered"), ("plant", "rope_angle"))
+    if not all(role in sc.roles and sc.column(role, v) in result.columns for role, v in needed):
+        return None
+
+    def col(role, variable):
+        return _column(result, role, variable)
+
+    t = result.time
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(12, 7), sharex=True)
+    _shade_phases(ax1, result)
+    ax1.plot(t, col("processor", "rope_tension") / 1e6, color="tab:blue", alpha=0.3, lw=0.7, label="load pin, raw")
+    ax1.plot(t, col("processor", "rope_tension_filtered") / 1e6, color="tab:blue", lw=1.2, label="load pin, FIR")
+    ax1.plot(t, col("plant", "rope_tension") / 1e6, "k--", lw=1.0, label="plant (truth)")
+    ax1.set_ylabel("rope tension [MN]")
+    ax1.legend(loc="upper right", fontsize=8)
+    _shade_phases(ax2, result)
+    ax2.plot(t, np.degrees(col("processor", "rope_angle_filtered")), color="tab:green", lw=1.0, label="load pin, FIR")
+    ax2.plot(t, np.degrees(col("plant", "rope_angle")), "k--", lw=1.0, label="plant (truth)")
+    ax2.set_ylabel("included rope angle [deg]")
+    ax2.set_xlabel("time [s]")
+    ax2.legend(loc="upper right", fontsize=8)
+    fig.suptitle(f"{sc.name}: rope tension and angle from the load-pin chain (cf. report Figure 2.10)")
+    return _save(plt, fig, path)
+
+
+def _plot_estimates(plt, result: master.Result, path: Path) -> Path | None:
+    """Each pass's estimates during its loaded swing with a +-1 sigma band against the truth (cf. the
+    report's Figure 3.2); None without estimators or passes."""
+    methods, rows = estimators(result), passes(result)
+    if not (methods and rows):
+        return None
+    t = result.time
+    fig, axes = plt.subplots(1, len(rows), figsize=(3.2 * len(rows) + 1, 4), sharey=True, squeeze=False)
+    colors = ["tab:blue", "tab:orange", "tab:green", "tab:purple"]
+    for ax, row in zip(axes[0], rows):
+        sel = (t >= row["swing_start_s"]) & (t <= row["swing_end_s"] + 0.3)
+        tt = t[sel] - row["swing_start_s"]
+        for m, color in zip(methods, colors):
+            est, sig = result[f"{m}.payload"][sel] / 1e3, result[f"{m}.payload_sigma"][sel] / 1e3
+            ax.plot(tt, est, color=color, lw=1.2, label=m)
+            ax.fill_between(tt, est - sig, est + sig, color=color, alpha=0.2, lw=0)
+        ax.axhline(row["payload_true"] / 1e3, color="k", ls="--", lw=1, label="truth")
+        ax.set_title(f"pass {row['pass']}" + (" (hoist brake set)" if row["hoist_brake_in_swing"] else ""), fontsize=9)
+        ax.set_xlabel("time into the loaded swing [s]")
+        ax.set_ylim(0, 130)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("payload [t]")
+    axes[0][0].legend(fontsize=8, loc="lower right")
+    fig.suptitle(f"{result.scenario.name}: payload estimate during each loaded swing, +-1 sigma (cf. report Figure 3.2)")
+    return _save(plt, fig, path)
 
 
 def _cell(e: dict) -> str:

@@ -8,6 +8,8 @@
     base_step = 0.001        # [s]; every FMU's step is an integer multiple of it
     record_interval = 0.01   # [s]
     reported = "method_ii"   # optional: the PayloadEstimator whose pass estimates are the reported payload
+    roles = { plant = "plant" }  # optional: the instance of each role (ROLES) the report and campaigns read;
+                             # by default the instance of the role's name
 
     [fmus.plant]
     fmu = "ShovelPlantRigid"  # a built FMU (fmus/fmi<N>/<name>.fmu) or a path relative to the scenario
@@ -84,8 +86,41 @@ class Scenario:
     connections: list[Connection]
     record: list[tuple[str, str]]
     raw: dict
+    roles: dict[str, str] = field(default_factory=dict)  # role -> the instance that plays it
+
+    def role(self, role: str) -> str:
+        """The instance that plays ``role`` (one of ROLES); ScenarioError if none does."""
+        if role not in self.roles:
+            raise ScenarioError(f"{self.path}: no instance plays the {role} role ({ROLES[role]}): name one under "
+                                f"[scenario.roles] ({role} = \"instance\")")
+        return self.roles[role]
+
+    def column(self, role: str, variable: str) -> str:
+        """The record's name of a variable of the instance that plays ``role``: "instance.variable"."""
+        return f"{self.role(role)}.{variable}"
 
 
+# The roles the run report, the campaigns and the studies read, and who plays them. A scenario names the
+# instance of each under [scenario.roles]; a role it does not name is played by the instance of the role's
+# own name, where there is one.
+ROLES = {
+    "plant": "the shovel plant: truth motions, rope tension, payload",
+    "operator": "the Operator: the cycle table, the truth phases",
+    "drives": "the ShovelDrives: the armature currents, a noise seed",
+    "loadpin": "the LoadPinSensor: its noise, its mounting angle",
+    "processor": "the LoadPinProcessor: the measured rope tension, the mounting offset",
+}
+
+
+def _roles(head: dict, fmus: dict, path: Path) -> dict[str, str]:
+    named = _require(head, "roles", dict, "scenario.", path) if "roles" in head else {}
+    for role, instance in named.items():
+        if role not in ROLES:
+            raise ScenarioError(f"{path}: scenario.roles.{role}: unknown role (known: {', '.join(ROLES)})")
+        if not isinstance(instance, str) or instance not in fmus:
+            raise ScenarioError(f"{path}: scenario.roles.{role}: {instance!r} is not an instance of [fmus] "
+                                f"(known: {', '.join(fmus)})")
+    return {role: named.get(role, role) for role in ROLES if role in named or role in fmus}
 
 
 def _require(doc: dict, key: str, types, where: str, path: Path):
@@ -266,8 +301,8 @@ def load(path: str | Path, overrides: dict | None = None) -> Scenario:
     if not SAFE_NAME.fullmatch(name):
         raise ScenarioError(f"{path}: scenario.name: {name!r} is not a folder name (letters, digits, '.', '_', '-'; "
                             "it names the output folder)")
-    _known_keys(head, {"name", "description", "stop_time", "base_step", "record_interval", "truck_target", "reported"},
-                "scenario.", path)
+    _known_keys(head, {"name", "description", "stop_time", "base_step", "record_interval", "truck_target", "reported",
+                       "roles"}, "scenario.", path)
     stop_time = _finite_positive(_require(head, "stop_time", (int, float), "scenario.", path), "scenario.stop_time", path)
     base = _finite_positive(_require(head, "base_step", (int, float), "scenario.", path), "scenario.base_step", path)
     record_interval = _finite_positive(_require(head, "record_interval", (int, float), "scenario.", path)
@@ -277,42 +312,10 @@ def load(path: str | Path, overrides: dict | None = None) -> Scenario:
     if _multiple(record_interval, base) is None:
         raise ScenarioError(f"{path}: scenario.record_interval {record_interval} is not a multiple of base_step {base}")
 
-    fmus = {}
     declared = _require(doc, "fmus", dict, "", path)
     if not declared:
         raise ScenarioError(f"{path}: fmus: no FMU declared (a [fmus.<instance>] table each)")
-    for instance, spec in declared.items():
-        where = f"fmus.{instance}."
-        if not isinstance(spec, dict):
-            raise ScenarioError(f"{path}: fmus.{instance} must be a table")
-        _known_keys(spec, {"fmu", "fmi_version", "step", "parameters"}, where, path)
-        ref = _require(spec, "fmu", str, where, path)
-        version = spec.get("fmi_version", 2)
-        if version not in (2, 3):
-            raise ScenarioError(f"{path}: {where}fmi_version must be 2 or 3, not {version!r}")
-        fmu_file = (path.parent / ref) if ref.endswith(".fmu") else fmu_path(ref, version)
-        if not fmu_file.exists():
-            raise ScenarioError(f"{path}: {where}fmu: no FMU {ref!r} ({fmu_file}; run 'make fmus')")
-        step = float(_require(spec, "step", (int, float), where, path))
-        ratio = _multiple(step, base)
-        if ratio is None:
-            raise ScenarioError(f"{path}: {where}step {step} s is not an integer multiple of scenario.base_step {base} s")
-        params = dict(_require(spec, "parameters", dict, where, path)) if "parameters" in spec else {}
-        try:  # validated here with the project's own checks, so that a problem names the scenario key
-            md = read_model_description(str(fmu_file), validate=False)
-        except Exception as err:
-            raise ScenarioError(f"{path}: {where}fmu: {fmu_file} has no readable modelDescription.xml: "
-                                f"{str(err).splitlines()[0]}") from err
-        variables = {v.name: v for v in md.modelVariables}
-        for pname, value in params.items():
-            var = variables.get(pname)
-            if var is None:
-                raise ScenarioError(f"{path}: {where}parameters.{pname}: {instance} has no variable {pname!r}")
-            if var.causality not in ("parameter", "input"):
-                raise ScenarioError(f"{path}: {where}parameters.{pname}: is a {var.causality}, not a parameter or input")
-            check_value(var, value, f"{where}parameters.{pname}", path)
-        fmus[instance] = FmuSpec(instance, fmu_file, step, ratio, params, variables, *fmu_annotations(fmu_file))
-
+    fmus = {instance: _fmu_spec(instance, spec, base, path) for instance, spec in declared.items()}
     for ref, value in (overrides or {}).items():  # --set: the same checks as the file's parameters
         instance, variable = _split(ref, path, f"--set {ref}", fmus)
         var = fmus[instance].variables[variable]
@@ -320,28 +323,8 @@ def load(path: str | Path, overrides: dict | None = None) -> Scenario:
             raise ScenarioError(f"{path}: --set {ref}: is a {var.causality}, not a parameter or input")
         check_value(var, value, f"--set {ref}", path)
         fmus[instance].parameters[variable] = value
-
-    connections = []
-    wiring = _require(doc, "wiring", dict, "", path) if "wiring" in doc else {}
-    _known_keys(wiring, {"connections"}, "wiring.", path)
-    for i, text in enumerate(_require(wiring, "connections", list, "wiring.", path) if "connections" in wiring else []):
-        where = f"wiring.connections[{i}]"
-        if not isinstance(text, str) or "->" not in text:
-            raise ScenarioError(f"{path}: {where}: {text!r} is not 'fmu.output -> fmu.input'")
-        left, right = (part.strip() for part in text.split("->", 1))
-        for pair in _pairs(left, right, path, where, fmus):
-            connections.append(_connect(*pair, connections, path, where, fmus))
-
-    for instance, spec in fmus.items():
-        connected = {c.input for c in connections if c.target == instance}
-        for name in sorted(spec.required - connected - set(spec.parameters)):
-            raise ScenarioError(f"{path}: fmus.{instance}: input {name} must be connected (its FMU declares it "
-                                "required: its start value is no working default)")
-        for var in spec.variables.values():
-            if var.causality == "input" and var.name not in connected and var.name not in spec.parameters \
-                    and var.start is None:
-                raise ScenarioError(f"{path}: fmus.{instance}: input {var.name} is neither connected nor given "
-                                    "a start value")
+    connections = _wiring(doc, fmus, path)
+    _check_inputs(fmus, connections, path)
 
     reported = head.get("reported")
     if reported is not None and (not isinstance(reported, str) or reported not in fmus
@@ -354,7 +337,70 @@ def load(path: str | Path, overrides: dict | None = None) -> Scenario:
     refs = _require(record_doc, "variables", list, "record.", path) if "variables" in record_doc else []
     record = [_split(ref, path, f"record.variables[{i}]", fmus) for i, ref in enumerate(refs)]
     return Scenario(path, name, head.get("description", ""), stop_time, base, record_interval, fmus, connections,
-                    record, doc)
+                    record, doc, _roles(head, fmus, path))
+
+
+def _fmu_spec(instance: str, spec, base: float, path: Path) -> FmuSpec:
+    """One [fmus.<instance>] table: the FMU file, its step against the base step, its checked parameters."""
+    where = f"fmus.{instance}."
+    if not isinstance(spec, dict):
+        raise ScenarioError(f"{path}: fmus.{instance} must be a table")
+    _known_keys(spec, {"fmu", "fmi_version", "step", "parameters"}, where, path)
+    ref = _require(spec, "fmu", str, where, path)
+    version = spec.get("fmi_version", 2)
+    if version not in (2, 3):
+        raise ScenarioError(f"{path}: {where}fmi_version must be 2 or 3, not {version!r}")
+    fmu_file = (path.parent / ref) if ref.endswith(".fmu") else fmu_path(ref, version)
+    if not fmu_file.exists():
+        raise ScenarioError(f"{path}: {where}fmu: no FMU {ref!r} ({fmu_file}; run 'make fmus')")
+    step = float(_require(spec, "step", (int, float), where, path))
+    ratio = _multiple(step, base)
+    if ratio is None:
+        raise ScenarioError(f"{path}: {where}step {step} s is not an integer multiple of scenario.base_step {base} s")
+    params = dict(_require(spec, "parameters", dict, where, path)) if "parameters" in spec else {}
+    try:  # validated here with the project's own checks, so that a problem names the scenario key
+        md = read_model_description(str(fmu_file), validate=False)
+    except Exception as err:
+        raise ScenarioError(f"{path}: {where}fmu: {fmu_file} has no readable modelDescription.xml: "
+                            f"{str(err).splitlines()[0]}") from err
+    variables = {v.name: v for v in md.modelVariables}
+    for pname, value in params.items():
+        var = variables.get(pname)
+        if var is None:
+            raise ScenarioError(f"{path}: {where}parameters.{pname}: {instance} has no variable {pname!r}")
+        if var.causality not in ("parameter", "input"):
+            raise ScenarioError(f"{path}: {where}parameters.{pname}: is a {var.causality}, not a parameter or input")
+        check_value(var, value, f"{where}parameters.{pname}", path)
+    return FmuSpec(instance, fmu_file, step, ratio, params, variables, *fmu_annotations(fmu_file))
+
+
+def _wiring(doc: dict, fmus: dict, path: Path) -> list[Connection]:
+    """[wiring] connections, each one pair or a connector group's pairs, every pair checked."""
+    connections = []
+    wiring = _require(doc, "wiring", dict, "", path) if "wiring" in doc else {}
+    _known_keys(wiring, {"connections"}, "wiring.", path)
+    for i, text in enumerate(_require(wiring, "connections", list, "wiring.", path) if "connections" in wiring else []):
+        where = f"wiring.connections[{i}]"
+        if not isinstance(text, str) or "->" not in text:
+            raise ScenarioError(f"{path}: {where}: {text!r} is not 'fmu.output -> fmu.input'")
+        left, right = (part.strip() for part in text.split("->", 1))
+        for pair in _pairs(left, right, path, where, fmus):
+            connections.append(_connect(*pair, connections, path, where, fmus))
+    return connections
+
+
+def _check_inputs(fmus: dict, connections: list[Connection], path: Path) -> None:
+    """Every required input connected; every other input connected, set or given a start value."""
+    for instance, spec in fmus.items():
+        connected = {c.input for c in connections if c.target == instance}
+        for name in sorted(spec.required - connected - set(spec.parameters)):
+            raise ScenarioError(f"{path}: fmus.{instance}: input {name} must be connected (its FMU declares it "
+                                "required: its start value is no working default)")
+        for var in spec.variables.values():
+            if var.causality == "input" and var.name not in connected and var.name not in spec.parameters \
+                    and var.start is None:
+                raise ScenarioError(f"{path}: fmus.{instance}: input {var.name} is neither connected nor given "
+                                    "a start value")
 
 
 def default_scenario() -> Path:
