@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml constraints.txt
 	touch $(STAMP)
 
 fmus: $(STAMP)
-	$(PY) -m shovelsim.build
+	$(PY) -m shovelsim.codegen.build
 
 test: fmus
 	$(PY) -m pytest -q -rfE
@@ -42,17 +42,17 @@ campaign: fmus
 # valgrind memcheck of every C FMU's lifecycle, the closed loop under ASan/UBSan (needs valgrind),
 # and 30 s of fuzzing per C FMU
 check-robust: fmus
-	$(PY) -m shovelsim.robust
+	$(PY) -m shovelsim.qa.robust
 
 # Regenerate the synthetic calibration table from the true pin (then rebuild the processor).
 calibration: fmus
 	$(VENV)/bin/shovelsim calibrate
-	$(PY) -m shovelsim.build LoadPinProcessor
+	$(PY) -m shovelsim.codegen.build LoadPinProcessor
 
 # Regenerate the code derived from the machine file (shovel model, hoist torque table).
 generate: $(STAMP)
-	$(PY) -m shovelsim.shovel_model
-	$(PY) -m shovelsim.drive_tables
+	$(PY) -m shovelsim.codegen.shovel_model
+	$(PY) -m shovelsim.codegen.drive_tables
 
 clean:
 	rm -rf build fmus out

@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from shovelsim import build
-from shovelsim.fmu import Fmu
+from shovelsim.codegen import build
+from shovelsim.sim.fmu import Fmu
 
 PSI1 = math.radians(33.496)
 PSI2 = math.radians(15.0)

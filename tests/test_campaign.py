@@ -4,7 +4,6 @@ thresholds, broken campaign files."""
 from __future__ import annotations
 
 import json
-import math
 import re
 import shutil
 import subprocess
@@ -13,8 +12,10 @@ import sys
 import numpy as np
 import pytest
 
-from shovelsim import campaign, campaign_report, cli
-from shovelsim.scenario import default_scenario
+from shovelsim.studies import campaign
+from shovelsim.studies import campaign_report
+from shovelsim import cli
+from shovelsim.sim.scenario import default_scenario
 
 CAMPAIGN = """[campaign]
 name = "t"
@@ -135,7 +136,7 @@ def test_campaign_runs_on_a_dask_cluster(tmp_path):
     script = (
         "import json, sys\n"
         "from distributed import LocalCluster\n"
-        "from shovelsim import campaign\n"
+        "from shovelsim.studies import campaign\n"
         "c = campaign.load(sys.argv[1])\n"
         "with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None) as cluster:\n"
         "    print(json.dumps(campaign.run(c, sys.argv[2], progress=False, dask_address=cluster.scheduler_address)))\n")

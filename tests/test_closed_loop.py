@@ -6,7 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shovelsim import master, report_run, scenario
+from shovelsim.sim import master
+from shovelsim.studies import report_run
+from shovelsim.sim import scenario
 
 SCENARIO = scenario.default_scenario()
 

@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from shovelsim import build, drive_tables, machine
+from shovelsim.codegen import build
+from shovelsim.codegen import drive_tables
+from shovelsim import machine
 
 from conftest import fmu
 

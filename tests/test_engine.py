@@ -5,13 +5,15 @@ one line."""
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from shovelsim import cli, engine, report_run, scenario
-from shovelsim.scenario import ScenarioError
+from shovelsim import cli
+from shovelsim.sim import engine
+from shovelsim.studies import report_run
+from shovelsim.sim import scenario
+from shovelsim.sim.scenario import ScenarioError
 
 RIGID = scenario.default_scenario()
 EXUDYN = RIGID.with_name("truck-loading-exudyn.toml")

@@ -4,7 +4,13 @@ from __future__ import annotations
 
 import pytest
 
-from shovelsim import build, campaign, campaign_report, fmi_interface, fmu, machine, scenario
+from shovelsim.codegen import build
+from shovelsim.studies import campaign
+from shovelsim.studies import campaign_report
+from shovelsim.codegen import fmi_interface
+from shovelsim.sim import fmu
+from shovelsim import machine
+from shovelsim.sim import scenario
 from shovelsim.errors import ShovelsimError
 
 

@@ -8,9 +8,13 @@ import math
 import numpy as np
 import pytest
 
-from shovelsim import estimator_reference as reference
-from shovelsim import kinematics, machine, master, report_run, scenario
-from shovelsim import shovel_model_generated as model
+from shovelsim.qa import estimator_reference as reference
+from shovelsim.machine import kinematics
+from shovelsim import machine
+from shovelsim.sim import master
+from shovelsim.studies import report_run
+from shovelsim.sim import scenario
+from shovelsim.machine import shovel_model_generated as model
 
 from conftest import fmu
 
@@ -54,10 +58,10 @@ def inputs_for(x_true, swing_current, crowd_current, tension):
 
 @pytest.mark.parametrize("method", [2, 3])
 def test_one_cdekf_step_matches_an_independent_numpy_implementation(method):
-    """Reset and one predict-update of a two-filter bank against numpy (shovelsim.estimator_reference): RK4, F
+    """Reset and one predict-update of a two-filter bank against numpy (shovelsim.qa.estimator_reference): RK4, F
     by central differences (the FMU's F is generated from the sympy model's partials), scipy's expm, the exact
     white-noise-acceleration Qd, the Kalman update; Method III with the tension's row in H."""
-    from shovelsim import drive_tables
+    from shovelsim.codegen import drive_tables
     hypotheses = (60000.0, 100000.0)
     dt = 0.01
     x1 = np.array([0.3, 0.25, 10.5, 0.2, 0.01, -0.02])

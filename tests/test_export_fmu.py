@@ -16,7 +16,11 @@ import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
 
-from shovelsim import cli, export_fmu, master, report_run, scenario
+from shovelsim import cli
+from shovelsim.sim import export_fmu
+from shovelsim.sim import master
+from shovelsim.studies import report_run
+from shovelsim.sim import scenario
 
 # fmusim, the FMI reference importer (modelica/Reference-FMUs), when this machine has it: $FMUSIM or on PATH.
 FMUSIM = Path(os.environ.get("FMUSIM") or shutil.which("fmusim") or "/nonexistent/fmusim")

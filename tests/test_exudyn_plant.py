@@ -10,15 +10,15 @@ import pytest
 
 pytest.importorskip("exudyn")
 
-from shovelsim import machine
-from shovelsim import shovel_model_generated as model
-from shovelsim.exudyn_plant import ExudynShovel
+from shovelsim.plants.exudyn_parameters import exudyn_parameters
+from shovelsim.machine import shovel_model_generated as model
+from shovelsim.plants.exudyn_plant import ExudynShovel
 
 
 @pytest.mark.parametrize("theta2,d3,payload", [(0.0, 8.77462120245875, 100000.0), (0.2, 10.0, 50000.0),
                                                (-0.15, 7.0, 20000.0)])
 def test_held_configurations_match_the_rigid_model(theta2, d3, payload):
-    p = machine.exudyn_parameters({"payload_start": payload, "theta2_start": theta2, "d3_start": d3})
+    p = exudyn_parameters({"payload_start": payload, "theta2_start": theta2, "d3_start": d3})
     q = (0.0, theta2, d3)
     gravity = model.bias(p, q, (0, 0, 0), payload)
     rope = model.rope(p, q, (0, 0, 0))
@@ -40,7 +40,7 @@ def test_the_fmus_dipper_mass_reaches_the_multibody_model():
     model's with that dipper, 1.5 % and more above the nominal dipper's."""
     from conftest import fmu
     theta2, d3 = 0.0, 8.77462120245875
-    p = machine.exudyn_parameters()
+    p = exudyn_parameters()
     q = (0.0, theta2, d3)
     heavier = {**p, "dipper_mass": 1.03 * p["dipper_mass"]}
     rope = model.rope(p, q, (0, 0, 0))
@@ -64,7 +64,7 @@ def test_a_non_physical_parameter_fails_initialisation_with_its_reason_at_error_
     # inside the test process leaves objects that crash its garbage collection later.
     import subprocess
     import sys
-    code = ("import sys\nfrom shovelsim import build\nfrom shovelsim.fmu import Fmu, FmuError\n"
+    code = ("import sys\nfrom shovelsim.codegen import build\nfrom shovelsim.sim.fmu import Fmu, FmuError\n"
             f"try:\n    Fmu(build.fmu_path('ShovelPlantExudyn', 2), parameters={{{parameter!r}: float({str(value)!r})}},"
             " logging=True)\n"
             "except FmuError as err:\n    print(err)\n")
@@ -73,7 +73,7 @@ def test_a_non_physical_parameter_fails_initialisation_with_its_reason_at_error_
 
 
 def test_rope_stretch_under_a_static_load_is_f_l_over_ea():
-    p = machine.exudyn_parameters({"payload_start": 60000.0, "rope_damping_ratio": 0.7})
+    p = exudyn_parameters({"payload_start": 60000.0, "rope_damping_ratio": 0.7})
     plant = ExudynShovel(p)
     plant.step(1.5)
     before = plant.outputs()
@@ -93,7 +93,7 @@ def test_rope_stretch_under_a_static_load_is_f_l_over_ea():
 
 def test_pin_force_is_in_the_boom_plane_frame_after_a_swing():
     """The sheave-joint reaction turns with the house: after a swing the held dipper loads the pin as before."""
-    p = machine.exudyn_parameters({"payload_start": 80000.0, "theta1_start": 1.2})
+    p = exudyn_parameters({"payload_start": 80000.0, "theta1_start": 1.2})
     plant = ExudynShovel(p)
     plant.step(0.3)
     out = plant.outputs()
@@ -107,10 +107,10 @@ FRICTION_OFF = {f"{a}_{k}": 0.0 for a in ("swing", "crowd", "hoist") for k in ("
 
 
 def test_stiff_rope_without_friction_follows_the_rigid_plant():
-    from shovelsim import build
-    from shovelsim.fmu import Fmu
+    from shovelsim.codegen import build
+    from shovelsim.sim.fmu import Fmu
     payload = 90000.0
-    p = machine.exudyn_parameters({"payload_start": payload, "rope_stiffness": 5e11, **FRICTION_OFF})
+    p = exudyn_parameters({"payload_start": payload, "rope_stiffness": 5e11, **FRICTION_OFF})
     plant = ExudynShovel(p)
     plant.set_inputs(payload_mass=payload)
     with Fmu(build.fmu_path("ShovelPlantRigid", 2), parameters={"payload_mass": payload, **FRICTION_OFF}) as rigid:
@@ -133,7 +133,7 @@ def test_stiff_rope_without_friction_follows_the_rigid_plant():
 
 
 def test_brake_set_while_hoisting_stops_and_holds_the_drum():
-    p = machine.exudyn_parameters({"payload_start": 80000.0})
+    p = exudyn_parameters({"payload_start": 80000.0})
     plant = ExudynShovel(p)
     tension = plant.outputs()["rope_tension"]
     plant.set_inputs(hoist_brake=False, hoist_torque=1.3 * tension / p["hoist_ratio"])
@@ -149,7 +149,7 @@ def test_brake_set_while_hoisting_stops_and_holds_the_drum():
 def test_a_rope_paid_out_faster_than_the_dipper_falls_goes_slack_and_never_pushes():
     """As the rigid plant's test: 5 g worth of lowering torque; Exudyn's rope carries at most its 0.1 N
     regularisation in compression, so the rope goes slack and the drum spins up freely (J w' = T)."""
-    p = machine.exudyn_parameters({"payload_start": 50000.0})
+    p = exudyn_parameters({"payload_start": 50000.0})
     plant = ExudynShovel(p)
     lowering = -5 * 9.81 * p["hoist_inertia"] * p["hoist_ratio"]
     plant.set_inputs(payload_mass=50000.0, hoist_brake=False, hoist_torque=lowering)
@@ -165,7 +165,7 @@ def test_a_rope_paid_out_faster_than_the_dipper_falls_goes_slack_and_never_pushe
 def test_the_fmu_validates_and_keeps_the_rigid_plants_interface():
     from fmpy import read_model_description
     from fmpy.validation import validate_fmu
-    from shovelsim import build
+    from shovelsim.codegen import build
     path = build.fmu_path("ShovelPlantExudyn", 2)
     assert validate_fmu(str(path)) == []
     exudyn = {v.name: v for v in read_model_description(str(path)).modelVariables}
@@ -182,7 +182,7 @@ def test_the_fmu_validates_and_keeps_the_rigid_plants_interface():
 
 
 def test_scenarios_differ_only_in_the_plant():
-    from shovelsim.scenario import default_scenario, read_document
+    from shovelsim.sim.scenario import default_scenario, read_document
     rigid = read_document(default_scenario())
     exudyn = read_document(default_scenario().parent / "truck-loading-exudyn.toml")
     assert exudyn["fmus"]["plant"]["fmu"] == "ShovelPlantExudyn"
@@ -193,7 +193,8 @@ def test_scenarios_differ_only_in_the_plant():
 
 def test_closed_loop_brake_in_the_swing_on_the_exudyn_plant(tmp_path):
     """One braked pass: the hoist armature current is zero while the elastic rope carries the load."""
-    from shovelsim import master, scenario
+    from shovelsim.sim import master
+    from shovelsim.sim import scenario
     cycle = tmp_path / "cycle.csv"
     cycle.write_text("pass,payload_kg,dig_s,dig_resistance_N,swing_deg,brake_in_swing,dump_s,new_truck\n"
                      "1,90000,6.0,150000,90,1,2.5,1\n")

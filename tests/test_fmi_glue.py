@@ -17,8 +17,9 @@ import pytest
 from fmpy import simulate_fmu
 from fmpy.validation import validate_fmu
 
-from shovelsim import build, fmi_interface
-from shovelsim.fmu import Fmu, FmuError, _fmi2_callbacks
+from shovelsim.codegen import build
+from shovelsim.codegen import fmi_interface
+from shovelsim.sim.fmu import Fmu, FmuError, _fmi2_callbacks
 
 from conftest import fmu
 
@@ -93,7 +94,7 @@ def test_the_estimator_declares_the_plant_model_parameters_by_including_the_plan
 
 
 def test_required_inputs_and_connector_groups_reach_both_model_descriptions():
-    from shovelsim.scenario import fmu_annotations
+    from shovelsim.sim.scenario import fmu_annotations
     declared = {g.name: g.members for g in fmi_interface.load(build.SOURCES / "ShovelPlantRigid" / "interface.toml").groups}
     for path in (build.fmu_path("ShovelPlantRigid", 2), build.fmu_path("ShovelPlantRigid", 3),
                  build.fmu_path("ShovelPlantExudyn", 2)):

@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from shovelsim import build, fuzz
+from shovelsim.qa import fuzz
 
 
 def test_every_c_fmu_survives_random_call_sequences():

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from shovelsim.build import SOURCES
+from shovelsim.codegen.build import SOURCES
 
 
 @pytest.fixture(scope="module")

@@ -11,9 +11,9 @@ import pytest
 from scipy.optimize import root
 from scipy.signal import firwin, lfilter
 
-from shovelsim import calibration
-from shovelsim.alignment import tension_ratio
-from shovelsim.loadpin_chain import pin_force, run_chain, static_error, steady_statistics
+from shovelsim.studies import calibration
+from shovelsim.studies.alignment import tension_ratio
+from shovelsim.studies.loadpin_chain import pin_force, run_chain, static_error, steady_statistics
 
 from conftest import PHI, PSI1, PSI2, fmu, vm_from_bridge
 
@@ -61,7 +61,7 @@ def test_calibration_surfaces_are_curved_and_gains_match_the_fmu():
 
 
 def test_broken_calibration_file_is_a_clear_error(tmp_path):
-    from shovelsim.fmu import FmuError
+    from shovelsim.sim.fmu import FmuError
     bad = tmp_path / "bad.csv"
     text = calibration.CALIBRATION_CSV.read_text().splitlines()
     bad.write_text("\n".join(l for l in text if not l.startswith("48,3000000.0")) + "\n")

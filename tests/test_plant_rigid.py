@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from shovelsim import fmi_interface, machine
-from shovelsim import shovel_model_generated as model
-from shovelsim.build import SOURCES
+from shovelsim.codegen import fmi_interface
+from shovelsim import machine
+from shovelsim.machine import shovel_model_generated as model
+from shovelsim.codegen.build import SOURCES
 
 from conftest import fmu
 from test_shovel_model import HOIST_INERTIA, HOIST_RATIO, P, dynamics

@@ -7,8 +7,10 @@ import re
 
 import pytest
 
-from shovelsim import campaign, report_run, scenario
-from shovelsim.scenario import ScenarioError
+from shovelsim.studies import campaign
+from shovelsim.studies import report_run
+from shovelsim.sim import scenario
+from shovelsim.sim.scenario import ScenarioError
 
 RIGID = scenario.default_scenario()
 RENAMED = {"plant": "shovel", "operator": "driver", "processor": "pin_processor"}

@@ -12,8 +12,9 @@ import math
 import numpy as np
 import pytest
 
-from shovelsim import master, scenario
-from shovelsim.fmu import Fmu
+from shovelsim.sim import master
+from shovelsim.sim import scenario
+from shovelsim.sim.fmu import Fmu
 
 HOLD = 0.02  # [s] the inputs' hold: the longest step tried
 STOP = 24.0  # [s] the first dig, the loaded swing, the dump

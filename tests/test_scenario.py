@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import re
-import shutil
 import zipfile
 
 import pytest
 
-from shovelsim import build, cli, master, report_run, scenario
-from shovelsim.scenario import ScenarioError
+from shovelsim.codegen import build
+from shovelsim import cli
+from shovelsim.sim import master
+from shovelsim.studies import report_run
+from shovelsim.sim import scenario
+from shovelsim.sim.scenario import ScenarioError
 
 TEXT = scenario.default_scenario().read_text()
 

@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from shovelsim import kinematics, machine, shovel_model
-from shovelsim import shovel_model_generated as model
+from shovelsim.machine import kinematics
+from shovelsim import machine
+from shovelsim.codegen import shovel_model
+from shovelsim.machine import shovel_model_generated as model
 
 P = machine.model_parameters()
 VALUES = machine.load()
@@ -20,7 +22,7 @@ HOIST_INERTIA = VALUES["hoist.motors"] * VALUES["hoist.motor_inertia"]
 
 def test_generated_code_has_not_drifted_from_the_derivation():
     for path, text in shovel_model.generate().items():
-        assert path.read_text() == text, f"{path} differs from the derivation: run python -m shovelsim.shovel_model"
+        assert path.read_text() == text, f"{path} differs from the derivation: run python -m shovelsim.codegen.shovel_model"
 
 
 def test_machine_file_cites_every_value():

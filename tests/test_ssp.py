@@ -6,7 +6,9 @@ import zipfile
 
 import numpy as np
 
-from shovelsim import master, scenario, ssp
+from shovelsim.sim import master
+from shovelsim.sim import scenario
+from shovelsim.sim import ssp
 
 
 def test_exported_ssp_runs_in_libcosim_like_the_fmpy_master(tmp_path):

@@ -23,7 +23,7 @@ def _overrides(items: list[str]) -> dict:
     return out
 
 
-ENGINES = ("auto", "container", "master")  # shovelsim.engine.ENGINES, without importing fmpy for --help
+ENGINES = ("auto", "container", "master")  # shovelsim.sim.engine.ENGINES, without importing fmpy for --help
 ENGINE_HELP = ("auto (default): the scenario as one FMU container wherever it can be contained, else the Python "
                "master; master: the Python master, every tick visible (debugging)")
 
@@ -79,10 +79,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         if args.command == "run":
-            from .report_run import run
+            from shovelsim.studies.report_run import run
             run(args.scenario, args.out, _overrides(args.set), engine=args.engine)
         elif args.command == "campaign":
-            from . import campaign, campaign_report
+            from shovelsim.studies import campaign
+            from shovelsim.studies import campaign_report
             c = campaign.load(args.file)
             out = args.out or Path("out") / "campaigns" / c.name
             counts = campaign.run(c, out, workers=args.workers, dask_address=args.dask, engine=args.engine)
@@ -93,7 +94,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"threshold breached: {line}", file=sys.stderr)
             return 1 if breached or counts["failed"] else 0
         elif args.command == "report":
-            from . import campaign, campaign_report
+            from shovelsim.studies import campaign
+            from shovelsim.studies import campaign_report
             info = _campaign_info(args.dir)
             if args.baseline is not None:
                 old = _campaign_info(args.baseline)
@@ -116,37 +118,39 @@ def main(argv: list[str] | None = None) -> int:
                           f"({len(summary['baseline']['changes'])} statistics compared)")
             return 1 if breached or changed else 0
         elif args.command == "export-ssp":
-            from . import scenario, ssp
+            from shovelsim.sim import scenario
+            from shovelsim.sim import ssp
             path = ssp.export(scenario.load(args.scenario), args.out)
             print(f"wrote {path}")
         elif args.command == "export-fmu":
-            from . import export_fmu, scenario
+            from shovelsim.sim import export_fmu
+            from shovelsim.sim import scenario
             path = export_fmu.export(scenario.load(args.scenario, _overrides(args.set)), args.out)
             print(f"wrote {path}")
         elif args.command == "loadpin-demo":
-            from .loadpin_chain import demo
+            from shovelsim.studies.loadpin_chain import demo
             demo(args.out)
         elif args.command == "chain-error":
-            from .loadpin_chain import error_budget
+            from shovelsim.studies.loadpin_chain import error_budget
             error_budget(args.scenario, args.out)
         elif args.command == "calibrate":
-            from . import calibration
+            from shovelsim.studies import calibration
             path = calibration.write_csv(calibration.rig_readings(), args.out or calibration.CALIBRATION_CSV)
             kx, ky = calibration.least_squares_gains(path)
             print(f"wrote {path} (synthetic); least-squares gains Kx = {kx:.6g}, Ky = {ky:.6g} N per V/V")
-            print("rebuild the processor to ship it: python -m shovelsim.build LoadPinProcessor")
+            print("rebuild the processor to ship it: python -m shovelsim.codegen.build LoadPinProcessor")
         elif args.command == "alignment":
-            from .alignment import main as alignment_main
+            from shovelsim.studies.alignment import main as alignment_main
             alignment_main(args.out)
         elif args.command == "bench":
-            from .bench import main as bench_main
+            from shovelsim.qa.bench import main as bench_main
             bench_main()
     except KeyboardInterrupt:
         print(f"shovelsim {args.command}: interrupted", file=sys.stderr)
         return 130
     except Exception as err:  # one clear line for the user; the traceback is not for them
-        from .campaign import CampaignInterrupted
-        from .errors import ShovelsimError
+        from shovelsim.studies.campaign import CampaignInterrupted
+        from shovelsim.errors import ShovelsimError
         if isinstance(err, CampaignInterrupted):
             print(f"shovelsim {args.command}: {err}", file=sys.stderr)
             return 130
@@ -158,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _campaign_info(folder: Path) -> dict:
-    from .campaign_report import ReportError
+    from shovelsim.studies.campaign_report import ReportError
     try:
         return json.loads((Path(folder) / "campaign.json").read_text())
     except (OSError, ValueError) as err:

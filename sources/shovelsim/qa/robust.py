@@ -4,7 +4,7 @@
    initialise, step, FMU state get/set/serialize/deserialize, reset, free; three instances, three
    rounds): zero errors, zero leaks;
 2. the truck-loading closed loop for 30 s with all C FMUs built with AddressSanitizer and UBSan;
-3. the atheris fuzzer (shovelsim.fuzz) on every C FMU for 30 s each: no crash, no non-finite output.
+3. the atheris fuzzer (shovelsim.qa.fuzz) on every C FMU for 30 s each: no crash, no non-finite output.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from pathlib import Path
 
 from fmpy import read_model_description
 
-from . import build
+from shovelsim.codegen import build
 
 HARNESS = build.ROOT / "tests" / "robust" / "fmu_lifecycle.c"
 WORK = build.BUILD / "robust"
@@ -56,7 +56,7 @@ def sanitized_closed_loop(stop_time: float = 30.0) -> tuple[bool, str]:
     scenario_file = out / "truck-loading-asan.toml"
     scenario_file.write_text(text)
     code = (f"import sys; sys.path.insert(0, {str(build.SOURCES)!r})\n"
-            "from shovelsim import scenario, master\n"
+            "from shovelsim.sim import scenario, master\n"
             f"sc = scenario.load({str(scenario_file)!r}); sc.stop_time = {stop_time}\n"
             "r = master.run(sc, progress=False)\nprint('closed loop under ASan/UBSan: ok')\n")
     env = dict(os.environ, ASAN_OPTIONS="detect_leaks=0:halt_on_error=1", UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1",
@@ -83,7 +83,7 @@ def main() -> int:
     failures += not ok
     for name in build.C_FMUS:  # the sanitized binaries replaced the staged ones: build them again
         build.build(name, 2)
-    from .fuzz import fuzz_all
+    from shovelsim.qa.fuzz import fuzz_all
     fuzz_failures = fuzz_all(30.0)
     print(f"fuzzing every C FMU for 30 s: {'ok' if not fuzz_failures else 'FAILED'}")
     for text in fuzz_failures:

@@ -12,8 +12,8 @@ import zipfile
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
-from .fmu import kind
-from .scenario import Scenario
+from shovelsim.sim.fmu import kind
+from shovelsim.sim.scenario import Scenario
 
 NAMESPACES = ('xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription" '
               'xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon" '

@@ -27,7 +27,7 @@
 
 ``method`` is an estimator instance of the scenario or ``reported`` (the scenario's reported payload);
 ``condition`` is ``all``, ``brake``, ``nobrake``; statistics are listed in
-:data:`shovelsim.campaign_report.STATISTICS`.
+:data:`shovelsim.studies.campaign_report.STATISTICS`.
 
 ``shovelsim campaign FILE [--out DIR] [--workers N] [--dask ADDRESS]`` runs it on all local cores
 (or on an existing Dask cluster) with a progress bar. A run's identity is a hash of everything it
@@ -54,8 +54,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from .errors import ShovelsimError
-from .scenario import SAFE_NAME
+from shovelsim.errors import ShovelsimError
+from shovelsim.sim.scenario import SAFE_NAME
 
 PASS_VARIABLES = ("payload_kg", "swing_deg", "brake_in_swing", "dig_resistance_N")
 RUN_VARIABLES = ("mount_error_deg", "noise_seed", "plant", "noise_rms")
@@ -97,12 +97,12 @@ class CampaignInterrupted(Exception):
 
 def _check_vary(path: Path, vary: dict, sc) -> None:
     """The varied variables against the loaded scenario ``sc`` and the plants the campaign swaps in."""
-    from .scenario import FmuSpec, ScenarioError, check_value
+    from shovelsim.sim.scenario import FmuSpec, ScenarioError, check_value
 
     parameters = [k for k in vary if "." in k]
     variants = []  # the scenario with each plant the campaign runs: a parameter must exist in one of them
     if parameters:
-        from .build import fmu_path
+        from shovelsim.paths import fmu_path
         variants.append(sc.fmus)
         for plant in vary.get("plant", []) if isinstance(vary.get("plant"), list) else []:
             if plant in PLANTS and "plant" in sc.roles:
@@ -143,7 +143,7 @@ def _check_vary(path: Path, vary: dict, sc) -> None:
 def _check_thresholds(path: Path, thresholds: dict, methods: set[str], plants: list[str]) -> dict:
     """Each threshold's method (an estimator of the scenario, or "reported"), plant (one the campaign
     runs), condition and statistic, and its value: a number or [low, high]."""
-    from .campaign_report import CONDITIONS, STATISTICS
+    from shovelsim.studies.campaign_report import CONDITIONS, STATISTICS
 
     out = {}
     for key, value in thresholds.items():
@@ -175,7 +175,7 @@ def _check_thresholds(path: Path, thresholds: dict, methods: set[str], plants: l
 
 
 def load(path: str | Path) -> Campaign:
-    from .scenario import read_toml
+    from shovelsim.sim.scenario import read_toml
 
     path = Path(path)
     doc = read_toml(path, CampaignError, "campaign")
@@ -222,8 +222,8 @@ def load(path: str | Path) -> Campaign:
     stop_time = float(need("stop_time", (int, float), STOP_TIME_PER_PASS * passes_per_run))
     if not (math.isfinite(stop_time) and stop_time > 0):
         raise CampaignError(f"{path}: campaign.stop_time must be a positive number of seconds, not {stop_time!r}")
-    from .report_run import check_record
-    from .scenario import ScenarioError, load as load_scenario
+    from shovelsim.studies.report_run import check_record
+    from shovelsim.sim.scenario import ScenarioError, load as load_scenario
     try:  # before any run: the scenario loads and records what the run report reads
         sc = load_scenario(scenario)
         check_record(sc)
@@ -291,8 +291,8 @@ def run_specs(campaign: Campaign, engine: str = "auto") -> list[dict]:
 
 def _fingerprint(campaign: Campaign) -> dict:
     """What every run depends on besides its own conditions: the scenario documents, the FMU binaries."""
-    from .scenario import read_document
-    from .build import fmu_path
+    from shovelsim.sim.scenario import read_document
+    from shovelsim.paths import fmu_path
 
     doc = read_document(campaign.scenario)
     names = {spec.get("fmu") for spec in doc.get("fmus", {}).values()} | set(PLANTS)
@@ -326,9 +326,11 @@ def read_result(run_dir: Path) -> dict | None:
 
 
 def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: str, engine: str = "auto") -> dict:
-    """One run with the engine asked (shovelsim.engine); writes result.json (or error.txt) in run_dir."""
-    from . import engine as engines, report_run, scenario as scenario_mod
-    from .loadpin_chain import PSI2
+    """One run with the engine asked (shovelsim.sim.engine); writes result.json (or error.txt) in run_dir."""
+    from shovelsim.sim import engine as engines
+    from shovelsim.studies import report_run
+    from shovelsim.sim import scenario as scenario_mod
+    from shovelsim.studies.loadpin_chain import PSI2
 
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -401,9 +403,9 @@ def _check_reachable(address: str, timeout: float = 3.0) -> None:
 def run(campaign: Campaign, out_dir: Path, workers: int | None = None, progress: bool = True,
         dask_address: str | None = None, engine: str = "auto") -> dict:
     """Run every unfinished run of the campaign, on local processes or on an existing Dask cluster
-    (``dask_address``, e.g. "tcp://scheduler:8786"), each with the engine asked (shovelsim.engine; a run's
+    (``dask_address``, e.g. "tcp://scheduler:8786"), each with the engine asked (shovelsim.sim.engine; a run's
     identity includes it); returns counts."""
-    from .engine import ENGINES
+    from shovelsim.sim.engine import ENGINES
     if engine not in ENGINES:
         raise CampaignError(f"engine {engine!r}: choose one of {', '.join(ENGINES)}")
     out_dir = Path(out_dir)
@@ -441,7 +443,7 @@ def run(campaign: Campaign, out_dir: Path, workers: int | None = None, progress:
             # Workers from a fork server, never forked from this process: its threads (a progress bar's,
             # a Dask client's) and loaded FMU libraries must not be copied into a child mid-use.
             context = multiprocessing.get_context("forkserver")
-            context.set_forkserver_preload(["shovelsim.campaign"])
+            context.set_forkserver_preload(["shovelsim.studies.campaign"])
             with concurrent.futures.ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
                                                         mp_context=context) as pool:
                 futures = [pool.submit(run_one, *a) for a in args]

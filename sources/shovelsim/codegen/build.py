@@ -1,4 +1,4 @@
-"""Build the C FMUs: ``python -m shovelsim.build [NAME ...]`` (``make fmus``).
+"""Build the C FMUs: ``python -m shovelsim.codegen.build [NAME ...]`` (``make fmus``).
 
 For each model folder ``sources/<Fmu>/`` (``interface.toml``, ``model.h``, ``model.c``) this
 stages an FMU tree per FMI version under ``build/<Fmu>/fmi<N>/``::
@@ -28,14 +28,10 @@ from pathlib import Path
 
 import fmpy
 
-from .errors import ShovelsimError
-from . import fmi_interface
+from shovelsim.errors import ShovelsimError
+from shovelsim.paths import BUILD, DOCS, FMUS, ROOT, SOURCES, fmu_path  # noqa: F401 (fmu_path: the build's API)
+from shovelsim.codegen import fmi_interface
 
-ROOT = Path(__file__).resolve().parents[2]
-SOURCES = ROOT / "sources"
-BUILD = ROOT / "build"
-FMUS = ROOT / "fmus"
-DOCS = ROOT / "docs" / "interfaces"
 
 # Every C FMU of the project, in build order.
 C_FMUS = ["LoadPinSensor", "LoadPinProcessor", "ShovelPlantRigid", "ShovelDrives", "Operator", "PayloadEstimator"]
@@ -51,11 +47,6 @@ CMAKE = shutil.which("cmake") or "cmake"
 
 class BuildError(ShovelsimError, RuntimeError):
     pass
-
-
-def fmu_path(name: str, fmi_version: int = 2) -> Path:
-    """Where the built FMU of ``name`` lies."""
-    return FMUS / f"fmi{fmi_version}" / f"{name}.fmu"
 
 
 def _source_files(iface: fmi_interface.Interface, model_dir: Path, fmi_version: int) -> list[str]:
@@ -188,7 +179,7 @@ def build(name: str, fmi_version: int) -> Path:
 def build_python_fmu(name: str = "ShovelPlantExudyn") -> Path:
     """Stage the pythonfmu script with its resources and build fmus/fmi2/<name>.fmu."""
     import json
-    from . import machine
+    from shovelsim.plants.exudyn_parameters import exudyn_parameters
 
     stage_dir = BUILD / name / "pythonfmu"
     if stage_dir.exists():
@@ -196,8 +187,8 @@ def build_python_fmu(name: str = "ShovelPlantExudyn") -> Path:
     stage_dir.mkdir(parents=True)
     script = stage_dir / "shovel_plant_exudyn.py"
     shutil.copy2(SOURCES / name / "shovel_plant_exudyn.py", script)
-    shutil.copy2(SOURCES / "shovelsim" / "exudyn_plant.py", stage_dir / "exudyn_plant.py")
-    shutil.copy2(SOURCES / "shovelsim" / "shovel_model_generated.py", stage_dir / "shovel_model_generated.py")
+    shutil.copy2(SOURCES / "shovelsim" / "plants" / "exudyn_plant.py", stage_dir / "exudyn_plant.py")
+    shutil.copy2(SOURCES / "shovelsim" / "machine" / "shovel_model_generated.py", stage_dir / "shovel_model_generated.py")
     rigid = fmi_interface.load(SOURCES / "ShovelPlantRigid" / "interface.toml")
     (stage_dir / "plant_interface.json").write_text(json.dumps(
         [{"name": v.name, "causality": v.causality, "type": v.type, "unit": v.unit, "description": v.description,
@@ -207,7 +198,7 @@ def build_python_fmu(name: str = "ShovelPlantExudyn") -> Path:
          "generation_tool": fmi_interface.generation_tool(),
          "annotation": fmi_interface.tool_annotation(rigid.required_inputs(), rigid.groups),
          "default_experiment": {"stopTime": rigid.default_stop, "stepSize": rigid.default_step}}, indent=1) + "\n")
-    (stage_dir / "parameters.json").write_text(json.dumps(machine.exudyn_parameters(), indent=1) + "\n")
+    (stage_dir / "parameters.json").write_text(json.dumps(exudyn_parameters(), indent=1) + "\n")
     (stage_dir / "units.json").write_text(json.dumps(fmi_interface.UNITS, indent=1) + "\n")
     dest = FMUS / "fmi2"
     dest.mkdir(parents=True, exist_ok=True)
@@ -222,7 +213,7 @@ def build_python_fmu(name: str = "ShovelPlantExudyn") -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m shovelsim.build", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m shovelsim.codegen.build", description=__doc__.splitlines()[0])
     parser.add_argument("names", nargs="*", help=f"FMUs to build (default: all of {', '.join(C_FMUS)})")
     args = parser.parse_args(argv)
     names = args.names or C_FMUS + PYTHON_FMUS

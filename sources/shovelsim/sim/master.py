@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from tqdm import tqdm
 
-from .fmu import Fmu, FmuError, kind
-from .scenario import Scenario, ScenarioError
+from shovelsim.sim.fmu import Fmu, FmuError, kind
+from shovelsim.sim.scenario import Scenario, ScenarioError
 
 
 @dataclass

@@ -18,7 +18,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
 
-from .errors import ShovelsimError
+from shovelsim.errors import ShovelsimError
 
 class FmuError(ShovelsimError, RuntimeError):
     pass

@@ -13,10 +13,10 @@ import math
 import tomllib
 from pathlib import Path
 
-from .errors import ShovelsimError
+from shovelsim.errors import ShovelsimError
+from shovelsim.paths import MODELS
 
-ROOT = Path(__file__).resolve().parents[2]
-MACHINE_FILE = ROOT / "models" / "ph4100.toml"
+MACHINE_FILE = MODELS / "ph4100.toml"
 GRAVITY = 9.80665  # [m/s^2], standard gravity
 
 
@@ -110,29 +110,6 @@ def fmu_defaults(v: dict[str, float] | None = None) -> dict[str, float]:
         # the estimator's hypotheses reach 130 % of the rated maximum: overloads lie inside, not on the edge
         "hypothesis_payload_max": OVERLOAD_MARGIN * v["masses.payload_max"],
     })
-    from .kinematics import right_angled
+    from shovelsim.machine.kinematics import right_angled
     out["right_angled_d3"] = right_angled(out)[2]  # handle horizontal, bail pin under the sheave's front
     return out
-
-
-def exudyn_parameters(overrides: dict | None = None) -> dict:
-    """Parameters of the Exudyn plant (shovelsim.exudyn_plant): the rigid plant's, plus the sheave's
-    radial inertia, the drum position, the rope, and the start state derived from the generated model."""
-    from . import kinematics, shovel_model_generated as model
-
-    v = load()
-    p = fmu_defaults(v)
-    p["internal_step"] = 1e-3
-    g = derived_geometry(v)
-    p.update({"sheave_inertia_radial": 2392.6, "drum_z": g["drum_z"], "drum_x": v["geometry.drum_x"],
-              "drum_radius": v["geometry.drum_radius"], "rope_stiffness": v["rope.axial_stiffness"],
-              "rope_damping_ratio": v["rope.damping_ratio"], "sheave_mass": v["masses.sheave_mass"],
-              "sheave_inertia": v["masses.sheave_inertia"],
-              "friction_speed": 0.5, "stop_stiffness": 1.0e8, "stop_damping": 2.0e6,
-              "theta1_start": 0.0, "theta2_start": 0.0, "d3_start": None, "payload_start": 0.0, "hoist_brake_start": True})
-    p.update(overrides or {})
-    if p["d3_start"] is None:
-        p["d3_start"] = kinematics.right_angled(p)[2]
-    from .exudyn_plant import start_state
-    p.update(start_state(p, model))
-    return p

@@ -40,10 +40,10 @@ from xml.etree import ElementTree
 
 from fmpy import read_model_description
 
-from .errors import ShovelsimError
-from .build import ROOT, fmu_path
-from .fmi_interface import TOOL
-from .fmu import kind
+from shovelsim.errors import ShovelsimError
+from shovelsim.paths import ROOT, fmu_path
+from shovelsim.codegen.fmi_interface import TOOL
+from shovelsim.sim.fmu import kind
 
 
 SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")  # a name that is one folder, never a path

@@ -1,11 +1,11 @@
 """Run a scenario with one of two engines; both give a master.Result with the same record.
 
-- ``container`` (the default wherever it can): the scenario as one FMU container (shovelsim.export_fmu:
+- ``container`` (the default wherever it can): the scenario as one FMU container (shovelsim.sim.export_fmu:
   the base-step FMUs nested in a container of the slower ones, the exchange in C), stepped by fmpy at the
   slower rate in a process of its own, recorded at the scenario's record interval. The container is built
   once per scenario structure (FMU binaries, wiring, which parameters are set, the record) and cached
   under build/containers/; the parameters' values are set on it at each run.
-- ``master``: the Python master (shovelsim.master), every base tick visible from Python: for debugging,
+- ``master``: the Python master (shovelsim.sim.master), every base tick visible from Python: for debugging,
   and for what a container cannot hold (a Python FMU such as the Exudyn plant).
 
 ``auto`` takes the container where the scenario can be contained and the master otherwise. The two
@@ -26,9 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import export_fmu, master
-from .build import BUILD
-from .scenario import Scenario, ScenarioError
+from shovelsim.sim import export_fmu
+from shovelsim.sim import master
+from shovelsim.paths import BUILD
+from shovelsim.sim.scenario import Scenario, ScenarioError
 
 ENGINES = ("auto", "container", "master")
 CONTAINERS = BUILD / "containers"

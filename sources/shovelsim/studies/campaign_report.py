@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ShovelsimError
+from shovelsim.errors import ShovelsimError
 
 STATISTICS = ("pass_mean", "pass_std", "pass_p95", "pass_max", "truck_p95", "coverage", "flagged_share")
 CONDITIONS = {"all": lambda r: True, "brake": lambda r: r["brake"], "nobrake": lambda r: not r["brake"]}
@@ -46,7 +46,7 @@ class ReportError(ShovelsimError, ValueError):
 def load_runs(out_dir: Path) -> tuple[list[dict], list[str]]:
     """The results of the runs campaign.json lists (older runs in the folder are ignored) and the
     first line of each failed run's error."""
-    from .campaign import read_result
+    from shovelsim.studies.campaign import read_result
 
     out_dir = Path(out_dir)
     try:

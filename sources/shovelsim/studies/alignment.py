@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .build import fmu_path
-from .fmu import Fmu
-from .loadpin_chain import PSI1, PSI2, pin_force
+from shovelsim.paths import fmu_path
+from shovelsim.sim.fmu import Fmu
+from shovelsim.studies.loadpin_chain import PSI2, pin_force
 
 MOUNTING_ERRORS_DEG = np.arange(-5.0, 5.01, 1.0)
 ALPHAS_DEG = (56.5, 65.0, 73.0, 85.0)  # right-angled .. carry .. a steep dipper-side leg

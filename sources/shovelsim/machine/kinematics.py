@@ -9,9 +9,8 @@ theta_h = 0 in the right-angled configuration).
 
 from __future__ import annotations
 
-import math
 
-from . import shovel_model_generated as model
+from shovelsim.machine import shovel_model_generated as model
 
 
 def right_angled(p) -> tuple[float, float, float]:

@@ -23,7 +23,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from .scenario import Scenario, ScenarioError
+from shovelsim.sim.scenario import Scenario, ScenarioError
 
 FAST = "fast.fmu"  # the nested container of the base-step FMUs
 

@@ -15,8 +15,8 @@ import math
 import numpy as np
 from scipy.linalg import expm
 
-from . import machine
-from . import shovel_model_generated as model
+from shovelsim import machine
+from shovelsim.machine import shovel_model_generated as model
 
 P = machine.model_parameters()
 V = machine.load()

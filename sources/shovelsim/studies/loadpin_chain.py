@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from .build import fmu_path
-from .fmu import Fmu
+from shovelsim.paths import fmu_path
+from shovelsim.sim.fmu import Fmu
 
 PSI1 = math.radians(33.496)  # cabin-side rope leg to the horizontal (report)
 PSI2 = math.radians(15.0)    # nominal pin mounting angle (report)
@@ -182,7 +182,7 @@ def demo(out_dir: Path) -> dict:
     out_dir = Path(out_dir)
     run = run_chain()
     stats = steady_statistics(run)
-    from .report_run import write_csv
+    from shovelsim.studies.report_run import write_csv
     write_csv(run, out_dir / "results.csv")
     plot = plot_chain(run, out_dir / "loadpin_chain.png")
     summary = {"scenario": "loadpin-chain", "steady_windows": stats}
@@ -268,7 +268,8 @@ def closed_loop_error(result, edge: float = 0.5) -> dict:
 def error_budget(scenario_path: Path, out: Path | None = None) -> dict:
     """``shovelsim chain-error``: the static chain error per calibration-surface model, and the closed-loop
     decomposition on the scenario with noise off, with and without the sheave's centripetal correction."""
-    from . import master, scenario as scenario_mod
+    from shovelsim.sim import master
+    from shovelsim.sim import scenario as scenario_mod
 
     budget = {"static": {"table_model_1_bilinear": static_error({"table_model": 1}),
                          "table_model_2_cubic": static_error({"table_model": 2})}, "closed_loop": {}}

@@ -3,7 +3,7 @@
 PayloadEstimator: wall time of one 10 ms sample for n = 8..128 filters, as a real-time factor at
 100 Hz (the cost per filter should stay flat: linear in n).
 
-PayloadEstimator against shovelsim.estimator_reference, the same filter step in numpy (the test oracle),
+PayloadEstimator against shovelsim.qa.estimator_reference, the same filter step in numpy (the test oracle),
 one sample of a 64-filter bank each, in the same run.
 
 Closed loop: the truck-loading scenarios' real-time factor per plant, where the wall time goes and
@@ -24,9 +24,9 @@ import time
 
 import numpy as np
 
-from .build import fmu_path
-from .fmu import Fmu
-from .loadpin_chain import PSI1, pin_force
+from shovelsim.paths import fmu_path
+from shovelsim.sim.fmu import Fmu
+from shovelsim.studies.loadpin_chain import pin_force
 
 SAMPLES_PER_STEP = 100
 POINTS = 300
@@ -63,7 +63,8 @@ def processor_cost(solver: int) -> dict:
 
 def closed_loop_real_time_factor(scenario_file: str = "truck-loading.toml", stop_time: float = 30.0) -> dict:
     """A truck-loading scenario for stop_time: simulated seconds per wall second, and where the time goes."""
-    from . import master, scenario
+    from shovelsim.sim import master
+    from shovelsim.sim import scenario
     sc = scenario.load(scenario.default_scenario().parent / scenario_file)
     sc.stop_time = stop_time
     result = master.run(sc, progress=False)
@@ -75,7 +76,8 @@ def closed_loop_real_time_factor(scenario_file: str = "truck-loading.toml", stop
 def estimator_cost(n_filters: int, samples: int = 200, method: int = 3) -> dict:
     """Wall time of one estimator sample with n filters, inside a loaded swing (the bank running)."""
     import math
-    from . import kinematics, machine
+    from shovelsim.machine import kinematics
+    from shovelsim import machine
     p = machine.model_parameters()
     v = machine.load()
     k, counts = v["hoist.rope_force_per_torque"], v["sensors.resolver_counts"]
@@ -99,9 +101,9 @@ def estimator_cost(n_filters: int, samples: int = 200, method: int = 3) -> dict:
 
 
 def numpy_bank_cost(n_filters: int = 64, method: int = 2, samples: int = 1) -> float:
-    """Wall time [s] of one sample of an n-filter bank in numpy (shovelsim.estimator_reference; its F by
+    """Wall time [s] of one sample of an n-filter bank in numpy (shovelsim.qa.estimator_reference; its F by
     Richardson differences, 25 model evaluations a filter where the C FMU evaluates the generated partials once)."""
-    from . import estimator_reference as reference
+    from shovelsim.qa import estimator_reference as reference
     x = np.array([0.3, 0.25, 10.5, 0.2, 0.01, -0.02])
     m = 6 if method == 2 else 7
     z, R = np.append(x, 1.7e6)[:m], np.append(np.full(6, 1e-6), (0.035 * 1.7e6) ** 2)[:m]
@@ -144,7 +146,10 @@ def engines(scenario_file: str = "truck-loading.toml", stop_time: float = 30.0) 
     import sys
     import tempfile
     from pathlib import Path
-    from . import export_fmu, master, scenario, ssp
+    from shovelsim.sim import export_fmu
+    from shovelsim.sim import master
+    from shovelsim.sim import scenario
+    from shovelsim.sim import ssp
     sc = scenario.load(scenario.default_scenario().parent / scenario_file)
     sc.stop_time = stop_time
     walls = {"python master": master.run(sc, progress=False).wall_time}
@@ -164,8 +169,8 @@ def campaign_throughput(runs: int = 4) -> dict:
     """Runs per minute per core of a small rigid-plant campaign (one worker)."""
     import tempfile
     from pathlib import Path
-    from . import campaign
-    from .scenario import default_scenario
+    from shovelsim.studies import campaign
+    from shovelsim.sim.scenario import default_scenario
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.toml"
         path.write_text(f'[campaign]\nname = "bench"\nscenario = "{default_scenario()}"\nruns = {runs}\nseed = 1\n'
@@ -204,7 +209,7 @@ def main() -> None:
     print("\nclosed loop, 30 s of truck loading (fmpy master, 1 ms base step), where the wall time goes, "
           "and each FMU's cost per doStep")
     for scenario_file in ("truck-loading.toml", "truck-loading-exudyn.toml"):
-        from . import scenario
+        from shovelsim.sim import scenario
         sc = scenario.load(scenario.default_scenario().parent / scenario_file)
         r = closed_loop_real_time_factor(scenario_file)
         steps = r["step_time"]

@@ -25,9 +25,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from xml.sax.saxutils import escape, quoteattr
 
-from .errors import ShovelsimError
+from shovelsim.errors import ShovelsimError
 
-GENERATOR = "shovelsim.fmi_interface"
+GENERATOR = "shovelsim.codegen.fmi_interface"
 TOOL = "shovelsim"  # the name of the tool annotations in the model descriptions
 COPYRIGHT = "Copyright (c) 2026 the shovelsim authors"
 LICENSE = "BSD-3-Clause (the LICENSE file of the shovelsim sources)"
@@ -164,7 +164,7 @@ def load(path: str | Path) -> Interface:
         raw += source.read_bytes()  # the token changes with anything included
     machine_defaults = None
     if b"machine =" in raw:  # start values from models/ph4100.toml: they are part of the declaration
-        from . import machine
+        from shovelsim import machine
         machine_defaults = machine.fmu_defaults()
         raw += machine.MACHINE_FILE.read_bytes()
     token = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, hashlib.sha256(raw).hexdigest())) + "}"
@@ -257,7 +257,7 @@ def _variable(where: str, item: dict, name: str, vr: int, machine_defaults: dict
             bounds = f"[{'-inf' if v.min is None else _fmt(v.min)}, {'inf' if v.max is None else _fmt(v.max)}]"
             unit = f" {v.unit}" if v.unit else ""
             if isinstance(item.get("start"), dict):  # the machine file's value: name its key first
-                from .machine import MACHINE_FILE
+                from shovelsim.machine import MACHINE_FILE
                 raise InterfaceError(f"{MACHINE_FILE.relative_to(MACHINE_FILE.parents[1])}: {item['start']['machine']} = {_fmt(v.start)}{unit} is not "
                                      f"physical: {name} must lie in {bounds} ({where})")
             raise InterfaceError(f"{where}.start: {v.start} lies outside {bounds}")
@@ -399,7 +399,7 @@ def _value_attrs(v: Variable) -> str:
 
 
 def tool_annotation(required: list[str], groups: list[Group]) -> str:
-    """The shovelsim tool annotation (read by shovelsim.scenario), one element as FMI 2 allows: the inputs
+    """The shovelsim tool annotation (read by shovelsim.sim.scenario), one element as FMI 2 allows: the inputs
     a scenario must connect and, for FMI 2, which has no terminals, the groups in the terminals' terms."""
     terminals = "".join(
         f"<Terminal name={quoteattr(g.name)} matchingRule=\"plug\" description={quoteattr(g.description)}>"

@@ -19,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import master, scenario as scenario_mod
+from shovelsim.sim import master
+from shovelsim.sim import scenario as scenario_mod
 
 PHASE_NAMES = {0: "start", 1: "dig", 2: "loaded swing", 3: "dump", 4: "return", 5: "done"}
 METHODS = {1: "motor current", 2: "Method II", 3: "Method III"}
@@ -405,10 +406,10 @@ def replace_out_dir(staging: Path, out_dir: Path) -> None:
 
 def run(path: Path, out_dir: Path | None = None, overrides: dict | None = None, progress: bool | None = None,
         engine: str = "auto") -> dict:
-    """Run a scenario with the engine chosen (shovelsim.engine: the FMU container where the scenario can be
+    """Run a scenario with the engine chosen (shovelsim.sim.engine: the FMU container where the scenario can be
     contained, else the Python master) and write results.csv, summary.json and the plots into ``out_dir``
     (default out/<scenario name>/), replacing an older run's folder whole only once everything is written."""
-    from . import engine as engines
+    from shovelsim.sim import engine as engines
     sc = scenario_mod.load(path, overrides)
     check_record(sc)
     used = engines.choose(sc, engine)

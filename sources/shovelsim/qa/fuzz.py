@@ -1,4 +1,4 @@
-"""Fuzz the C FMUs' FMI 2 API with atheris: ``python -m shovelsim.fuzz NAME SECONDS``.
+"""Fuzz the C FMUs' FMI 2 API with atheris: ``python -m shovelsim.qa.fuzz NAME SECONDS``.
 
 Each input drives one random call sequence against one FMU binary through raw ctypes: instantiate,
 set inputs to random values (NaN, Inf, huge, tiny), set or get unknown value references, step with
@@ -18,7 +18,7 @@ import sys
 
 from fmpy import read_model_description
 
-from . import build
+from shovelsim.codegen import build
 
 VALUES = (0.0, -0.0, 1.0, -1.0, 1e-300, -1e-300, 1e300, -1e300, math.inf, -math.inf, math.nan, 3.0e6, -3.0e6, 0.02)
 
@@ -153,7 +153,7 @@ def fuzz_all(seconds: float) -> list[str]:
     import subprocess
     failures = []
     for name in build.C_FMUS:
-        result = subprocess.run([sys.executable, "-m", "shovelsim.fuzz", name, str(seconds)], capture_output=True,
+        result = subprocess.run([sys.executable, "-m", "shovelsim.qa.fuzz", name, str(seconds)], capture_output=True,
                                 text=True, cwd=build.ROOT, env={**__import__("os").environ,
                                                                 "PYTHONPATH": str(build.SOURCES)})
         if result.returncode != 0:

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .build import ROOT, fmu_path
-from .fmu import Fmu
+from shovelsim.paths import ROOT, fmu_path
+from shovelsim.sim.fmu import Fmu
 
 CALIBRATION_CSV = ROOT / "models" / "loadpin_calibration.csv"
 HEADER = "beta_deg,load_N,direction,Vx_mV_per_V,Vy_mV_per_V"
