@@ -324,13 +324,14 @@ static void self_calibrate(Instance *inst, const double bridge[2], double raw_fo
 }
 
 /* One sample: stage I to III, the filters, the self-calibration. */
-static void process_sample(Instance *inst)
+/* Stage I: the two loop currents to bridge outputs, the NE 43 check of each; a faulty loop holds the last
+ * good bridge outputs. Returns the sample's status (invalid input, then loop fault, then out of range). */
+static int read_loops(Instance *inst, double bridge[2])
 {
     Variables *v = &inst->d.v;
     ModelState *s = &inst->d.s;
     double vm[2] = {v->Vm_x, v->Vm_y};
     int loop[2], status = STATUS_OK;
-    double bridge[2];
     for (int k = 0; k < 2; k++) {
         double current = vm[k] / v->input_resistance;
         loop[k] = classify_current(current);
@@ -339,7 +340,6 @@ static void process_sample(Instance *inst)
         if (loop[k] == LOOP_NAN) channel_status = STATUS_INVALID;
         else if (loop[k] == LOOP_FAIL_LOW || loop[k] == LOOP_FAIL_HIGH) channel_status = STATUS_LOOP_FAULT;
         else if (loop[k] != LOOP_OK) channel_status = STATUS_OUT_OF_RANGE;
-        /* Priority: invalid input, then loop fault, then out of range. */
         static const int rank[] = {0, 1, 2, 0, 3};
         if (rank[channel_status] > rank[status]) status = channel_status;
     }
@@ -354,8 +354,15 @@ static void process_sample(Instance *inst)
     }
     v->bridge_x = bridge[0];
     v->bridge_y = bridge[1];
+    return status;
+}
 
-    /* The kinematic angle now and as old as the FIR's delay (half its order, linear phase). */
+/* The kinematic rope angle's history; *delayed: the angle as old as the FIR's delay (half its order,
+ * linear phase), *delayed_ok whether there is one. Returns whether the angle now is valid. */
+static bool track_kinematic_angle(Instance *inst, double *delayed, bool *delayed_ok)
+{
+    Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
     bool kinematic_ok = v->kinematic_valid && isfinite(v->kinematic_rope_angle);
     if (kinematic_ok) {
         s->kinematic_head = (s->kinematic_head + 1) % FIR_MAX_TAPS;
@@ -365,9 +372,43 @@ static void process_sample(Instance *inst)
         s->kinematic_count = 0;
     }
     int delay = (int)v->fir_order / 2;
-    bool delayed_ok = kinematic_ok && s->kinematic_count > delay;
-    double kinematic_delayed = delayed_ok ? s->kinematic_history[(s->kinematic_head - delay + FIR_MAX_TAPS) % FIR_MAX_TAPS]
-                                          : 0.0;
+    *delayed_ok = kinematic_ok && s->kinematic_count > delay;
+    *delayed = *delayed_ok ? s->kinematic_history[(s->kinematic_head - delay + FIR_MAX_TAPS) % FIR_MAX_TAPS] : 0.0;
+    return kinematic_ok;
+}
+
+/* The filtered outputs: the FIR on tension and angle (filter_position 1), or on the last good bridge
+ * outputs, then solved again with the kinematic angle as old as the filter's delay (2). */
+static void filter_outputs(Instance *inst, double kinematic_delayed, bool delayed_ok)
+{
+    Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
+    if (v->filter_position == 1) {
+        v->rope_tension_filtered = fir_filter(&s->fir_tension, s->good[2]);
+        v->rope_angle_filtered = fir_filter(&s->fir_angle, s->good[3]);
+        return;
+    }
+    double filtered_bridge[2] = {fir_filter(&s->fir_bridge[0], s->good_bridge[0]),
+                                 fir_filter(&s->fir_bridge[1], s->good_bridge[1])};
+    double filtered_force, filtered_beta, again[4];
+    int unused;
+    if (solve_pin(inst, filtered_bridge, &filtered_force, &filtered_beta, &unused) == STATUS_OK &&
+        force_balance(inst, filtered_force, filtered_beta, kinematic_delayed, delayed_ok, again) == STATUS_OK) {
+        s->good_filtered[0] = again[2];
+        s->good_filtered[1] = again[3];
+    }
+    v->rope_tension_filtered = s->good_filtered[0];
+    v->rope_angle_filtered = s->good_filtered[1];
+}
+
+static void process_sample(Instance *inst)
+{
+    Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
+    double bridge[2], kinematic_delayed;
+    bool delayed_ok;
+    int status = read_loops(inst, bridge);
+    bool kinematic_ok = track_kinematic_angle(inst, &kinematic_delayed, &delayed_ok);
 
     int iterations = 0;
     double result[4] = {0};
@@ -389,23 +430,7 @@ static void process_sample(Instance *inst)
     v->rope_tension = s->good[2];
     v->rope_angle = s->good[3];
     v->wrap_angle = s->have_good ? M_PI - s->good[3] : 0.0;
-    if (v->filter_position == 1) {
-        v->rope_tension_filtered = fir_filter(&s->fir_tension, s->good[2]);
-        v->rope_angle_filtered = fir_filter(&s->fir_angle, s->good[3]);
-    } else {
-        /* The last good bridge outputs filtered, then solved again. */
-        double filtered_bridge[2] = {fir_filter(&s->fir_bridge[0], s->good_bridge[0]),
-                                     fir_filter(&s->fir_bridge[1], s->good_bridge[1])};
-        double filtered_force, filtered_beta, again[4];
-        int unused;
-        if (solve_pin(inst, filtered_bridge, &filtered_force, &filtered_beta, &unused) == STATUS_OK &&
-            force_balance(inst, filtered_force, filtered_beta, kinematic_delayed, delayed_ok, again) == STATUS_OK) {
-            s->good_filtered[0] = again[2];
-            s->good_filtered[1] = again[3];
-        }
-        v->rope_tension_filtered = s->good_filtered[0];
-        v->rope_angle_filtered = s->good_filtered[1];
-    }
+    filter_outputs(inst, kinematic_delayed, delayed_ok);
     if (v->self_calibration && status == STATUS_OK && kinematic_ok && raw_force >= v->alignment_min_force) {
         self_calibrate(inst, bridge, raw_force, raw_beta);
     } else { /* a block holds consecutive good samples only */

@@ -611,6 +611,77 @@ static void write_outputs(Instance *inst)
     v->phase_detected = s->phase;
 }
 
+/* The drives' torques and their gains per ampere (for the input noise) from the measured currents, the
+ * field currents low-passed (field_filter_time). */
+static Inputs drive_inputs(Instance *inst, double dt)
+{
+    Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
+    const double fields[3] = {v->swing_field, v->crowd_field, v->hoist_field};
+    double a = v->field_filter_time > 0.0 ? 1.0 - exp(-dt / v->field_filter_time) : 1.0;
+    for (int i = 0; i < 3; i++) s->field[i] = s->field_started ? s->field[i] + a * (fields[i] - s->field[i]) : fields[i];
+    s->field_started = true;
+    Inputs u;
+    u.swing_gain = v->swing_motors * flux_constant(v->swing_torque_constant, s->field[0], v->swing_field_knee,
+                                                   v->swing_rated_field);
+    u.crowd_gain = v->crowd_motors * flux_constant(v->crowd_torque_constant, s->field[1], v->crowd_field_knee,
+                                                   v->crowd_rated_field);
+    u.swing = u.swing_gain * v->swing_current;
+    u.crowd = u.crowd_gain * v->crowd_current;
+    u.hoist = v->hoist_motors * hoist_table_torque(v->hoist_current, s->field[2]);
+    u.hoist_gain = v->hoist_motors * (hoist_table_torque(v->hoist_current + 1.0, s->field[2]) -
+                                      hoist_table_torque(v->hoist_current - 1.0, s->field[2])) / 2.0;
+    u.tension = v->rope_tension;
+    u.method = v->method;
+    return u;
+}
+
+/* The load pin's state: a short dropout holds its last good tension, a longer one falls back to motor
+ * current; the brake flags the methods whose input is the drive torque. Returns the tension the phase
+ * detection and the bounce see. */
+static double choose_input(Instance *inst, Inputs *u, double dt)
+{
+    Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
+    bool loadpin_ok = v->loadpin_status == 0 && isfinite(v->rope_tension) && v->rope_tension > 0.0;
+    if (loadpin_ok) {
+        s->loadpin_bad_time = 0.0;
+        s->held_tension = v->rope_tension;
+    } else {
+        s->loadpin_bad_time += dt;
+    }
+    if (u->method != METHOD_MOTOR_CURRENT && !loadpin_ok) {
+        if (s->loadpin_bad_time <= v->loadpin_grace && s->held_tension > 0.0) {
+            u->tension = s->held_tension; /* a short dropout: the last good value */
+            set_status(inst, STATUS_HELD);
+        } else {
+            u->method = METHOD_MOTOR_CURRENT;
+            set_status(inst, STATUS_FALLBACK);
+        }
+    }
+    if (u->method != METHOD_II && v->hoist_brake) set_status(inst, STATUS_BRAKE); /* the drive torque is not the rope's */
+    v->method_used = u->method;
+    v->measurements = u->method == METHOD_III ? 7 : 6;
+    return loadpin_ok ? v->rope_tension
+                      : (s->loadpin_bad_time <= v->loadpin_grace ? s->held_tension : v->hoist_ratio * u->hoist);
+}
+
+/* A loaded swing's end: its estimate latched as the pass, summed into the truck if trusted. */
+static void latch_pass(Instance *inst)
+{
+    ModelState *s = &inst->d.s;
+    s->bank_running = false;
+    s->pass_payload = s->payload;
+    s->pass_sigma = s->sigma;
+    s->pass_count++;
+    if (s->at_edge) s->swing_flags |= PASS_EDGE;
+    s->pass_flags = s->swing_flags;
+    s->pass_method = s->bank_method;
+    s->pass_trusted = (s->swing_flags & PASS_UNTRUSTED) == 0;
+    if (s->pass_trusted) s->truck_payload += s->payload;
+    else s->truck_untrusted++;
+}
+
 static void process_sample(Instance *inst, double dt)
 {
     Variables *v = &inst->d.v;
@@ -631,47 +702,9 @@ static void process_sample(Instance *inst, double dt)
             write_outputs(inst);
             return;
         }
-    const double fields[3] = {v->swing_field, v->crowd_field, v->hoist_field};
-    double a = v->field_filter_time > 0.0 ? 1.0 - exp(-dt / v->field_filter_time) : 1.0;
-    for (int i = 0; i < 3; i++) s->field[i] = s->field_started ? s->field[i] + a * (fields[i] - s->field[i]) : fields[i];
-    s->field_started = true;
-    Inputs u;
-    u.swing = v->swing_motors * flux_constant(v->swing_torque_constant, s->field[0], v->swing_field_knee,
-                                              v->swing_rated_field) * v->swing_current;
-    u.crowd = v->crowd_motors * flux_constant(v->crowd_torque_constant, s->field[1], v->crowd_field_knee,
-                                              v->crowd_rated_field) * v->crowd_current;
-    u.hoist = v->hoist_motors * hoist_table_torque(v->hoist_current, s->field[2]);
-    /* Torque per ampere of armature current, for the input noise. */
-    u.swing_gain = v->swing_motors * flux_constant(v->swing_torque_constant, s->field[0], v->swing_field_knee,
-                                                   v->swing_rated_field);
-    u.crowd_gain = v->crowd_motors * flux_constant(v->crowd_torque_constant, s->field[1], v->crowd_field_knee,
-                                                   v->crowd_rated_field);
-    u.hoist_gain = v->hoist_motors * (hoist_table_torque(v->hoist_current + 1.0, s->field[2]) -
-                                      hoist_table_torque(v->hoist_current - 1.0, s->field[2])) / 2.0;
-    u.tension = v->rope_tension;
-    u.method = v->method;
-    bool loadpin_ok = v->loadpin_status == 0 && isfinite(v->rope_tension) && v->rope_tension > 0.0;
-    if (loadpin_ok) {
-        s->loadpin_bad_time = 0.0;
-        s->held_tension = v->rope_tension;
-    } else {
-        s->loadpin_bad_time += dt;
-    }
-    if (u.method != METHOD_MOTOR_CURRENT && !loadpin_ok) {
-        if (s->loadpin_bad_time <= v->loadpin_grace && s->held_tension > 0.0) {
-            u.tension = s->held_tension; /* a short dropout: the last good value */
-            set_status(inst, STATUS_HELD);
-        } else {
-            u.method = METHOD_MOTOR_CURRENT;
-            set_status(inst, STATUS_FALLBACK);
-        }
-    }
-    if (u.method != METHOD_II && v->hoist_brake) set_status(inst, STATUS_BRAKE); /* the drive torque is not the rope's */
-    v->method_used = u.method;
-    int m = u.method == METHOD_III ? 7 : 6;
-    v->measurements = m;
-    double tension = loadpin_ok ? v->rope_tension
-                                : (s->loadpin_bad_time <= v->loadpin_grace ? s->held_tension : v->hoist_ratio * u.hoist);
+    Inputs u = drive_inputs(inst, dt);
+    double tension = choose_input(inst, &u, dt);
+    int m = v->measurements;
     double z[7], r_diag[7];
     track_tension(inst, tension, dt);
     if (!measure(inst, z, r_diag)) {
@@ -704,18 +737,7 @@ static void process_sample(Instance *inst, double dt)
         s->bank_running = false;
         update_tare(inst);
     }
-    if (ended && s->bank_mode == BANK_PASS) {
-        s->bank_running = false;
-        s->pass_payload = s->payload;
-        s->pass_sigma = s->sigma;
-        s->pass_count++;
-        if (s->at_edge) s->swing_flags |= PASS_EDGE;
-        s->pass_flags = s->swing_flags;
-        s->pass_method = s->bank_method;
-        s->pass_trusted = (s->swing_flags & PASS_UNTRUSTED) == 0;
-        if (s->pass_trusted) s->truck_payload += s->payload;
-        else s->truck_untrusted++;
-    }
+    if (ended && s->bank_mode == BANK_PASS) latch_pass(inst);
     write_outputs(inst);
 }
 

@@ -222,6 +222,82 @@ static void snap_taut(ModelState *s, const Variables *v)
     s->slack = false;
 }
 
+/* One RK4 step of dt on (q, q', theta_h, theta_h') (the drum's own two only while the rope is slack; the rope
+ * goes slack where it would push). *speed_before and *slipping: the drum's speed and the brake's slip at the
+ * step's start. False on a singular mass matrix. */
+static bool rk4_step(Instance *inst, double dt, double *speed_before, bool *slipping)
+{
+    Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
+    Evaluation e;
+    double x0[8], k[4][8];
+    memcpy(x0, s->q, sizeof s->q);
+    memcpy(x0 + 3, s->qd, sizeof s->qd);
+    x0[6] = s->drum_angle;
+    x0[7] = s->drum_speed;
+    for (int stage = 0; stage < 4; stage++) {
+        static const double c[4] = {0.0, 0.5, 0.5, 1.0};
+        double x[8];
+        for (int i = 0; i < 8; i++) x[i] = x0[i] + (stage ? c[stage] * dt * k[stage - 1][i] : 0.0);
+        if (!evaluate(inst, x, x + 3, x[7], s->slack, s->locked, &e)) return false;
+        if (stage == 0 && !s->slack && e.tension < 0.0) { /* a rope cannot push */
+            go_slack(s, v, e.rope, x + 3);
+            x0[6] = x[6] = s->drum_angle;
+            x0[7] = x[7] = s->drum_speed;
+            if (!evaluate(inst, x, x + 3, x[7], true, s->locked, &e)) return false;
+        }
+        if (stage == 0) {
+            *speed_before = e.drum_speed;
+            *slipping = e.slipping;
+        }
+        for (int i = 0; i < 3; i++) {
+            k[stage][i] = x[3 + i];
+            k[stage][3 + i] = e.qdd[i];
+        }
+        k[stage][6] = s->slack ? x[7] : 0.0;
+        k[stage][7] = s->slack ? e.drum_acceleration : 0.0;
+    }
+    double x1[8];
+    for (int i = 0; i < 8; i++) x1[i] = x0[i] + dt / 6.0 * (k[0][i] + 2 * k[1][i] + 2 * k[2][i] + k[3][i]);
+    memcpy(s->q, x1, sizeof s->q);
+    memcpy(s->qd, x1 + 3, sizeof s->qd);
+    s->drum_angle = x1[6];
+    s->drum_speed = x1[7];
+    return true;
+}
+
+/* The brake after a step: a held drum whose load needs more than the holding torque slips (from here the
+ * brake acts as sliding friction, brake_holding false) until the drum stops again, within brake_lock_speed
+ * or through zero, with a load it can hold; then it locks and the drum's residual speed is taken out of the
+ * links (a mass-weighted projection). */
+static void update_brake(Instance *inst, const double rope[8], double speed_before, bool slipping)
+{
+    Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
+    if (s->locked && slipping) {
+        s->locked = false;
+        return;
+    }
+    if (!v->hoist_brake || s->locked) return;
+    double speed_after = s->slack ? s->drum_speed
+                                  : -v->hoist_ratio * (rope[1] * s->qd[0] + rope[2] * s->qd[1] + rope[3] * s->qd[2]);
+    Evaluation held;
+    bool can_hold = evaluate(inst, s->q, s->qd, 0.0, s->slack, true, &held) && !held.slipping;
+    if (!(can_hold && (fabs(speed_after) < v->brake_lock_speed || speed_after * speed_before < 0.0))) return;
+    if (s->slack) {
+        s->drum_speed = 0.0; /* the drum stops; the links go on without the rope */
+    } else {
+        double A[9], x[3];
+        const double grad[3] = {rope[1], rope[2], rope[3]};
+        shovel_mass_matrix(&s->p, s->q, payload_of(v), A);
+        if (solve3(A, grad, x)) {
+            double lambda = dot3(grad, s->qd) / dot3(grad, x);
+            for (int i = 0; i < 3; i++) s->qd[i] -= lambda * x[i];
+        }
+    }
+    s->locked = true;
+}
+
 FmuStatus model_step(Instance *inst, double t, double h)
 {
     Variables *v = &inst->d.v;
@@ -230,50 +306,13 @@ FmuStatus model_step(Instance *inst, double t, double h)
     if (n < 1) n = 1;
     double dt = h / n;
     if (!v->hoist_brake) s->locked = false;
-    Evaluation e;
     for (int step = 0; step < n; step++) {
-        /* RK4 on (q, q', theta_h, theta_h'); the drum's own two only while the rope is slack */
-        double x0[8], k[4][8];
-        memcpy(x0, s->q, sizeof s->q);
-        memcpy(x0 + 3, s->qd, sizeof s->qd);
-        x0[6] = s->drum_angle;
-        x0[7] = s->drum_speed;
         double speed_before = 0.0;
         bool slipping = false;
-        for (int stage = 0; stage < 4; stage++) {
-            static const double c[4] = {0.0, 0.5, 0.5, 1.0};
-            double x[8];
-            for (int i = 0; i < 8; i++) x[i] = x0[i] + (stage ? c[stage] * dt * k[stage - 1][i] : 0.0);
-            if (!evaluate(inst, x, x + 3, x[7], s->slack, s->locked, &e)) {
-                fmu_error(inst, "ShovelPlantRigid: singular mass matrix at t = %g s.", t);
-                return FMU_ERROR;
-            }
-            if (stage == 0 && !s->slack && e.tension < 0.0) { /* a rope cannot push */
-                go_slack(s, v, e.rope, x + 3);
-                x0[6] = x[6] = s->drum_angle;
-                x0[7] = x[7] = s->drum_speed;
-                if (!evaluate(inst, x, x + 3, x[7], true, s->locked, &e)) {
-                    fmu_error(inst, "ShovelPlantRigid: singular mass matrix at t = %g s.", t);
-                    return FMU_ERROR;
-                }
-            }
-            if (stage == 0) {
-                speed_before = e.drum_speed;
-                slipping = e.slipping;
-            }
-            for (int i = 0; i < 3; i++) {
-                k[stage][i] = x[3 + i];
-                k[stage][3 + i] = e.qdd[i];
-            }
-            k[stage][6] = s->slack ? x[7] : 0.0;
-            k[stage][7] = s->slack ? e.drum_acceleration : 0.0;
+        if (!rk4_step(inst, dt, &speed_before, &slipping)) {
+            fmu_error(inst, "ShovelPlantRigid: singular mass matrix at t = %g s.", t);
+            return FMU_ERROR;
         }
-        double x1[8];
-        for (int i = 0; i < 8; i++) x1[i] = x0[i] + dt / 6.0 * (k[0][i] + 2 * k[1][i] + 2 * k[2][i] + k[3][i]);
-        memcpy(s->q, x1, sizeof s->q);
-        memcpy(s->qd, x1 + 3, sizeof s->qd);
-        s->drum_angle = x1[6];
-        s->drum_speed = x1[7];
         if (!(isfinite(s->q[0]) && isfinite(s->q[1]) && isfinite(s->q[2]) && isfinite(s->drum_angle))) {
             fmu_error(inst, "ShovelPlantRigid: the state diverged at t = %g s.", t);
             return FMU_ERROR;
@@ -281,31 +320,9 @@ FmuStatus model_step(Instance *inst, double t, double h)
         double rope[8];
         shovel_rope(&s->p, s->q, s->qd, rope);
         if (s->slack && rope[SHOVEL_ROPE_LENGTH] >= s->rope_reference - s->drum_angle / v->hoist_ratio) snap_taut(s, v);
-        /* A held drum whose load needs more than the holding torque slips: from here the brake acts as
-         * sliding friction (brake_holding false) until the drum stops again with a load it can hold. */
-        if (s->locked && slipping) s->locked = false;
-        else if (v->hoist_brake && !s->locked) {
-            double speed_after = s->slack ? s->drum_speed
-                                          : -v->hoist_ratio * (rope[1] * s->qd[0] + rope[2] * s->qd[1] + rope[3] * s->qd[2]);
-            Evaluation held;
-            bool can_hold = evaluate(inst, s->q, s->qd, 0.0, s->slack, true, &held) && !held.slipping;
-            if (can_hold && (fabs(speed_after) < v->brake_lock_speed || speed_after * speed_before < 0.0)) {
-                if (s->slack) {
-                    s->drum_speed = 0.0; /* the drum stops; the links go on without the rope */
-                } else {
-                    /* The drum has stopped: lock it and take out the drum's residual speed (mass-weighted projection). */
-                    double A[9], x[3];
-                    const double grad[3] = {rope[1], rope[2], rope[3]};
-                    shovel_mass_matrix(&s->p, s->q, payload_of(v), A);
-                    if (solve3(A, grad, x)) {
-                        double lambda = dot3(grad, s->qd) / dot3(grad, x);
-                        for (int i = 0; i < 3; i++) s->qd[i] -= lambda * x[i];
-                    }
-                }
-                s->locked = true;
-            }
-        }
+        update_brake(inst, rope, speed_before, slipping);
     }
+    Evaluation e;
     if (!evaluate(inst, s->q, s->qd, s->drum_speed, s->slack, s->locked, &e)) {
         fmu_error(inst, "ShovelPlantRigid: singular mass matrix at t = %g s.", t + h);
         return FMU_ERROR;

@@ -28,9 +28,10 @@ ENGINE_HELP = ("auto (default): the scenario as one FMU container wherever it ca
                "master; master: the Python master, every tick visible (debugging)")
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="shovelsim", description="On-shovel payload estimation toolkit")
-    sub = parser.add_subparsers(dest="command", required=True)
+def parser() -> argparse.ArgumentParser:
+    """The commands and their options."""
+    top = argparse.ArgumentParser(prog="shovelsim", description="On-shovel payload estimation toolkit")
+    sub = top.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("run", help="run a scenario: results.csv, summary.json and plots (make run)")
     p.add_argument("scenario", type=Path, help="scenario TOML, e.g. scenarios/truck-loading.toml")
@@ -76,81 +77,116 @@ def main(argv: list[str] | None = None) -> int:
 
     sub.add_parser("bench", help="benchmarks (make bench)")
 
-    args = parser.parse_args(argv)
+    return top
+
+
+def _run(args) -> int:
+    from shovelsim.studies.report_run import run
+    run(args.scenario, args.out, _overrides(args.set), engine=args.engine)
+    return 0
+
+
+def _print_breached(breached) -> None:
+    for line in breached:
+        print(f"threshold breached: {line}", file=sys.stderr)
+
+
+def _campaign(args) -> int:
+    from shovelsim.studies import campaign, campaign_report
+    c = campaign.load(args.file)
+    out = args.out or Path("out") / "campaigns" / c.name
+    counts = campaign.run(c, out, workers=args.workers, dask_address=args.dask, engine=args.engine)
+    print(f"{c.name}: {counts['ran']} runs done, {counts['skipped']} already done, {counts['failed']} failed")
+    _, breached = campaign_report.write(out, c.name, c.thresholds, c.passes_per_truck)
+    print(f"wrote {out / 'report.html'}, {out / 'report.md'}")
+    _print_breached(breached)
+    return 1 if breached or counts["failed"] else 0
+
+
+def _report(args) -> int:
+    from shovelsim.studies import campaign, campaign_report
+    info = _campaign_info(args.dir)
+    if args.baseline is not None:
+        old = _campaign_info(args.baseline)
+        if old["name"] != info["name"]:
+            raise campaign_report.ReportError(f"{args.baseline}: a campaign {old['name']!r}, not {info['name']!r}: "
+                                              "a baseline must be an earlier run of the same campaign")
+    c = campaign.load(info["file"])
+    summary, breached = campaign_report.write(args.dir, c.name, c.thresholds, c.passes_per_truck, args.baseline)
+    print(f"wrote {args.dir / 'report.html'}, {args.dir / 'report.md'}")
+    _print_breached(breached)
+    changed = []
+    if summary["baseline"] is not None:
+        changed = [c for c in summary["baseline"]["changes"] if c["significant"]]
+        for c in changed:
+            print(f"changed against the baseline: {c['statistic']} {c['baseline']:.3f} -> {c['now']:.3f} "
+                  f"({c['z']:+.1f} standard errors)", file=sys.stderr)
+        if not changed:
+            print(f"no significant change against {args.baseline} "
+                  f"({len(summary['baseline']['changes'])} statistics compared)")
+    return 1 if breached or changed else 0
+
+
+def _export_ssp(args) -> int:
+    from shovelsim.sim import scenario, ssp
+    print(f"wrote {ssp.export(scenario.load(args.scenario), args.out)}")
+    return 0
+
+
+def _export_fmu(args) -> int:
+    from shovelsim.sim import export_fmu, scenario
+    print(f"wrote {export_fmu.export(scenario.load(args.scenario, _overrides(args.set)), args.out)}")
+    return 0
+
+
+def _loadpin_demo(args) -> int:
+    from shovelsim.studies.loadpin_chain import demo
+    demo(args.out)
+    return 0
+
+
+def _chain_error(args) -> int:
+    from shovelsim.studies.loadpin_chain import error_budget
+    error_budget(args.scenario, args.out)
+    return 0
+
+
+def _calibrate(args) -> int:
+    from shovelsim.studies import calibration
+    path = calibration.write_csv(calibration.rig_readings(), args.out or calibration.CALIBRATION_CSV)
+    kx, ky = calibration.least_squares_gains(path)
+    print(f"wrote {path} (synthetic); least-squares gains Kx = {kx:.6g}, Ky = {ky:.6g} N per V/V")
+    print("rebuild the processor to ship it: python -m shovelsim.codegen.build LoadPinProcessor")
+    return 0
+
+
+def _alignment(args) -> int:
+    from shovelsim.studies.alignment import main as alignment_main
+    alignment_main(args.out)
+    return 0
+
+
+def _bench(args) -> int:
+    from shovelsim.qa.bench import main as bench_main
+    bench_main()
+    return 0
+
+
+COMMANDS = {"run": _run, "campaign": _campaign, "report": _report, "export-ssp": _export_ssp,
+            "export-fmu": _export_fmu, "loadpin-demo": _loadpin_demo, "chain-error": _chain_error,
+            "calibrate": _calibrate, "alignment": _alignment, "bench": _bench}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
     try:
-        if args.command == "run":
-            from shovelsim.studies.report_run import run
-            run(args.scenario, args.out, _overrides(args.set), engine=args.engine)
-        elif args.command == "campaign":
-            from shovelsim.studies import campaign
-            from shovelsim.studies import campaign_report
-            c = campaign.load(args.file)
-            out = args.out or Path("out") / "campaigns" / c.name
-            counts = campaign.run(c, out, workers=args.workers, dask_address=args.dask, engine=args.engine)
-            print(f"{c.name}: {counts['ran']} runs done, {counts['skipped']} already done, {counts['failed']} failed")
-            _, breached = campaign_report.write(out, c.name, c.thresholds, c.passes_per_truck)
-            print(f"wrote {out / 'report.html'}, {out / 'report.md'}")
-            for line in breached:
-                print(f"threshold breached: {line}", file=sys.stderr)
-            return 1 if breached or counts["failed"] else 0
-        elif args.command == "report":
-            from shovelsim.studies import campaign
-            from shovelsim.studies import campaign_report
-            info = _campaign_info(args.dir)
-            if args.baseline is not None:
-                old = _campaign_info(args.baseline)
-                if old["name"] != info["name"]:
-                    raise campaign_report.ReportError(f"{args.baseline}: a campaign {old['name']!r}, not {info['name']!r}: "
-                                                      "a baseline must be an earlier run of the same campaign")
-            c = campaign.load(info["file"])
-            summary, breached = campaign_report.write(args.dir, c.name, c.thresholds, c.passes_per_truck, args.baseline)
-            print(f"wrote {args.dir / 'report.html'}, {args.dir / 'report.md'}")
-            for line in breached:
-                print(f"threshold breached: {line}", file=sys.stderr)
-            changed = []
-            if summary["baseline"] is not None:
-                changed = [c for c in summary["baseline"]["changes"] if c["significant"]]
-                for c in changed:
-                    print(f"changed against the baseline: {c['statistic']} {c['baseline']:.3f} -> {c['now']:.3f} "
-                          f"({c['z']:+.1f} standard errors)", file=sys.stderr)
-                if not changed:
-                    print(f"no significant change against {args.baseline} "
-                          f"({len(summary['baseline']['changes'])} statistics compared)")
-            return 1 if breached or changed else 0
-        elif args.command == "export-ssp":
-            from shovelsim.sim import scenario
-            from shovelsim.sim import ssp
-            path = ssp.export(scenario.load(args.scenario), args.out)
-            print(f"wrote {path}")
-        elif args.command == "export-fmu":
-            from shovelsim.sim import export_fmu
-            from shovelsim.sim import scenario
-            path = export_fmu.export(scenario.load(args.scenario, _overrides(args.set)), args.out)
-            print(f"wrote {path}")
-        elif args.command == "loadpin-demo":
-            from shovelsim.studies.loadpin_chain import demo
-            demo(args.out)
-        elif args.command == "chain-error":
-            from shovelsim.studies.loadpin_chain import error_budget
-            error_budget(args.scenario, args.out)
-        elif args.command == "calibrate":
-            from shovelsim.studies import calibration
-            path = calibration.write_csv(calibration.rig_readings(), args.out or calibration.CALIBRATION_CSV)
-            kx, ky = calibration.least_squares_gains(path)
-            print(f"wrote {path} (synthetic); least-squares gains Kx = {kx:.6g}, Ky = {ky:.6g} N per V/V")
-            print("rebuild the processor to ship it: python -m shovelsim.codegen.build LoadPinProcessor")
-        elif args.command == "alignment":
-            from shovelsim.studies.alignment import main as alignment_main
-            alignment_main(args.out)
-        elif args.command == "bench":
-            from shovelsim.qa.bench import main as bench_main
-            bench_main()
+        return COMMANDS[args.command](args)
     except KeyboardInterrupt:
         print(f"shovelsim {args.command}: interrupted", file=sys.stderr)
         return 130
     except Exception as err:  # one clear line for the user; the traceback is not for them
-        from shovelsim.studies.campaign import CampaignInterrupted
         from shovelsim.errors import ShovelsimError
+        from shovelsim.studies.campaign import CampaignInterrupted
         if isinstance(err, CampaignInterrupted):
             print(f"shovelsim {args.command}: {err}", file=sys.stderr)
             return 130
@@ -158,7 +194,6 @@ def main(argv: list[str] | None = None) -> int:
             print(f"shovelsim {args.command}: error: {err}", file=sys.stderr)
             return 1
         raise
-    return 0
 
 
 def _campaign_info(folder: Path) -> dict:

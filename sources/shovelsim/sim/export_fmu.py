@@ -46,24 +46,15 @@ def _is_python_fmu(path: Path) -> bool:
         return any(n.startswith("resources/") and n.endswith("slavemodule.txt") for n in zf.namelist())
 
 
-def export(sc: Scenario, out: Path) -> Path:
-    """Build ``out`` (an FMI 2.0 .fmu) from the scenario; ScenarioError when it cannot be contained.
+def _assemble(sc: Scenario, stage: Path, name: str):
+    """The container's assembly: the FMUs copied into ``stage``, the base-step ones nested in a container
+    of their own, the scenario's parameters, connections and record exposed by name."""
+    from fmu_manipulation_toolbox.assembly import AssemblyNode
 
-    FMI 2.0 only: the toolbox's FMI 3.0 container does not find the nested container's Boolean inputs
-    ("Port 'fast.fmu/drives.hoist_brake' does not exist"), so an FMI 3.0 export waits for that."""
-    from fmu_manipulation_toolbox.assembly import AssemblyError, AssemblyNode
-    from fmu_manipulation_toolbox.container.errors import FMUContainerError
-
-    reason = containable(sc)
-    if reason:
-        raise ScenarioError(f"{sc.path}: cannot be exported as one FMU: {reason}")
-    out = Path(out)
-    if out.suffix != ".fmu":
-        raise ScenarioError(f"{out}: the FMU to write must end in .fmu")
     rates = sorted({s.step for s in sc.fmus.values()})
     fast = {n for n, s in sc.fmus.items() if s.step == sc.base_step} if len(rates) == 2 else set()
     wiring = dict(auto_link=False, auto_input=False, auto_output=False)
-    outer = AssemblyNode(f"{out.stem}.fmu", step_size=rates[-1], **wiring)
+    outer = AssemblyNode(name, step_size=rates[-1], **wiring)
     inner = AssemblyNode(FAST, step_size=sc.base_step, **wiring)
     if fast:
         outer.add_sub_node(inner)
@@ -85,31 +76,49 @@ def export(sc: Scenario, out: Path) -> Path:
             exposed_in.add((instance, variable))
         return FAST, f"{instance}.{variable}"
 
+    for name, spec in sc.fmus.items():
+        shutil.copy2(spec.path, stage / f"{name}.fmu")
+        node(name).add_fmu(f"{name}.fmu")
+        for parameter, value in spec.parameters.items():
+            node(name).add_start_value(f"{name}.fmu", parameter, value if isinstance(value, bool) else str(value))
+            if spec.variables[parameter].causality == "parameter":  # the scenario's parameters, the FMU's
+                target = into_inner(name, parameter) if name in fast else (f"{name}.fmu", parameter)
+                outer.add_input(f"{name}.{parameter}", *target)
+    for c in sc.connections:
+        if c.source in fast and c.target in fast:
+            inner.add_link(f"{c.source}.fmu", c.output, f"{c.target}.fmu", c.input)
+        elif c.source in fast:
+            outer.add_link(*from_inner(c.source, c.output), f"{c.target}.fmu", c.input)
+        elif c.target in fast:
+            outer.add_link(f"{c.source}.fmu", c.output, *into_inner(c.target, c.input))
+        else:
+            outer.add_link(f"{c.source}.fmu", c.output, f"{c.target}.fmu", c.input)
+    linked = {(c.source, c.output) for c in sc.connections if c.source not in fast}
+    for instance, variable in sc.record:
+        if instance in fast:
+            outer.add_output(*from_inner(instance, variable), f"{instance}.{variable}")
+        elif (instance, variable) not in linked:  # a linked one is the container's local of that name
+            outer.add_output(f"{instance}.fmu", variable, f"{instance}.{variable}")
+    return outer
+
+
+def export(sc: Scenario, out: Path) -> Path:
+    """Build ``out`` (an FMI 2.0 .fmu) from the scenario; ScenarioError when it cannot be contained.
+
+    FMI 2.0 only: the toolbox's FMI 3.0 container does not find the nested container's Boolean inputs
+    ("Port 'fast.fmu/drives.hoist_brake' does not exist"), so an FMI 3.0 export waits for that."""
+    from fmu_manipulation_toolbox.assembly import AssemblyError
+    from fmu_manipulation_toolbox.container.errors import FMUContainerError
+
+    reason = containable(sc)
+    if reason:
+        raise ScenarioError(f"{sc.path}: cannot be exported as one FMU: {reason}")
+    out = Path(out)
+    if out.suffix != ".fmu":
+        raise ScenarioError(f"{out}: the FMU to write must end in .fmu")
     with tempfile.TemporaryDirectory(prefix="shovelsim-export-") as folder:
         stage = Path(folder)
-        for name, spec in sc.fmus.items():
-            shutil.copy2(spec.path, stage / f"{name}.fmu")
-            node(name).add_fmu(f"{name}.fmu")
-            for parameter, value in spec.parameters.items():
-                node(name).add_start_value(f"{name}.fmu", parameter, value if isinstance(value, bool) else str(value))
-                if spec.variables[parameter].causality == "parameter":  # the scenario's parameters, the FMU's
-                    target = into_inner(name, parameter) if name in fast else (f"{name}.fmu", parameter)
-                    outer.add_input(f"{name}.{parameter}", *target)
-        for c in sc.connections:
-            if c.source in fast and c.target in fast:
-                inner.add_link(f"{c.source}.fmu", c.output, f"{c.target}.fmu", c.input)
-            elif c.source in fast:
-                outer.add_link(*from_inner(c.source, c.output), f"{c.target}.fmu", c.input)
-            elif c.target in fast:
-                outer.add_link(f"{c.source}.fmu", c.output, *into_inner(c.target, c.input))
-            else:
-                outer.add_link(f"{c.source}.fmu", c.output, f"{c.target}.fmu", c.input)
-        linked = {(c.source, c.output) for c in sc.connections if c.source not in fast}
-        for instance, variable in sc.record:
-            if instance in fast:
-                outer.add_output(*from_inner(instance, variable), f"{instance}.{variable}")
-            elif (instance, variable) not in linked:  # a linked one is the container's local of that name
-                outer.add_output(f"{instance}.fmu", variable, f"{instance}.{variable}")
+        outer = _assemble(sc, stage, f"{out.stem}.fmu")
         log = logging.getLogger("fmu_manipulation_toolbox")
         level = log.level
         log.setLevel(logging.CRITICAL)  # it lists every port left unconnected: most of them, by design
