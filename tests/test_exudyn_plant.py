@@ -132,6 +132,34 @@ def test_stiff_rope_without_friction_follows_the_rigid_plant():
     assert worst[0] < 0.005 and worst[1] < 2e-4 and worst[2] < 0.01 and worst[3] < 0.01, worst
 
 
+def test_digging_the_two_plants_follow_one_law():
+    """The dig resistance (the rigid plant's law, numerics.dig_speed) against the crowd and the handle's
+    rotation in both plants: crowding out and hoisting with 300 kN at the bail pin, frictions off, a stiff
+    rope; the Exudyn plant follows the rigid one. Without the handle's share the handle would rise faster."""
+    from shovelsim.codegen import build
+    from shovelsim.sim.fmu import Fmu
+    payload, dig = 40000.0, 3.0e5
+    p = exudyn_parameters({"payload_start": payload, "rope_stiffness": 5e11, **FRICTION_OFF})
+    plant = ExudynShovel(p)
+    plant.set_inputs(payload_mass=payload)
+    with Fmu(build.fmu_path("ShovelPlantRigid", 2), parameters={"payload_mass": payload, **FRICTION_OFF}) as rigid:
+        inputs = dict(hoist_brake=False, hoist_torque=1.3 * rigid.get("rope_tension") / p["hoist_ratio"],
+                      crowd_torque=6000.0, dig_resistance=dig)
+        plant.set_inputs(**inputs)
+        rigid.set(**inputs)
+        worst = np.zeros(2)
+        for k in range(20):
+            plant.step(0.1)
+            for _ in range(100):
+                rigid.step(1e-3)
+            out = plant.outputs()
+            ref = rigid.get("theta2", "d3")
+            worst = np.maximum(worst, np.abs([out["theta2"] - ref[0], out["d3"] - ref[1]]))
+        moved = ref[0] - p["theta2_start"], ref[1] - p["d3_start"]
+    assert moved[0] > 0.02 and moved[1] > 0.05  # the handle rose and crowded out against the bank
+    assert worst[0] < 0.02 * moved[0] and worst[1] < 0.02 * moved[1], (worst, moved)
+
+
 def test_brake_set_while_hoisting_stops_and_holds_the_drum():
     p = exudyn_parameters({"payload_start": 80000.0})
     plant = ExudynShovel(p)

@@ -83,8 +83,8 @@ static bool evaluate(const Instance *inst, const double q[3], const double qd[3]
     rhs[2] = v->crowd_ratio * (tc - friction(w_c, v->crowd_coulomb, v->crowd_viscous, v->friction_speed)) - h[2];
     /* Dig resistance at the bail pin, opposing crowd and handle motion. */
     double dig = isfinite(v->dig_resistance) ? fmax(0.0, v->dig_resistance) : 0.0;
-    rhs[1] -= dig * q[2] * tanh(q[2] * qd[1] / 0.05);
-    rhs[2] -= dig * tanh(qd[2] / 0.05);
+    rhs[1] -= dig * q[2] * tanh(q[2] * qd[1] / v->dig_speed);
+    rhs[2] -= dig * tanh(qd[2] / v->dig_speed);
     /* Crowd end stops. */
     if (q[2] < v->crowd_min) rhs[2] += v->stop_stiffness * (v->crowd_min - q[2]) - v->stop_damping * fmin(qd[2], 0.0);
     if (q[2] > v->crowd_max) rhs[2] -= v->stop_stiffness * (q[2] - v->crowd_max) + v->stop_damping * fmax(qd[2], 0.0);

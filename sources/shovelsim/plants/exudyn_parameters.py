@@ -19,7 +19,6 @@ def exudyn_parameters(overrides: dict | None = None) -> dict:
               "drum_radius": v["geometry.drum_radius"], "rope_stiffness": v["rope.axial_stiffness"],
               "rope_damping_ratio": v["rope.damping_ratio"], "sheave_mass": v["masses.sheave_mass"],
               "sheave_inertia": v["masses.sheave_inertia"],
-              "friction_speed": 0.5, "stop_stiffness": 1.0e8, "stop_damping": 2.0e6,
               "theta1_start": 0.0, "theta2_start": 0.0, "d3_start": None, "payload_start": 0.0, "hoist_brake_start": True})
     p.update(overrides or {})
     if p["d3_start"] is None:

@@ -17,7 +17,9 @@ Bodies, in the machine frame (x forward, z up; the boom plane is the house's x-z
   stops and then locks it (a coordinate constraint switched on);
 - crowd: a coordinate carrying the crowd motor's reflected inertia (J_c k_c^2), driven by k_c T_c with
   friction, end stops and the dig resistance, tied to the saddle-to-bail-pin distance by a stiff
-  two-point link (the rack); swing torque on the house.
+  two-point link (the rack); swing torque on the house;
+- the dig resistance, as in the rigid plant (one law, numerics.dig_speed in the machine file): against
+  the crowd motion on the crowd coordinate and against the handle's rotation as a torque on the handle.
 
 The sheaves of ``ReevingSystemSprings`` are torque free: the rope does not spin the sheave, so its
 inertia about the axle plays no part (its mass does, in the pin force under swing).
@@ -207,6 +209,7 @@ class ExudynShovel:
             dampingPerLength=2.0 * 0.3 * math.sqrt(RACK_STIFFNESS * link_mass) * d3, referenceLength=d3,
             sheavesAxes=no_sheaves, sheavesRadii=[0.0, 0.0], regularizationForce=REGULARIZATION))
         mbs.AddLoad(u.LoadCoordinate(markerNumber=mCrowd, loadUserFunction=self._crowd_load))
+        mbs.AddLoad(u.LoadTorqueVector(markerNumber=marker(self.bHandle), loadVectorUserFunction=self._handle_dig_load))
         mbs.AddLoad(u.LoadCoordinate(markerNumber=mWinch, loadUserFunction=self._hoist_load))
 
     def _assemble_rope(self, p: dict) -> None:
@@ -244,7 +247,6 @@ class ExudynShovel:
         self.unwrapped_theta1 = theta1
         self.hoist_offset = k * (p["rope_reference"] - p["rope_variable_length_start"])
 
-
     # -- loads (called by Exudyn inside the step) ---------------------------------------------------------
     def _house_omega(self):
         return float(self.mbs.GetNodeOutput(self.nHouse, self.exu.OutputVariableType.AngularVelocity)[2])
@@ -271,12 +273,27 @@ class ExudynShovel:
         w = p["crowd_ratio"] * d3_dot
         force = p["crowd_ratio"] * (self.inputs["crowd_torque"] - _friction(w, p["crowd_coulomb"], p["crowd_viscous"],
                                                                             p["friction_speed"]))
-        force -= self.inputs["dig_resistance"] * math.tanh(d3_dot / 0.05)
+        force -= self.inputs["dig_resistance"] * math.tanh(d3_dot / p["dig_speed"])
         if d3 < p["crowd_min"]:
             force += p["stop_stiffness"] * (p["crowd_min"] - d3) - p["stop_damping"] * min(d3_dot, 0.0)
         if d3 > p["crowd_max"]:
             force -= p["stop_stiffness"] * (d3 - p["crowd_max"]) + p["stop_damping"] * max(d3_dot, 0.0)
         return -force  # the coordinate grows as the link shortens: d3 = d3_start - c
+
+    def _handle_dig_load(self, mbs, t, load):
+        """The dig resistance at the bail pin against the handle's rotation, the rigid plant's law: the
+        generalized force -dig d3 tanh(d3 theta2' / dig_speed) on theta2, a torque about the house's y axis
+        (theta2 grows with a negative rotation about it)."""
+        dig = self.inputs["dig_resistance"]
+        if dig <= 0.0:
+            return [0.0, 0.0, 0.0]
+        out = self.exu.OutputVariableType
+        rot_house = np.array(mbs.GetNodeOutput(self.nHouse, out.RotationMatrix)).reshape(3, 3)
+        omega_rel = rot_house.T @ (np.array(mbs.GetNodeOutput(self.nHandle, out.AngularVelocity))
+                                   - np.array(mbs.GetNodeOutput(self.nHouse, out.AngularVelocity)))
+        d3 = self._crowd_state()[0]
+        force_theta2 = -dig * d3 * math.tanh(d3 * float(-omega_rel[1]) / self.p["dig_speed"])
+        return list(rot_house @ np.array([0.0, -force_theta2, 0.0]))
 
     def _winch(self):
         out = self.exu.OutputVariableType
