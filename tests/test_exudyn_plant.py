@@ -106,27 +106,34 @@ def test_pin_force_is_in_the_boom_plane_frame_after_a_swing():
 FRICTION_OFF = {f"{a}_{k}": 0.0 for a in ("swing", "crowd", "hoist") for k in ("coulomb", "viscous")}
 
 
-def test_stiff_rope_without_friction_follows_the_rigid_plant():
+def side_by_side(payload, inputs, seconds, names):
+    """A stiff-rope, friction-free Exudyn plant and the rigid plant FMU with the same inputs (the hoist torque
+    given as a multiple of the rigid plant's static tension, key "hoist_tension_factor"), stepped 0.1 s at a
+    time; returns the rigid plant's last values and each name's largest difference (rope_tension relative)."""
     from shovelsim.codegen import build
     from shovelsim.sim.fmu import Fmu
-    payload = 90000.0
     p = exudyn_parameters({"payload_start": payload, "rope_stiffness": 5e11, **FRICTION_OFF})
     plant = ExudynShovel(p)
     plant.set_inputs(payload_mass=payload)
     with Fmu(build.fmu_path("ShovelPlantRigid", 2), parameters={"payload_mass": payload, **FRICTION_OFF}) as rigid:
-        inputs = dict(hoist_brake=False, hoist_torque=1.1 * rigid.get("rope_tension") / p["hoist_ratio"],
-                      swing_torque=40000.0, crowd_torque=500.0)
-        plant.set_inputs(**inputs)
-        rigid.set(**inputs)
-        worst = np.zeros(4)
-        for k in range(30):
+        inputs = dict(inputs)
+        inputs["hoist_torque"] = inputs.pop("hoist_tension_factor") * rigid.get("rope_tension") / p["hoist_ratio"]
+        plant.set_inputs(hoist_brake=False, **inputs)
+        rigid.set(hoist_brake=False, **inputs)
+        worst = np.zeros(len(names))
+        for _ in range(int(round(seconds / 0.1))):
             plant.step(0.1)
             for _ in range(100):
                 rigid.step(1e-3)
-            out = plant.outputs()
-            ref = rigid.get("theta1", "theta2", "d3", "rope_tension")
-            worst = np.maximum(worst, np.abs([out["theta1"] - ref[0], out["theta2"] - ref[1], out["d3"] - ref[2],
-                                               out["rope_tension"] / ref[3] - 1]))
+            out, ref = plant.outputs(), np.atleast_1d(rigid.get(*names))
+            diff = [out[n] / r - 1 if n == "rope_tension" else out[n] - r for n, r in zip(names, ref)]
+            worst = np.maximum(worst, np.abs(diff))
+    return p, ref, worst
+
+
+def test_stiff_rope_without_friction_follows_the_rigid_plant():
+    _, ref, worst = side_by_side(90000.0, dict(hoist_tension_factor=1.1, swing_torque=40000.0, crowd_torque=500.0), 3.0,
+                                 ("theta1", "theta2", "d3", "rope_tension"))
     assert ref[0] > 0.4 and ref[1] > 0.1  # 3 s of hoisting while swinging
     # the rigid model neglects the bodies' own inertia about the vertical (about 0.6 % of the swing inertia)
     assert worst[0] < 0.005 and worst[1] < 2e-4 and worst[2] < 0.01 and worst[3] < 0.01, worst
@@ -136,26 +143,9 @@ def test_digging_the_two_plants_follow_one_law():
     """The dig resistance (the rigid plant's law, numerics.dig_speed) against the crowd and the handle's
     rotation in both plants: crowding out and hoisting with 300 kN at the bail pin, frictions off, a stiff
     rope; the Exudyn plant follows the rigid one. Without the handle's share the handle would rise faster."""
-    from shovelsim.codegen import build
-    from shovelsim.sim.fmu import Fmu
-    payload, dig = 40000.0, 3.0e5
-    p = exudyn_parameters({"payload_start": payload, "rope_stiffness": 5e11, **FRICTION_OFF})
-    plant = ExudynShovel(p)
-    plant.set_inputs(payload_mass=payload)
-    with Fmu(build.fmu_path("ShovelPlantRigid", 2), parameters={"payload_mass": payload, **FRICTION_OFF}) as rigid:
-        inputs = dict(hoist_brake=False, hoist_torque=1.3 * rigid.get("rope_tension") / p["hoist_ratio"],
-                      crowd_torque=6000.0, dig_resistance=dig)
-        plant.set_inputs(**inputs)
-        rigid.set(**inputs)
-        worst = np.zeros(2)
-        for k in range(20):
-            plant.step(0.1)
-            for _ in range(100):
-                rigid.step(1e-3)
-            out = plant.outputs()
-            ref = rigid.get("theta2", "d3")
-            worst = np.maximum(worst, np.abs([out["theta2"] - ref[0], out["d3"] - ref[1]]))
-        moved = ref[0] - p["theta2_start"], ref[1] - p["d3_start"]
+    p, ref, worst = side_by_side(40000.0, dict(hoist_tension_factor=1.3, crowd_torque=6000.0, dig_resistance=3.0e5),
+                                 2.0, ("theta2", "d3"))
+    moved = ref[0] - p["theta2_start"], ref[1] - p["d3_start"]
     assert moved[0] > 0.02 and moved[1] > 0.05  # the handle rose and crowded out against the bank
     assert worst[0] < 0.02 * moved[0] and worst[1] < 0.02 * moved[1], (worst, moved)
 

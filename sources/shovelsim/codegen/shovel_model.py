@@ -190,6 +190,38 @@ def _uses(expressions, name):
     return any(s.name.startswith(name) for e in expressions for s in e.free_symbols)
 
 
+def _c_signature(fname: str, args, n_out: int) -> str:
+    c_args = ["const ShovelParams *p"] + [
+        {"q": "const double q[3]", "qd": "const double qd[3]", "payload": "double payload"}[a] for a in args]
+    c_args.append(f"double out[{n_out}]")
+    return f"void shovel_{fname}({', '.join(c_args)})"
+
+
+def _c_function(sig: str, args, subs, reduced) -> list[str]:
+    """The C function: the parameters and coordinates it uses as locals, the shared subexpressions, the outputs."""
+    lines = [sig, "{"]
+    used = {sym.name for sym in set().union(*(e.free_symbols for e in reduced), *(e.free_symbols for _, e in subs))}
+    lines += [f"    const double {name} = p->{name};" for name in PARAMETERS if name in used]
+    for a in ("q", "qd"):
+        if a in args:
+            lines += [f"    const double {a}{i} = {a}[{i}];" for i in range(3) if f"{a}{i}" in used]
+    lines += [f"    const double {sym} = {_ccode(expr)};" for sym, expr in subs]
+    lines += [f"    out[{i}] = {_ccode(expr)};" for i, expr in enumerate(reduced)]
+    return lines + ["}", ""]
+
+
+def _py_function(fname: str, args, doc: str, subs, reduced) -> list[str]:
+    lines = [f"def {fname}({', '.join(['p'] + list(args))}):", f'    """{doc}"""']
+    lines += [f"    {name} = p[{name!r}]" for name in PARAMETERS]
+    if "q" in args:
+        lines.append("    q0, q1, q2 = q")
+    if "qd" in args:
+        lines.append("    qd0, qd1, qd2 = qd")
+    lines += [f"    {sym} = {sp.pycode(expr, fully_qualified_modules=False)}" for sym, expr in subs]
+    lines.append("    return [" + ", ".join(sp.pycode(e, fully_qualified_modules=False) for e in reduced) + "]")
+    return lines + ["", ""]
+
+
 def generate() -> dict[Path, str]:
     """The generated files' texts."""
     exprs = derive()
@@ -220,44 +252,10 @@ def generate() -> dict[Path, str]:
     for fname, key, args, n_out, doc in FUNCTIONS:
         expressions = exprs[key]
         subs, reduced = sp.cse(expressions, symbols=sp.numbered_symbols("t"), optimizations="basic")
-        c_args = ["const ShovelParams *p"] + [
-            {"q": "const double q[3]", "qd": "const double qd[3]", "payload": "double payload"}[a] for a in args]
-        c_args.append(f"double out[{n_out}]")
-        sig = f"void shovel_{fname}({', '.join(c_args)})"
-        header.append(f"/* {doc} */")
-        header.append(f"FMU_INTERNAL {sig};")
-        source.append(f"{sig}")
-        source.append("{")
-        used = set().union(*(e.free_symbols for e in reduced), *(e.free_symbols for _, e in subs))
-        used = {sym.name for sym in used}
-        for name in PARAMETERS:
-            if name in used:
-                source.append(f"    const double {name} = p->{name};")
-        for a in ("q", "qd"):
-            if a in args:
-                for i in range(3):
-                    if f"{a}{i}" in used:
-                        source.append(f"    const double {a}{i} = {a}[{i}];")
-        for sym, expr in subs:
-            source.append(f"    const double {sym} = {_ccode(expr)};")
-        for i, expr in enumerate(reduced):
-            source.append(f"    out[{i}] = {_ccode(expr)};")
-        source.append("}")
-        source.append("")
-        py_args = ["p"] + list(args)
-        py.append(f"def {fname}({', '.join(py_args)}):")
-        py.append(f'    """{doc}"""')
-        for name in PARAMETERS:
-            py.append(f"    {name} = p[{name!r}]")
-        if "q" in args:
-            py.append("    q0, q1, q2 = q")
-        if "qd" in args:
-            py.append("    qd0, qd1, qd2 = qd")
-        for sym, expr in subs:
-            py.append(f"    {sym} = {sp.pycode(expr, fully_qualified_modules=False)}")
-        py.append("    return [" + ", ".join(sp.pycode(e, fully_qualified_modules=False) for e in reduced) + "]")
-        py.append("")
-        py.append("")
+        sig = _c_signature(fname, args, n_out)
+        header += [f"/* {doc} */", f"FMU_INTERNAL {sig};"]
+        source += _c_function(sig, args, subs, reduced)
+        py += _py_function(fname, args, doc, subs, reduced)
     header += ["", "#endif", ""]
     return {C_HEADER: "\n".join(header), C_SOURCE: "\n".join(source), PY_MODULE: "\n".join(py).rstrip() + "\n"}
 

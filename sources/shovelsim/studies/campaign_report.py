@@ -474,7 +474,15 @@ def write(out_dir: Path, campaign_name: str, thresholds: dict, passes_per_truck:
     cal_text = (f"Pin-mounting self-calibration at the end of each run: |offset error| p95 {cal['error_p95_deg']:.3f} deg, "
                 f"{cal['within_2_sigma_percent']:.0f} % within 2 sigma ({cal['runs']} runs)." if cal["runs"] else "")
 
-    md = [f"# Campaign {campaign_name}", "", f"**{verdict_line}**", "", f"{len(results)} runs, {len(errors)} failed. "
+    header = (campaign_name, verdict_line, breached, len(results), errors, cal_text)
+    _write_markdown(out_dir / "report.md", header, sections, details, plots)
+    _write_html(out_dir / "report.html", header, sections, details, plots)
+    return summary, breached
+
+
+def _write_markdown(path: Path, header, sections, details, plots) -> None:
+    campaign_name, verdict_line, breached, n_runs, errors, cal_text = header
+    md = [f"# Campaign {campaign_name}", "", f"**{verdict_line}**", "", f"{n_runs} runs, {len(errors)} failed. "
           "Error statistics are over trusted estimates only; flagged ones are counted.", ""]
     for title, table in sections:
         md += [f"## {title}", ""] + _md_table(table)
@@ -483,24 +491,27 @@ def write(out_dir: Path, campaign_name: str, thresholds: dict, passes_per_truck:
         md += [f"## {title}", ""] + _md_table(table)
     if errors:
         md += ["## Failed runs", ""] + [f"- {e}" for e in errors] + [""]
-    (out_dir / "report.md").write_text("\n".join(md))
+    path.write_text("\n".join(md))
 
+
+
+def _write_html(path: Path, header, sections, details, plots) -> None:
+    campaign_name, verdict_line, breached, n_runs, errors, cal_text = header
     body = [f"<h1>Campaign {html.escape(campaign_name)}</h1>",
             f"<p id=verdict class={'bad' if breached else 'good'}><b>{html.escape(verdict_line)}</b></p>"]
     for title, table in sections:
         body.append(f"<h2>{html.escape(title)}</h2>" + _html_table(table, "verdict" if title == "Verdict" else ""))
     body += [f'<p><img src="{p.name}" alt="{p.stem}"></p>' for p in plots]
-    body.append(f"<p>{html.escape(cal_text)}</p><p>{len(results)} runs, {len(errors)} failed. Error statistics are "
+    body.append(f"<p>{html.escape(cal_text)}</p><p>{n_runs} runs, {len(errors)} failed. Error statistics are "
                 "over trusted estimates only; flagged ones are counted, never averaged in.</p>")
     for title, table in details:
         body.append(f"<details><summary>{html.escape(title)}</summary>{_html_table(table)}</details>")
     if errors:
         body.append("<h2>Failed runs</h2><ul>" + "".join(f"<li>{html.escape(e)}</li>" for e in errors) + "</ul>")
-    (out_dir / "report.html").write_text(
+    path.write_text(
         "<!doctype html><html><head><meta charset=utf-8><title>Campaign report</title><style>"
         "body{font-family:sans-serif;margin:2em}table{border-collapse:collapse;margin-bottom:1em}td,th{border:1px solid #ccc;"
         "padding:3px 8px;text-align:right;white-space:nowrap}table.verdict td:last-child{text-align:left;white-space:normal}"
         "img{max-width:100%}.bad{color:#b00}.good{color:#070}"
         "summary{font-size:1.2em;margin:0.5em 0;cursor:pointer}</style></head><body>"
         + "".join(body) + "</body></html>\n")
-    return summary, breached
