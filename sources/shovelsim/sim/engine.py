@@ -33,6 +33,7 @@ from shovelsim.sim.scenario import Scenario, ScenarioError
 
 ENGINES = ("auto", "container", "master")
 CONTAINERS = BUILD / "containers"
+KEEP_CONTAINERS = 20
 
 # The container's run, in a child process: a C host's failure must not take the caller along, and the
 # container's embedded FMUs must not meet FMUs the caller has loaded itself.
@@ -114,7 +115,16 @@ def container_for(sc: Scenario) -> Path:
         with tempfile.TemporaryDirectory(prefix="container-", dir=CONTAINERS) as folder:
             built = export_fmu.export(sc, Path(folder) / path.name)
             os.replace(built, path)
+        for old in sorted(CONTAINERS.glob("*.fmu"), key=_modified)[:-KEEP_CONTAINERS]:
+            old.unlink(missing_ok=True)  # the oldest, beyond what a few campaigns in turn use
     return path
+
+
+def _modified(path: Path) -> float:
+    try:
+        return path.stat().st_mtime
+    except OSError:  # removed meanwhile by a parallel run
+        return float("inf")
 
 
 def _start_values(sc: Scenario) -> dict:
