@@ -1,0 +1,39 @@
+"""The package's layers: each imports only the layers before it (docs/architecture.md), and nothing that runs
+a scenario imports the build."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+from shovelsim.paths import SOURCES
+
+ORDER = ["paths", "errors", "machine", "plants", "codegen", "sim", "studies", "qa", "cli"]
+PACKAGE = SOURCES / "shovelsim"
+
+
+def imports():
+    """(importing module's layer, module, imported module) for every shovelsim import, at any depth."""
+    for path in sorted(PACKAGE.rglob("*.py")):
+        parts = path.relative_to(PACKAGE).with_suffix("").parts
+        if parts[0] in ("__init__", "__main__"):
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("shovelsim"):
+                yield parts[0], ".".join(parts), node.module
+
+
+def test_every_module_belongs_to_a_layer():
+    assert {layer for layer, _, _ in imports()} <= set(ORDER)
+
+
+def test_a_layer_imports_only_the_layers_before_it():
+    upward = [(module, target) for layer, module, target in imports()
+              if "." in target and ORDER.index(target.split(".")[1]) > ORDER.index(layer)]
+    assert upward == []
+
+
+def test_nothing_that_runs_a_scenario_imports_the_build():
+    running = [(module, target) for layer, module, target in imports()
+               if layer in ("machine", "plants", "sim", "studies") and target.startswith("shovelsim.codegen.build")]
+    assert running == []
