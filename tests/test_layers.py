@@ -4,7 +4,6 @@ a scenario imports the build."""
 from __future__ import annotations
 
 import ast
-from pathlib import Path
 
 from shovelsim.paths import SOURCES
 

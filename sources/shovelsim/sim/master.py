@@ -30,6 +30,10 @@ class Result:
     def __getitem__(self, key: str) -> np.ndarray:
         return self.columns[key]
 
+    def by_role(self, role: str, variable: str) -> np.ndarray:
+        """The record of a variable of the instance that plays ``role`` (scenario.ROLES)."""
+        return self.columns[self.scenario.column(role, variable)]
+
 
 class _Batch:
     """Value references of one FMU grouped by type, for one get or set call per type."""

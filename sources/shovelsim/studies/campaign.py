@@ -368,8 +368,8 @@ def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: str, engi
                               for name in report_run.estimators(result)}
         extra = {}
         if "processor" in sc.roles and sc.column("processor", "mount_offset") in result.columns:
-            extra = {"mount_offset_deg": math.degrees(float(result[sc.column("processor", "mount_offset")][-1])),
-                     "mount_offset_sigma_deg": math.degrees(float(result[sc.column("processor", "mount_offset_sigma")][-1]))}
+            extra = {"mount_offset_deg": math.degrees(float(result.by_role("processor", "mount_offset")[-1])),
+                     "mount_offset_sigma_deg": math.degrees(float(result.by_role("processor", "mount_offset_sigma")[-1]))}
         out = {"spec": spec, "passes": rows, "wall_time_s": result.wall_time, "engine": engines.choose(sc, engine),
                "plant": sc.fmus[sc.role("plant")].path.stem,
                "reported": sc.raw["scenario"].get("reported"), "parameters_applied": applied, **extra}

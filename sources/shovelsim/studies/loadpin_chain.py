@@ -240,12 +240,12 @@ def closed_loop_error(result, edge: float = 0.5) -> dict:
     ``filtered_delayed``: the filtered against the plant's as delayed as the FIR and the sampling delay it."""
     t = result.time
     sc = result.scenario
-    swing = result[sc.column("operator", "phase")] == 2
+    swing = result.by_role("operator", "phase") == 2
     core = np.zeros_like(swing)
     edges = np.flatnonzero(np.diff(np.concatenate([[0], swing.astype(int), [0]])))
     for a, b in zip(edges[::2], edges[1::2]):
         core |= (t >= t[a] + edge) & (t <= t[b - 1] - edge)
-    truth = result[sc.column("plant", "rope_tension")]
+    truth = result.by_role("plant", "rope_tension")
     record = t[1] - t[0]
     processor = sc.fmus[sc.role("processor")]
     order = int(processor.parameters.get("fir_order", processor.variables["fir_order"].start))
@@ -259,8 +259,8 @@ def closed_loop_error(result, edge: float = 0.5) -> dict:
         e = (x[core] / ref[core] - 1) * 100
         return {"mean_percent": float(e.mean()), "p95_percent": float(np.percentile(np.abs(e), 95)),
                 "max_percent": float(np.abs(e).max())}
-    unfiltered = result[sc.column("processor", "rope_tension")]
-    filtered = result[sc.column("processor", "rope_tension_filtered")]
+    unfiltered = result.by_role("processor", "rope_tension")
+    filtered = result.by_role("processor", "rope_tension_filtered")
     return {"chain": figures(unfiltered, delayed(1)), "sampled": figures(unfiltered, truth),
             "filtered": figures(filtered, truth), "filtered_delayed": figures(filtered, delayed(1 + 0.5 * order))}
 

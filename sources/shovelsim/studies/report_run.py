@@ -107,10 +107,7 @@ def passes(result: master.Result) -> list[dict]:
     """Per-pass figures from the truth, the load-pin chain and each estimator."""
     t = result.time
     sc = result.scenario
-
-    def col(role, variable):
-        return result[sc.column(role, variable)]
-
+    col = result.by_role
     phase = col("operator", "phase")
     number = col("operator", "pass_number")
     out = []
@@ -210,7 +207,7 @@ def write_csv(result, path: Path) -> Path:
 
 
 def _shade_phases(ax, result):
-    phase = result[result.scenario.column("operator", "phase")]
+    phase = result.by_role("operator", "phase")
     colors = {1: "#f4e3c1", 2: "#d6e9f8", 3: "#e3d6f8", 4: "#e8e8e8"}
     for value, color in colors.items():
         for start, end in _windows(result.time, phase == value):
@@ -230,10 +227,6 @@ def plot(result: master.Result, out_dir: Path) -> list[Path]:
     return paths + [p for p in (rope, estimates) if p is not None]
 
 
-def _column(result: master.Result, role: str, variable: str) -> np.ndarray:
-    return result[result.scenario.column(role, variable)]
-
-
 def _save(plt, fig, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
@@ -245,9 +238,7 @@ def _plot_motions(plt, result: master.Result, path: Path) -> Path:
     """Motions, drive currents and payload over the run, the phases shaded (cf. the report's Figure F.1)."""
     from matplotlib.patches import Patch
 
-    def col(role, variable):
-        return _column(result, role, variable)
-
+    col = result.by_role
     t = result.time
     legend = [Patch(color=c, label=l) for c, l in (("#f4e3c1", "dig"), ("#d6e9f8", "loaded swing"),
                                                     ("#e3d6f8", "dump"), ("#e8e8e8", "return"))]
@@ -288,10 +279,7 @@ def _plot_rope(plt, result: master.Result, path: Path) -> Path | None:
               ("processor", "rope_angle_filtered"), ("plant", "rope_angle"))
     if not all(role in sc.roles and sc.column(role, v) in result.columns for role, v in needed):
         return None
-
-    def col(role, variable):
-        return _column(result, role, variable)
-
+    col = result.by_role
     t = result.time
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(12, 7), sharex=True)
     _shade_phases(ax1, result)
