@@ -93,6 +93,7 @@ def test_campaign_command_exits_non_zero_naming_the_breached_threshold(tmp_path,
     (lambda s: s.replace("[campaign]", "[campaign"), r"not valid TOML"),
     (lambda s: s.replace("[thresholds]", '"plant.dipper_mass" = [-5.0]\n[thresholds]'), r"vary\.plant\.dipper_mass: -5\.0 kg is below its minimum"),
     (lambda s: s.replace('name = "t"', 'name = "../../escape"'), r"campaign\.name: '\.\./\.\./escape' is not a folder name"),
+    (lambda s: s.replace("runs = 3", "runs = 3\nlead_in_swings = -1"), r"campaign\.lead_in_swings must be 0 or more"),
 ])
 def test_broken_campaign_files_give_one_clear_line(tmp_path, change, message):
     path = write(tmp_path)
@@ -275,6 +276,31 @@ def test_whole_truck_runs_vary_any_fmu_parameter(tmp_path):
     assert all(r["error"] > 0.5 for r in rows if r["method"] == "method_ii")
     stats = campaign_report.statistics(rows, 4)
     assert stats["method_ii.all"]["trucks"] == 1  # the run is the truck
+
+
+def test_a_lead_in_swing_gives_the_first_pass_its_tare(tmp_path):
+    """The dipper 3 % heavier than the estimator's model: a truck's first pass reads it in full when the run
+    starts cold; after the lead-in's empty swing (the previous truck's last return, as in the field) the tare
+    has taken most of it off. The lead-in is not a pass of the run."""
+    errors = {}
+    for lead_in in (0, 1):
+        path = write(tmp_path)
+        text = path.read_text().replace("runs = 3", f"runs = 1\npasses_per_run = 1\nlead_in_swings = {lead_in}")
+        text = text.replace("[-5.0, 80000.0]", "[60000.0]").replace("brake_in_swing = [false, true]",
+                                                                 '"plant.dipper_mass" = [51500.0]')
+        path.write_text(text)
+        c = campaign.load(path)
+        (spec,) = campaign.run_specs(c)
+        cycle = campaign._cycle_text(spec).splitlines()
+        assert len(cycle) == 2 + lead_in and all(row.split(",")[1] == "0.0" for row in cycle[1:1 + lead_in])
+        out = tmp_path / f"out{lead_in}"
+        assert campaign.run(c, out, workers=1, progress=False)["failed"] == 0
+        (result,) = campaign_report.load_runs(out)[0]
+        (row,) = result["passes"]
+        assert row["pass"] == 1 and row["payload_true"] == 60000.0
+        errors[lead_in] = row["estimates"]["method_ii"]["error_percent"]
+    assert errors[0] > 1.5  # the dipper's 1.5 t read as payload
+    assert abs(errors[1]) < 0.3 * errors[0], errors
 
 
 @pytest.mark.skipif(shutil.which("chromium") is None, reason="needs Debian's chromium (.ci/run installs it)")

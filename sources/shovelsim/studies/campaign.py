@@ -6,6 +6,7 @@
     runs = 100                            # (sampling = "grid": every combination of the [vary] lists)
     seed = 2026
     passes_per_run = 4                    # a run loads this many passes: 4 = a whole truck
+    lead_in_swings = 1                    # empty swings before them: the previous truck's last return
     stop_time = 100.0                     # [s] per run (default 24 s per pass)
     passes_per_truck = 4                  # single-pass runs only: consecutive runs make a truck
 
@@ -24,6 +25,11 @@
     [thresholds]    # "<method>[@<plant>][.<condition>].<statistic>" = limit [%], or [low, high]
     "reported@ShovelPlantExudyn.pass_p95" = 1.0
     "reported.coverage" = [90.0, 98.0]
+
+``lead_in_swings`` (default 0) starts each run with that many empty swings (truck and back, 90 deg),
+as every truck but a shift's first starts after the previous truck's last return swing: the estimator's
+tare has its first empty swing before the first pass. They are not passes of the run and take
+``STOP_TIME_PER_PASS`` each on top of ``stop_time``. 0 is a shift's cold start.
 
 ``method`` is an estimator instance of the scenario or ``reported`` (the scenario's reported payload);
 ``condition`` is ``all``, ``brake``, ``nobrake``; statistics are listed in
@@ -64,6 +70,7 @@ DEFAULTS = {"payload_kg": 100000.0, "swing_deg": 90.0, "brake_in_swing": False, 
             "mount_error_deg": 0.0, "noise_seed": 1, "plant": None, "noise_rms": None}
 PLANTS = ("ShovelPlantRigid", "ShovelPlantExudyn")
 STOP_TIME_PER_PASS = 24.0  # [s] dig, loaded swing, dump, return and a margin
+LEAD_IN_ROW = "0.0,3.0,0.0,90.0,0,1.0"  # an empty swing: payload, dig_s, resistance, swing_deg, brake, dump_s
 CYCLE_HEADER = "pass,payload_kg,dig_s,dig_resistance_N,swing_deg,brake_in_swing,dump_s,new_truck"
 
 
@@ -80,6 +87,7 @@ class Campaign:
     thresholds: dict[str, object]  # key -> limit (|value| <= limit) or (low, high)
     sampling: str = "random"  # or "grid": every combination of the lists in [vary]
     passes_per_run: int = 1
+    lead_in_swings: int = 0  # empty swings before each run's passes (the previous truck's last return)
 
     @property
     def parameters(self) -> list[str]:
@@ -219,6 +227,9 @@ def load(path: str | Path) -> Campaign:
     passes_per_run = need("passes_per_run", int, 1)
     if passes_per_run < 1:
         raise CampaignError(f"{path}: campaign.passes_per_run must be at least 1")
+    lead_in_swings = need("lead_in_swings", int, 0)
+    if lead_in_swings < 0:
+        raise CampaignError(f"{path}: campaign.lead_in_swings must be 0 or more, not {lead_in_swings}")
     stop_time = float(need("stop_time", (int, float), STOP_TIME_PER_PASS * passes_per_run))
     if not (math.isfinite(stop_time) and stop_time > 0):
         raise CampaignError(f"{path}: campaign.stop_time must be a positive number of seconds, not {stop_time!r}")
@@ -237,7 +248,8 @@ def load(path: str | Path) -> Campaign:
     plants = list(vary["plant"]) if isinstance(vary.get("plant"), list) else [sc.fmus[sc.role("plant")].path.stem] \
         if "plant" in sc.roles else []
     return Campaign(path, name, scenario, runs, need("seed", int, 1), stop_time, need("passes_per_truck", int, 4), vary,
-                    _check_thresholds(path, thresholds, methods, plants), sampling, passes_per_run)
+                    _check_thresholds(path, thresholds, methods, plants), sampling, passes_per_run,
+                    lead_in_swings)
 
 
 def _draw(rng, choice):
@@ -284,6 +296,8 @@ def run_specs(campaign: Campaign, engine: str = "auto") -> list[dict]:
             specs.append(_normalise(spec))
     fingerprint = {**_fingerprint(campaign), "engine": engine}
     for spec in specs:
+        if campaign.lead_in_swings:
+            spec["lead_in_swings"] = campaign.lead_in_swings
         digest = hashlib.sha256(json.dumps([spec, fingerprint], sort_keys=True).encode()).hexdigest()[:10]
         spec["id"] = f"{spec['number']:04d}-{digest}"
     return specs
@@ -304,9 +318,11 @@ def _fingerprint(campaign: Campaign) -> dict:
 
 
 def _cycle_text(spec: dict) -> str:
-    lines = [CYCLE_HEADER]
+    """The operator's cycle table: the lead-in's empty swings, then the run's passes as one new truck."""
+    lead_in = spec.get("lead_in_swings", 0)
+    lines = [CYCLE_HEADER] + [f"{k + 1},{LEAD_IN_ROW},{1 if k == 0 else 0}" for k in range(lead_in)]
     for k, p in enumerate(spec["passes"]):
-        lines.append(f"{k + 1},{p['payload_kg']!r},6.0,{p['dig_resistance_N']!r},{p['swing_deg']!r},"
+        lines.append(f"{lead_in + k + 1},{p['payload_kg']!r},6.0,{p['dig_resistance_N']!r},{p['swing_deg']!r},"
                      f"{int(p['brake_in_swing'])},2.5,{1 if k == 0 else 0}")
     return "\n".join(lines) + "\n"
 
@@ -355,11 +371,15 @@ def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: str, engi
             if name in sc.fmus[instance].variables:
                 sc.fmus[instance].parameters[name] = value
                 applied[key] = value
-        sc.stop_time = stop_time
+        lead_in = spec.get("lead_in_swings", 0)
+        sc.stop_time = stop_time + lead_in * STOP_TIME_PER_PASS
         result = engines.run(sc, engine, progress=False)
         rows = report_run.passes(result)
-        if len(rows) != len(spec["passes"]):
-            raise RuntimeError(f"expected {len(spec['passes'])} loaded swing(s), found {len(rows)}")
+        if len(rows) != lead_in + len(spec["passes"]):
+            raise RuntimeError(f"expected {lead_in} empty and {len(spec['passes'])} loaded swing(s), found {len(rows)}")
+        rows = rows[lead_in:]  # the lead-in's swings are not passes of the run
+        for row in rows:
+            row["pass"] -= lead_in
         t = result.time
         for row in rows:
             sel = (t >= row["swing_start_s"]) & (t <= row["swing_end_s"])
