@@ -3,7 +3,11 @@ rope stretch against F L / EA, the brake."""
 
 from __future__ import annotations
 
+import os
 import re
+import shutil
+import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -106,16 +110,17 @@ def test_pin_force_is_in_the_boom_plane_frame_after_a_swing():
 FRICTION_OFF = {f"{a}_{k}": 0.0 for a in ("swing", "crowd", "hoist") for k in ("coulomb", "viscous")}
 
 
-def side_by_side(payload, inputs, seconds, names):
-    """A stiff-rope, friction-free Exudyn plant and the rigid plant FMU with the same inputs (the hoist torque
-    given as a multiple of the rigid plant's static tension, key "hoist_tension_factor"), stepped 0.1 s at a
-    time; returns the rigid plant's last values and each name's largest difference (rope_tension relative)."""
+def side_by_side(payload, inputs, seconds, names, friction=FRICTION_OFF):
+    """A stiff-rope Exudyn plant (friction-free unless ``friction`` is {}: the machine file's) and the rigid
+    plant FMU with the same inputs (the hoist torque given as a multiple of the rigid plant's static tension,
+    key "hoist_tension_factor"), stepped 0.1 s at a time; returns the rigid plant's last values and each name's
+    largest difference (rope_tension relative); ``side_by_side.exudyn`` holds the Exudyn plant's last values."""
     from shovelsim.codegen import build
     from shovelsim.sim.fmu import Fmu
-    p = exudyn_parameters({"payload_start": payload, "rope_stiffness": 5e11, **FRICTION_OFF})
+    p = exudyn_parameters({"payload_start": payload, "rope_stiffness": 5e11, **friction})
     plant = ExudynShovel(p)
     plant.set_inputs(payload_mass=payload)
-    with Fmu(build.fmu_path("ShovelPlantRigid", 2), parameters={"payload_mass": payload, **FRICTION_OFF}) as rigid:
+    with Fmu(build.fmu_path("ShovelPlantRigid", 2), parameters={"payload_mass": payload, **friction}) as rigid:
         inputs = dict(inputs)
         inputs["hoist_torque"] = inputs.pop("hoist_tension_factor") * rigid.get("rope_tension") / p["hoist_ratio"]
         plant.set_inputs(hoist_brake=False, **inputs)
@@ -128,6 +133,7 @@ def side_by_side(payload, inputs, seconds, names):
             out, ref = plant.outputs(), np.atleast_1d(rigid.get(*names))
             diff = [out[n] / r - 1 if n == "rope_tension" else out[n] - r for n, r in zip(names, ref)]
             worst = np.maximum(worst, np.abs(diff))
+    side_by_side.exudyn = np.array([out[n] for n in names])
     return p, ref, worst
 
 
@@ -148,6 +154,54 @@ def test_digging_the_two_plants_follow_one_law():
     moved = ref[0] - p["theta2_start"], ref[1] - p["d3_start"]
     assert moved[0] > 0.02 and moved[1] > 0.05  # the handle rose and crowded out against the bank
     assert worst[0] < 0.02 * moved[0] and worst[1] < 0.02 * moved[1], (worst, moved)
+
+
+def test_with_friction_the_two_plants_follow_one_law():
+    """The machine file's Coulomb and viscous frictions on all three drives (one law, numerics.friction_speed):
+    the same motion with and without friction; what the friction takes off the motion is the same in both
+    plants within 10 % (here the swing by 0.003 rad, the handle by 0.03 rad, the crowd by 0.18 m in 3 s)."""
+    names = ("theta1", "theta2", "d3")
+    motion = dict(hoist_tension_factor=1.1, swing_torque=40000.0, crowd_torque=500.0)
+    effect = {}
+    for friction in (FRICTION_OFF, {}):
+        _, ref, worst = side_by_side(90000.0, motion, 3.0, names, friction=friction)
+        assert worst[0] < 0.005 and worst[1] < 2e-4 and worst[2] < 0.01, worst
+        effect.setdefault("rigid", []).append(ref)
+        effect.setdefault("exudyn", []).append(side_by_side.exudyn)
+    rigid, exudyn = (np.subtract(*effect[k]) for k in ("rigid", "exudyn"))  # off - on
+    assert np.all(rigid > [0.002, 0.01, 0.1]), rigid
+    assert np.all(np.abs(exudyn - rigid) < 0.1 * rigid), (rigid, exudyn)
+
+
+def test_braking_the_two_plants_follow_one_law():
+    """Hoisting, then the brake set with the drive off: the brake torque slows the drum until it locks
+    (brake_lock_speed, the same parameter in both plants) and holds it; the drum's travel while braking and the
+    time it locks agree (friction off, a stiff rope)."""
+    from shovelsim.codegen import build
+    from shovelsim.sim.fmu import Fmu
+    payload = 60000.0
+    p = exudyn_parameters({"payload_start": payload, "rope_stiffness": 5e11, **FRICTION_OFF})
+    plant = ExudynShovel(p)
+    with Fmu(build.fmu_path("ShovelPlantRigid", 2), parameters={"payload_mass": payload, **FRICTION_OFF}) as rigid:
+        hoist = 1.3 * rigid.get("rope_tension") / p["hoist_ratio"]
+        angles, locked = {"exudyn": [], "rigid": []}, {"exudyn": None, "rigid": None}
+        for k in range(300):  # 10 ms steps: 1 s hoisting, 2 s braked
+            inputs = dict(hoist_brake=k >= 100, hoist_torque=hoist if k < 100 else 0.0, payload_mass=payload)
+            plant.set_inputs(**inputs)
+            rigid.set(**inputs)
+            plant.step(0.01)
+            for _ in range(10):
+                rigid.step(1e-3)
+            for name, (angle, holding) in (("exudyn", (plant.outputs()["hoist_motor_angle"], plant.outputs()["brake_holding"])),
+                                           ("rigid", rigid.get("hoist_motor_angle", "brake_holding"))):
+                angles[name].append(angle)
+                if holding and locked[name] is None and k >= 100:
+                    locked[name] = k
+    travel = {name: a[-1] - a[99] for name, a in angles.items()}
+    assert travel["rigid"] > 1.0 and locked["rigid"] is not None and locked["exudyn"] is not None
+    assert abs(travel["exudyn"] - travel["rigid"]) < 0.03 * travel["rigid"], travel
+    assert abs(locked["exudyn"] - locked["rigid"]) <= 3, locked  # within 30 ms
+    assert abs(angles["exudyn"][-1] - angles["exudyn"][-50]) < 1e-3  # held
 
 
 def test_brake_set_while_hoisting_stops_and_holds_the_drum():
@@ -227,3 +281,107 @@ def test_closed_loop_brake_in_the_swing_on_the_exudyn_plant(tmp_path):
     assert np.min(result["plant.rope_tension"][swing]) > 1.0e6
     # the rope bounces: the tension varies in the swing more than on the rigid plant's
     assert np.ptp(result["plant.rope_tension"][swing]) > 0.01 * result["plant.rope_tension"][swing].mean()
+
+
+# -- in a C host: no Python inside the solver's step, so a host that is not a Python process runs it ----------
+
+FMUSIM = Path(os.environ.get("FMUSIM") or shutil.which("fmusim") or "/nonexistent/fmusim")
+HOISTING = {"hoist_brake": False, "swing_torque": 40000.0, "crowd_torque": 500.0}  # 5 s of swinging and crowding
+
+
+def c_host_run(tmp_path, inputs: dict, outputs: list[str], stop: float = 5.0, timeout: float = 120.0):
+    """The built FMU in tests/robust/fmu_run.c (a C host) with the Python environment a C host needs; returns
+    the completed process (a hang fails the test at ``timeout``) and the outputs by name."""
+    from fmpy import extract, read_model_description
+    from shovelsim.codegen import build
+    from shovelsim.qa import robust
+    env = robust.python_fmu_environment()
+    if env is None:
+        pytest.skip("this Python has no shared library: a C host cannot load a Python FMU")
+    path = build.fmu_path("ShovelPlantExudyn", 2)
+    md = read_model_description(str(path))
+    variables = {v.name: v for v in md.modelVariables}
+    tree = Path(extract(str(path), unzipdir=str(tmp_path / "fmu")))
+    so = build.binary(tree, "ShovelPlantExudyn", 2)
+    args = [f"{'b' if variables[n].type == 'Boolean' else 'r'}{variables[n].valueReference}={int(v) if isinstance(v, bool) else v!r}"
+            for n, v in inputs.items()] + [f"o{variables[n].valueReference}" for n in outputs]
+    done = subprocess.run([str(robust.c_host_binary()), str(so), md.guid, (tree / "resources").as_uri() + "/",
+                           str(stop), "0.01", *args], capture_output=True, text=True, env=env, timeout=timeout)
+    values = dict(line.split("=") for line in done.stdout.split())
+    by_vr = {str(v.valueReference): v.name for v in md.modelVariables}
+    return done, {by_vr[k]: float(v) for k, v in values.items()}
+
+
+def in_fmpy(names: list[str]) -> dict:
+    """The same FMU with the same start values, stepped by fmpy (a Python host) at 10 ms for 5 s."""
+    from fmpy import simulate_fmu
+    from shovelsim.codegen import build
+    result = simulate_fmu(str(build.fmu_path("ShovelPlantExudyn", 2)), stop_time=5.0, step_size=0.01,
+                          output_interval=0.01, start_values=HOISTING, output=names)
+    return {name: float(result[name][-1]) for name in names}
+
+
+def test_the_fmu_runs_in_a_c_host_as_in_python(tmp_path):
+    """5 s of swinging and crowding in the project's C host (the GIL once hung the first doStep there): the same
+    motion as the same FMU stepped by fmpy."""
+    names = ["theta1", "d3", "rope_tension"]
+    done, got = c_host_run(tmp_path, HOISTING, names)
+    assert done.returncode == 0, done.stderr
+    want = in_fmpy(names)
+    assert want["theta1"] > 0.1  # it swung
+    for name in names:
+        assert got[name] == pytest.approx(want[name], rel=1e-9), name
+
+
+def test_a_failure_inside_the_solver_is_an_error_from_do_step_not_a_hang(tmp_path):
+    """A torque that tears the model apart: fmi2DoStep returns an error within the timeout, Exudyn's reason in
+    the importer's log at error level."""
+    done, _ = c_host_run(tmp_path, {"hoist_brake": False, "swing_torque": 1e14, "hoist_torque": -1e13}, [], stop=1.0)
+    assert done.returncode == 3, (done.returncode, done.stderr)
+    assert "fmi2DoStep at t = " in done.stderr and "fmi2DoStep failed" in done.stderr, done.stderr
+
+
+@pytest.mark.skipif(not FMUSIM.exists(), reason="no fmusim here (set FMUSIM to its path, or put it on PATH)")
+def test_it_runs_in_fmusim(tmp_path):
+    """The FMI reference importer (modelica/Reference-FMUs), 5 s with its default inputs, within a timeout."""
+    from shovelsim.codegen import build
+    from shovelsim.qa import robust
+    env = robust.python_fmu_environment()
+    if env is None:
+        pytest.skip("this Python has no shared library: a C host cannot load a Python FMU")
+    out = tmp_path / "out.csv"
+    done = subprocess.run([str(FMUSIM), "--interface-type", "cs", "--stop-time", "5", "--output-interval", "0.01",
+                           "--output-file", str(out), str(build.fmu_path("ShovelPlantExudyn", 2))],
+                          capture_output=True, text=True, env=env, timeout=120)
+    assert done.returncode == 0, done.stdout + done.stderr
+    rows = out.read_text().splitlines()
+    assert len(rows) == 502 and rows[-1].startswith("5,")
+
+
+def test_it_runs_in_libcosim_as_in_python():
+    """libcosim (the OSP co-simulation engine, through libcosimpy) steps the FMU at 10 ms: the same motion as
+    fmpy."""
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+    from shovelsim.codegen import build
+    log_output_level(CosimLogLevel.ERROR)
+    execution = CosimExecution.from_step_size(step_size=10_000_000)  # [ns]
+    index = execution.add_local_slave(CosimLocalSlave(fmu_path=str(build.fmu_path("ShovelPlantExudyn", 2)),
+                                                      instance_name="plant"))
+    refs = {v.name.decode(): v.reference for v in execution.slave_variables(index)}
+    for name, value in HOISTING.items():
+        if isinstance(value, bool):
+            execution.boolean_initial_value(index, refs[name], value)
+        else:
+            execution.real_initial_value(index, refs[name], value)
+    observer = CosimObserver.create_last_value()
+    execution.add_observer(observer)
+    assert execution.simulate_until(5_000_000_000)
+    names = ["theta1", "d3", "rope_tension"]
+    got = observer.last_real_values(index, [refs[n] for n in names])
+    want = in_fmpy(names)
+    assert want["theta1"] > 0.1
+    for name, value in zip(names, got):
+        assert value == pytest.approx(want[name], rel=1e-9), name

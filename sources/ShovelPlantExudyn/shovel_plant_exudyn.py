@@ -71,8 +71,8 @@ class ShovelPlantExudyn(Fmi2Slave):
                 self.inputs.append(name)
             else:
                 self.outputs_list.append(name)
-            value = item.get("start", False if kind == "Boolean" else 0.0)
-            setattr(self, name, value)
+            value = item.get("start")  # outputs have none: they read 0 until initialisation has computed them
+            setattr(self, name, (False if kind == "Boolean" else 0.0) if value is None else value)
             caus = Fmi2Causality.input if causality == "input" else Fmi2Causality.output
             if kind == "Boolean":
                 self.register_variable(Boolean(name, causality=caus, variability=Fmi2Variability.discrete,
@@ -163,8 +163,7 @@ class ShovelPlantExudyn(Fmi2Slave):
         self._inputs_to_plant()
         try:
             self.plant.step(step_size)
-        except RuntimeError as err:
-            self.log(str(err))
-            return False
+        except RuntimeError as err:  # fmi2Error (the solver cannot go on), Exudyn's reason in the importer's log
+            self._error(f"fmi2DoStep at t = {current_time:.6g} s: {err}")
         self._outputs_from_plant()
         return True

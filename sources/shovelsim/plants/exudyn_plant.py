@@ -49,8 +49,10 @@ def _rot_y(angle):
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
-def _friction(speed, coulomb, viscous, smoothing):
-    return coulomb * math.tanh(speed / smoothing) + viscous * speed
+def _friction(speed, coulomb, viscous, smoothing, tanh=math.tanh):
+    """Coulomb (smoothed over ``smoothing``) and viscous friction, the rigid plant's law; ``tanh`` lets the
+    same law be recorded as an Exudyn symbolic expression."""
+    return coulomb * tanh(speed / smoothing) + viscous * speed
 
 
 def start_state(p: dict, model) -> dict:
@@ -186,13 +188,17 @@ class ExudynShovel:
         return mWinch, mFixed
 
     def _add_drives(self, p: dict, mWinch, mFixed) -> None:
-        """The swing torque, the crowd coordinate with its rack, the crowd and hoist loads."""
+        """The drives, frictions, brake, end stops and dig resistance as Exudyn connectors whose forces are
+        symbolic user functions: expression trees Exudyn evaluates in C++, so no Python runs inside
+        ``SolveSteps`` (a C host's thread need not hold the interpreter). The inputs are symbolic variables
+        set between steps (``_symbols``)."""
         u = self._utilities()
         mbs, marker, exu = self.mbs, self._marker, self.exu
+        esym = exu.symbolic
         d3, m_h, m_d = p["d3_start"], p["handle_mass"], p["dipper_mass"]
-        # loads
-        self.mHouse = marker(self.bHouse)
-        mbs.AddLoad(u.LoadTorqueVector(markerNumber=self.mHouse, loadVectorUserFunction=self._swing_load))
+        self._symbols = {name: esym.Real(name, 0.0) for name in
+                         ("swing_torque", "crowd_torque", "hoist_torque", "dig_resistance", "braking", "d3")}
+        self._symbolic_functions = []  # Exudyn keeps only a reference: the expression trees live here
         # crowd: a coordinate c carrying the crowd motor's reflected inertia, tied to the saddle-to-bail-pin
         # distance by a stiff two-point link (the rack) so that d3 = d3_start - c
         self.nCrowd = mbs.AddNode(u.NodeGenericODE2(referenceCoordinates=[0.0], initialCoordinates=[0.0],
@@ -208,9 +214,29 @@ class ExudynShovel:
             coordinateFactors=[-1.0, 0.0], stiffnessPerLength=RACK_STIFFNESS * d3,
             dampingPerLength=2.0 * 0.3 * math.sqrt(RACK_STIFFNESS * link_mass) * d3, referenceLength=d3,
             sheavesAxes=no_sheaves, sheavesRadii=[0.0, 0.0], regularizationForce=REGULARIZATION))
-        mbs.AddLoad(u.LoadCoordinate(markerNumber=mCrowd, loadUserFunction=self._crowd_load))
-        mbs.AddLoad(u.LoadTorqueVector(markerNumber=marker(self.bHandle), loadVectorUserFunction=self._handle_dig_load))
-        mbs.AddLoad(u.LoadCoordinate(markerNumber=mWinch, loadUserFunction=self._hoist_load))
+        self.mHouse = marker(self.bHouse)
+        # swing: a torsional connector ground -> house about the vertical
+        swing = mbs.AddObject(u.TorsionalSpringDamper(markerNumbers=[marker(self._ground), self.mHouse]))
+        self._symbolic(swing, "springTorqueUserFunction", self._swing_torque, u)
+        crowd = mbs.AddObject(u.CoordinateSpringDamper(markerNumbers=[mFixed, mCrowd]))
+        self._symbolic(crowd, "springForceUserFunction", self._crowd_force, u)
+        hoist = mbs.AddObject(u.CoordinateSpringDamper(markerNumbers=[mFixed, mWinch]))
+        self._symbolic(hoist, "springForceUserFunction", self._hoist_force, u)
+        # the dig resistance's torque on the handle: a torsional connector house -> saddle about the house's
+        # y axis; the joint frame's z is the house's -y, the direction theta2 grows in
+        to_minus_y = [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]
+        framed = [mbs.AddMarker(u.MarkerBodyRigid(bodyNumber=body, localHT=exu.HT(rotation=to_minus_y, translation=local)))
+                  for body, local in ((self.bHouse, [p["saddle_x"], 0.0, p["saddle_z"]]), (self.bSaddle, [0.0, 0.0, 0.0]))]
+        dig = mbs.AddObject(u.TorsionalSpringDamper(markerNumbers=framed))
+        self._symbolic(dig, "springTorqueUserFunction", self._handle_dig_torque, u)
+
+    def _symbolic(self, item, name, law, u) -> None:
+        """Record law(coordinate, rate) as the connector's symbolic user function."""
+        def function(mbs, t, item_number, coordinate, rate, stiffness, damping, offset):
+            return law(coordinate, rate)
+        made = u.CreateSymbolicUserFunction(self.mbs, function, name, item)
+        self._symbolic_functions.append(made)
+        self.mbs.SetObjectParameter(item, name, made)
 
     def _assemble_rope(self, p: dict) -> None:
         """Assemble; the rope's unstretched length from the start tension and its damping from a damping ratio."""
@@ -247,16 +273,51 @@ class ExudynShovel:
         self.unwrapped_theta1 = theta1
         self.hoist_offset = k * (p["rope_reference"] - p["rope_variable_length_start"])
 
-    # -- loads (called by Exudyn inside the step) ---------------------------------------------------------
+    # -- connector laws, recorded once as symbolic expressions (a connector's force opposes its coordinate) --
+    def _swing_torque(self, rotation, angular_velocity):
+        """The swing drive on the house: ratio (T_swing - friction(ratio w)); w the house's rate."""
+        p, esym = self.p, self.exu.symbolic
+        ratio = p["swing_ratio"]
+        friction = _friction(ratio * angular_velocity, p["swing_coulomb"], p["swing_viscous"], p["friction_speed"],
+                             esym.tanh)
+        return -ratio * (self._symbols["swing_torque"] - friction)
+
+    def _crowd_force(self, c, c_dot):
+        """On the crowd coordinate c (d3 = d3_start - c): the crowd drive with its friction, the dig resistance
+        against the crowd motion and the end stops."""
+        p, esym, symbols = self.p, self.exu.symbolic, self._symbols
+        d3, d3_dot = p["d3_start"] - c, -c_dot
+        ratio = p["crowd_ratio"]
+        force = ratio * (symbols["crowd_torque"] - _friction(ratio * d3_dot, p["crowd_coulomb"], p["crowd_viscous"],
+                                                             p["friction_speed"], esym.tanh))
+        force = force - symbols["dig_resistance"] * esym.tanh(d3_dot / p["dig_speed"])
+        force = force + esym.IfThenElse(d3 < p["crowd_min"], p["stop_stiffness"] * (p["crowd_min"] - d3)
+                                        - p["stop_damping"] * esym.min(d3_dot, 0.0), esym.Real(0.0))
+        force = force - esym.IfThenElse(d3 > p["crowd_max"], p["stop_stiffness"] * (d3 - p["crowd_max"])
+                                        + p["stop_damping"] * esym.max(d3_dot, 0.0), esym.Real(0.0))
+        return force  # along d3, i.e. against c
+
+    def _hoist_force(self, w, w_dot):
+        """On the winch coordinate w (rope paid in): k (T_hoist - friction(k w') - braking T_brake tanh(k w' / v)),
+        ``braking`` 1 while the brake slips (set, not yet locked)."""
+        p, esym, symbols = self.p, self.exu.symbolic, self._symbols
+        k = p["hoist_ratio"]
+        speed = k * w_dot
+        torque = symbols["hoist_torque"] - _friction(speed, p["hoist_coulomb"], p["hoist_viscous"], p["friction_speed"],
+                                                    esym.tanh)
+        torque = torque - symbols["braking"] * p["brake_torque"] * esym.tanh(speed / p["friction_speed"])
+        return -k * torque
+
+    def _handle_dig_torque(self, rotation, theta2_dot):
+        """The dig resistance at the bail pin against the handle's rotation, the rigid plant's law: the
+        generalized force -dig d3 tanh(d3 theta2' / dig_speed) on theta2 (d3 as at the step's start: it moves
+        less than a millimetre in a step)."""
+        symbols = self._symbols
+        d3 = symbols["d3"]
+        return symbols["dig_resistance"] * d3 * self.exu.symbolic.tanh(d3 * theta2_dot / self.p["dig_speed"])
+
     def _house_omega(self):
         return float(self.mbs.GetNodeOutput(self.nHouse, self.exu.OutputVariableType.AngularVelocity)[2])
-
-    def _swing_load(self, mbs, t, load):
-        p = self.p
-        w = p["swing_ratio"] * self._house_omega()
-        torque = p["swing_ratio"] * (self.inputs["swing_torque"] - _friction(w, p["swing_coulomb"], p["swing_viscous"],
-                                                                             p["friction_speed"]))
-        return [0.0, 0.0, torque]
 
     def _crowd_state(self):
         out = self.exu.OutputVariableType
@@ -267,48 +328,10 @@ class ExudynShovel:
         v = np.array(self.mbs.GetNodeOutput(self.nHandle, out.Velocity)) - np.array(self.mbs.GetNodeOutput(self.nSaddle, out.Velocity))
         return float((bail - saddle) @ e), float(v @ e), rot
 
-    def _crowd_load(self, mbs, t, load):
-        p = self.p
-        d3, d3_dot, rot = self._crowd_state()
-        w = p["crowd_ratio"] * d3_dot
-        force = p["crowd_ratio"] * (self.inputs["crowd_torque"] - _friction(w, p["crowd_coulomb"], p["crowd_viscous"],
-                                                                            p["friction_speed"]))
-        force -= self.inputs["dig_resistance"] * math.tanh(d3_dot / p["dig_speed"])
-        if d3 < p["crowd_min"]:
-            force += p["stop_stiffness"] * (p["crowd_min"] - d3) - p["stop_damping"] * min(d3_dot, 0.0)
-        if d3 > p["crowd_max"]:
-            force -= p["stop_stiffness"] * (d3 - p["crowd_max"]) + p["stop_damping"] * max(d3_dot, 0.0)
-        return -force  # the coordinate grows as the link shortens: d3 = d3_start - c
-
-    def _handle_dig_load(self, mbs, t, load):
-        """The dig resistance at the bail pin against the handle's rotation, the rigid plant's law: the
-        generalized force -dig d3 tanh(d3 theta2' / dig_speed) on theta2, a torque about the house's y axis
-        (theta2 grows with a negative rotation about it)."""
-        dig = self.inputs["dig_resistance"]
-        if dig <= 0.0:
-            return [0.0, 0.0, 0.0]
-        out = self.exu.OutputVariableType
-        rot_house = np.array(mbs.GetNodeOutput(self.nHouse, out.RotationMatrix)).reshape(3, 3)
-        omega_rel = rot_house.T @ (np.array(mbs.GetNodeOutput(self.nHandle, out.AngularVelocity))
-                                   - np.array(mbs.GetNodeOutput(self.nHouse, out.AngularVelocity)))
-        d3 = self._crowd_state()[0]
-        force_theta2 = -dig * d3 * math.tanh(d3 * float(-omega_rel[1]) / self.p["dig_speed"])
-        return list(rot_house @ np.array([0.0, -force_theta2, 0.0]))
-
     def _winch(self):
         out = self.exu.OutputVariableType
         return (float(np.ravel(self.mbs.GetNodeOutput(self.nWinch, out.Coordinates))[0]),
                 float(np.ravel(self.mbs.GetNodeOutput(self.nWinch, out.Coordinates_t))[0]))
-
-    def _hoist_load(self, mbs, t, load):
-        p = self.p
-        k = p["hoist_ratio"]
-        _, w_dot = self._winch()
-        speed = k * w_dot
-        torque = self.inputs["hoist_torque"] - _friction(speed, p["hoist_coulomb"], p["hoist_viscous"], p["friction_speed"])
-        if self.inputs["hoist_brake"] and not self.locked:
-            torque -= p["brake_torque"] * math.tanh(speed / p["friction_speed"])
-        return k * torque
 
     # -- stepping ---------------------------------------------------------------------------------------
     def set_inputs(self, **values):
@@ -318,7 +341,10 @@ class ExudynShovel:
             self.inputs[key] = bool(value) if key == "hoist_brake" else (float(value) if math.isfinite(value) else 0.0)
 
     def step(self, h: float) -> None:
-        """Advance by h [s] in internal steps; brake and payload updates between steps."""
+        """Advance by h [s] in internal steps: the inputs, the payload and the brake are set between steps.
+        While the brake slips, one internal step at a time (the lock is decided after each); otherwise all of
+        them in one ``SolveSteps`` call (a call costs about as much as three steps: the solver sets up the
+        Newton iteration at the start of each)."""
         n = max(1, int(math.ceil(h / self.h - 1e-9)))
         dt = h / n
         mbs = self.mbs
@@ -331,23 +357,39 @@ class ExudynShovel:
             if self.locked:
                 mbs.SetObjectParameter(self.brake, "activeConnector", False)
                 self.locked = False
-        for _ in range(n):
-            self.solver.it.currentStepSize = dt
-            self.settings.timeIntegration.endTime = self.time + dt
-            self.solver.it.endTime = self.time + dt
-            if not self.solver.SolveSteps(mbs, self.settings):
-                raise RuntimeError(f"Exudyn did not converge at t = {self.time:.6g} s")
-            self.time += dt
-            if self.inputs["hoist_brake"] and not self.locked:
-                w, w_dot = self._winch()
-                speed = self.p["hoist_ratio"] * w_dot
-                # the drum has stopped: its speed is small or has just changed sign
-                stopped = abs(speed) < self.p["brake_lock_speed"] or speed * self.last_drum_speed < 0.0
-                self.last_drum_speed = speed
-                if stopped:
-                    mbs.SetObjectParameter(self.brake, "offset", w)
-                    mbs.SetObjectParameter(self.brake, "activeConnector", True)
-                    self.locked = True
+        symbols = self._symbols
+        for name in ("swing_torque", "crowd_torque", "hoist_torque", "dig_resistance"):
+            symbols[name].SetValue(self.inputs[name])
+        symbols["d3"].SetValue(self._crowd_state()[0])  # moves a few mm in a step: < 0.1 % of the dig torque
+        done = 0
+        while done < n:
+            slipping = self.inputs["hoist_brake"] and not self.locked
+            symbols["braking"].SetValue(1.0 if slipping else 0.0)
+            steps = 1 if slipping else n - done
+            self._solve(steps, dt)
+            done += steps
+            if slipping:
+                self._lock_when_stopped()
+
+    def _solve(self, steps: int, dt: float) -> None:
+        ti = self.settings.timeIntegration
+        ti.numberOfSteps = steps
+        ti.endTime = self.solver.it.endTime = self.time + steps * dt
+        self.solver.it.currentStepSize = dt
+        if not self.solver.SolveSteps(self.mbs, self.settings):
+            raise RuntimeError(f"Exudyn did not converge at t = {self.time:.6g} s")
+        self.time += steps * dt
+
+    def _lock_when_stopped(self) -> None:
+        """The brake locks the drum once it has stopped: its speed is small or has just changed sign."""
+        w, w_dot = self._winch()
+        speed = self.p["hoist_ratio"] * w_dot
+        stopped = abs(speed) < self.p["brake_lock_speed"] or speed * self.last_drum_speed < 0.0
+        self.last_drum_speed = speed
+        if stopped:
+            self.mbs.SetObjectParameter(self.brake, "offset", w)
+            self.mbs.SetObjectParameter(self.brake, "activeConnector", True)
+            self.locked = True
 
     def outputs(self) -> dict:
         p, mbs, out = self.p, self.mbs, self.exu.OutputVariableType

@@ -20,15 +20,37 @@ from fmpy import read_model_description
 from shovelsim.codegen import build
 
 HARNESS = build.ROOT / "tests" / "robust" / "fmu_lifecycle.c"
+C_HOST = build.ROOT / "tests" / "robust" / "fmu_run.c"  # a plain C importer: run an FMU to a stop time
 WORK = build.BUILD / "robust"
 
 
-def lifecycle_binary() -> Path:
+def _compile(source: Path, name: str) -> Path:
     WORK.mkdir(parents=True, exist_ok=True)
-    exe = WORK / "fmu_lifecycle"
+    exe = WORK / name
     subprocess.run(["gcc", "-std=c99", "-g", "-O1", "-Wall", "-Wextra", "-Werror", "-D_DEFAULT_SOURCE", "-I",
-                    str(build.FMI_HEADERS), str(HARNESS), "-o", str(exe), "-ldl"], check=True)
+                    str(build.FMI_HEADERS), str(source), "-o", str(exe), "-ldl"], check=True)
     return exe
+
+
+def lifecycle_binary() -> Path:
+    return _compile(HARNESS, "fmu_lifecycle")
+
+
+def c_host_binary() -> Path:
+    """tests/robust/fmu_run.c compiled: ``fmu_run BINARY GUID RESOURCE_URI STOP STEP [rVR=V | bVR=0|1 | oVR]...``."""
+    return _compile(C_HOST, "fmu_run")
+
+
+def python_fmu_environment() -> dict | None:
+    """The environment a C host needs to load a Python FMU (pythonfmu) of this Python: its shared library
+    preloaded, PYTHONHOME and PYTHONPATH (the environment's packages: exudyn, numpy). None when this Python
+    has no shared library (built without --enable-shared): no C host can load the FMU then."""
+    import sysconfig
+    library = Path(sysconfig.get_config_var("LIBDIR") or "") / (sysconfig.get_config_var("LDLIBRARY") or "")
+    if not library.is_file() or library.suffix != ".so":
+        return None
+    return dict(os.environ, LD_PRELOAD=str(library), PYTHONHOME=sys.base_prefix,
+                PYTHONPATH=os.pathsep.join(dict.fromkeys(sysconfig.get_paths()[k] for k in ("purelib", "platlib"))))
 
 
 def valgrind(name: str, exe: Path) -> tuple[bool, str]:
