@@ -272,8 +272,10 @@ def test_whole_truck_runs_vary_any_fmu_parameter(tmp_path):
     assert [p["payload_true"] for p in result["passes"]] == [spec["passes"][k]["payload_kg"] for k in range(2)]
     rows = campaign_report.rows_of([result])
     assert {r["conditions"]["plant.dipper_mass"] for r in rows} == {51500.0}
-    # the dipper 3 % heavier than the estimator's model: Method II reads high (the plant got the parameter)
-    assert all(r["error"] > 0.5 for r in rows if r["method"] == "method_ii")
+    # the dipper 3 % heavier than the estimator's model: Method II's first pass, before any tare, reads high
+    # (the plant got the parameter); the second, after the first return swing's tare, much less
+    first, second = sorted((r["pass"], r["error"]) for r in rows if r["method"] == "method_ii")
+    assert first[1] > 0.5 and abs(second[1]) < 0.5 * first[1]
     stats = campaign_report.statistics(rows, 4)
     assert stats["method_ii.all"]["trucks"] == 1  # the run is the truck
 

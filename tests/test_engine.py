@@ -19,14 +19,38 @@ RIGID = scenario.default_scenario()
 EXUDYN = RIGID.with_name("truck-loading-exudyn.toml")
 
 
-def test_auto_takes_the_container_for_the_rigid_plant_and_the_master_for_the_python_fmu():
+def three_rates(tmp_path):
+    """The rigid scenario with the processor at 5 ms: three rates, which a container (two) cannot nest."""
+    path = tmp_path / "three-rates.toml"
+    path.write_text(f'extends = "{RIGID}"\n[fmus.processor]\nstep = 0.005\n')
+    return path
+
+
+def test_auto_takes_the_container_for_both_plants_and_the_master_for_what_cannot_be_contained(tmp_path):
     assert engine.choose(scenario.load(RIGID)) == "container"
-    assert engine.choose(scenario.load(EXUDYN)) == "master"
+    assert engine.choose(scenario.load(EXUDYN)) == "container"  # a Python FMU, no Python inside its solver step
     assert engine.choose(scenario.load(RIGID), "master") == "master"
-    with pytest.raises(ScenarioError, match="plant is a Python FMU.*--engine master"):
-        engine.choose(scenario.load(EXUDYN), "container")
+    assert engine.choose(scenario.load(three_rates(tmp_path))) == "master"
+    with pytest.raises(ScenarioError, match="the FMUs step at 0.001, 0.005, 0.01 s.*--engine master"):
+        engine.choose(scenario.load(three_rates(tmp_path)), "container")
     with pytest.raises(ScenarioError, match="engine 'fast'"):
         engine.choose(scenario.load(RIGID), "fast")
+
+
+def test_the_exudyn_plant_runs_in_the_container_as_on_the_master(tmp_path):
+    """One braked loaded swing on the Exudyn plant: the per-pass estimates of both engines within 0.1 %."""
+    cycle = tmp_path / "cycle.csv"
+    cycle.write_text("pass,payload_kg,dig_s,dig_resistance_N,swing_deg,brake_in_swing,dump_s,new_truck\n"
+                     "1,90000,6.0,150000,60,1,2.5,1\n")
+    passes = {}
+    for name in ("container", "master"):
+        sc = scenario.load(EXUDYN, {"operator.cycle_file": str(cycle)})
+        sc.stop_time = 20.0
+        passes[name] = report_run.passes(engine.run(sc, name))
+    assert len(passes["master"]) == len(passes["container"]) == 1
+    for est, value in passes["master"][0]["estimates"].items():
+        other = passes["container"][0]["estimates"][est]["payload_estimate"]
+        assert value["payload_estimate"] and abs(other - value["payload_estimate"]) < 1e-3 * 90000.0, est
 
 
 def test_a_record_interval_the_container_cannot_step_to_falls_back_to_the_master():
@@ -97,7 +121,7 @@ def test_the_cli_takes_the_engine_and_says_which_ran(tmp_path, capsys):
                      + str(RIGID.parent / "cycles" / "tare.csv")]) == 0
     assert "engine: master (as asked)" in capsys.readouterr().out
     assert json.loads((out / "summary.json").read_text())["scenario"] == "truck-loading"
-    assert cli.main(["run", str(EXUDYN), "--out", str(tmp_path / "x"), "--engine", "container"]) == 1
+    assert cli.main(["run", str(three_rates(tmp_path)), "--out", str(tmp_path / "x"), "--engine", "container"]) == 1
     err = capsys.readouterr().err.strip()
-    assert "cannot run it: plant is a Python FMU" in err and "\n" not in err
+    assert "cannot run it: the FMUs step at" in err and "\n" not in err
     assert not (tmp_path / "x").exists()

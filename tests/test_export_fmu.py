@@ -120,10 +120,11 @@ def test_it_runs_in_libcosim(exported):
     assert abs(float(done.stdout.strip().splitlines()[-1])) > 1.0  # swung out to the truck
 
 
-def test_a_scenario_with_a_python_fmu_is_refused_with_one_line(tmp_path, capsys):
-    exudyn = Path(scenario.default_scenario()).with_name("truck-loading-exudyn.toml")
-    assert cli.main(["export-fmu", str(exudyn), str(tmp_path / "x.fmu")]) == 1
+def test_a_scenario_a_container_cannot_nest_is_refused_with_one_line(tmp_path, capsys):
+    three = tmp_path / "three-rates.toml"
+    three.write_text(f'extends = "{scenario.default_scenario()}"\n[fmus.processor]\nstep = 0.005\n')
+    assert cli.main(["export-fmu", str(three), str(tmp_path / "x.fmu")]) == 1
     err = capsys.readouterr().err.strip()
-    assert "cannot be exported as one FMU: plant is a Python FMU" in err and "\n" not in err
+    assert "cannot be exported as one FMU: the FMUs step at 0.001, 0.005, 0.01 s" in err and "\n" not in err
     assert not (tmp_path / "x.fmu").exists()
     assert export_fmu.containable(scenario.load(scenario.default_scenario())) is None

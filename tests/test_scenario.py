@@ -93,7 +93,7 @@ def test_broken_scenarios_give_one_clear_line(tmp_path, change, message):
 
 
 def test_failing_fmu_is_reported_with_its_log(tmp_path):
-    text = TEXT.replace('parameters = { filter_position = 2 }',
+    text = TEXT.replace('parameters = { filter_position = 2, rope_angle_source = 2 }',
                         'parameters = { filter_position = 2, calibration_file = "/nonexistent.csv" }')
     assert text != TEXT
     sc = scenario.load(broken(tmp_path, text))
@@ -182,7 +182,7 @@ def test_out_dir_is_checked_first_and_a_rerun_replaces_it_whole(tmp_path, capsys
     assert cli.main(["run", str(path), "--out", str(out)]) == 0
     assert not (out / "stale.png").exists() and (out / "results.csv").read_text() == first
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []  # no staging folder left behind
-    path.write_text(path.read_text().replace("parameters = { filter_position = 2 }",
+    path.write_text(path.read_text().replace("parameters = { filter_position = 2, rope_angle_source = 2 }",
                                              'parameters = { filter_position = 2, calibration_file = "/nonexistent.csv" }'))
     assert cli.main(["run", str(path), "--out", str(out)]) == 1  # fails in the FMU's initialization
     assert (out / "results.csv").read_text() == first  # the older run's folder is untouched

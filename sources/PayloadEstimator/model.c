@@ -291,7 +291,10 @@ static void reset_bank(Instance *inst, const double z[7], const double r_diag[7]
  * input noise (measured currents; Method II: the measured tension) mapped to the accelerations,
  * Qc += A^-1 b b^T A^-1 var dt per input, with A at one reference mass (the bank's middle hypothesis) for
  * every filter: were it each filter's own M, a heavier hypothesis would expect less noise and win through
- * log det S, a bias towards heavy payloads. Qc is integrated exactly over dt (white-noise acceleration). */
+ * log det S, a bias towards heavy payloads. Qc is integrated exactly over dt (white-noise acceleration).
+ * A drive whose torque is an input carries its friction's uncertainty too: the model's friction at the
+ * state's speed times friction_uncertainty, an error that persists (friction_time), entered with the
+ * density of a first-order process of that variance and time constant at low frequency, 2 sigma^2 tau. */
 static bool add_process_noise(const Instance *inst, const double x[NX], const Inputs *u, double dt,
                               double P_pred[NX * NX])
 {
@@ -308,12 +311,22 @@ static bool add_process_noise(const Instance *inst, const double x[NX], const In
     if (u->method != METHOD_II)
         for (int r = 0; r < 3; r++)
             for (int c = 0; c < 3; c++) A[3 * r + c] += v->hoist_inertia * k * k * grad[r] * grad[c];
-    double sigma_i = v->current_noise;
+    const double sigma_i = v->current_noise, *qd = x + 3;
+    const double drum_speed = -k * dot3(grad, qd);
+    const double friction_var = 2.0 * v->friction_time / dt * v->friction_uncertainty * v->friction_uncertainty;
+    const double swing_friction = friction(v->swing_ratio * qd[0], v->swing_coulomb, v->swing_viscous, v->friction_speed);
+    const double crowd_friction = friction(v->crowd_ratio * qd[2], v->crowd_coulomb, v->crowd_viscous, v->friction_speed);
+    const double hoist_friction = friction(drum_speed, v->hoist_coulomb, v->hoist_viscous, v->friction_speed);
+    const double gains[3] = {u->swing_gain, u->crowd_gain, u->hoist_gain};
+    const double frictions[3] = {swing_friction, crowd_friction, hoist_friction};
+    double torque_sd[3]; /* the drive torque inputs' standard deviations per sample [N m] */
+    for (int i = 0; i < 3; i++)
+        torque_sd[i] = sqrt(gains[i] * gains[i] * sigma_i * sigma_i + friction_var * frictions[i] * frictions[i]);
     double inputs[4][4] = {
         /* generalized force per unit input (3), input standard deviation */
-        {v->swing_ratio, 0.0, 0.0, u->swing_gain * sigma_i},
-        {0.0, 0.0, v->crowd_ratio, u->crowd_gain * sigma_i},
-        {-k * grad[0], -k * grad[1], -k * grad[2], u->method == METHOD_II ? 0.0 : u->hoist_gain * sigma_i},
+        {v->swing_ratio, 0.0, 0.0, torque_sd[0]},
+        {0.0, 0.0, v->crowd_ratio, torque_sd[1]},
+        {-k * grad[0], -k * grad[1], -k * grad[2], u->method == METHOD_II ? 0.0 : torque_sd[2]},
         {-grad[0], -grad[1], -grad[2], u->method == METHOD_II ? v->tension_noise * u->tension : 0.0}};
     double chol[9];
     if (!mat_cholesky(3, A, chol, NULL)) return false;

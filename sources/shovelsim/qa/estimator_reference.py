@@ -80,10 +80,12 @@ def jacobian(f, x):
 
 
 def cdekf_step(x, Pcov, z, R, u, M, method, dt, reference_mass, hoist_gain=0.0, tension_noise=0.035,
-               current_noise=5.0):
+               current_noise=5.0, friction_uncertainty=0.5, friction_time=5.0):
     """One predict-update of the filter for payload M [kg] from state x, covariance Pcov to measurement z
     (q, q', and for Method III the rope tension) with noise variances R; the input noise maps through A at
     reference_mass (the bank's middle hypothesis). hoist_gain: d torque / d current of the hoist [N m/A].
+    A drive torque input's noise has the current's and its friction's: friction_uncertainty (relative) of
+    the model's friction at x, persisting friction_time [s] (density 2 sigma^2 tau, per sample / dt).
     Returns (x, P, log-likelihood)."""
     f = f_method_ii if method == 2 else f_method_iii
     k1 = f(x, u, M)
@@ -94,13 +96,21 @@ def cdekf_step(x, Pcov, z, R, u, M, method, dt, reference_mass, hoist_gain=0.0, 
     Phi = expm(jacobian(lambda y: f(y, u, M), x) * dt)
     A = np.array(model.mass_matrix(P, x[:3], reference_mass)).reshape(3, 3)
     grad = np.array(model.rope(P, x[:3], x[3:])[1:4])
-    inputs = [(np.array([P["swing_ratio"], 0, 0]), D["swing.motors"] * V["swing.torque_constant"] * current_noise),
-              (np.array([0, 0, P["crowd_ratio"]]), D["crowd.motors"] * V["crowd.torque_constant"] * current_noise)]
+    qd, k = x[3:], D["hoist_ratio"]
+    persist = 2.0 * friction_time / dt * friction_uncertainty ** 2
+
+    def torque_sigma(gain, drive_friction):
+        return math.sqrt((gain * current_noise) ** 2 + persist * drive_friction ** 2)
+
+    inputs = [(np.array([P["swing_ratio"], 0, 0]), torque_sigma(D["swing.motors"] * V["swing.torque_constant"], friction(
+                  P["swing_ratio"] * qd[0], D["swing_coulomb"], D["swing_viscous"]))),
+              (np.array([0, 0, P["crowd_ratio"]]), torque_sigma(D["crowd.motors"] * V["crowd.torque_constant"], friction(
+                  P["crowd_ratio"] * qd[2], D["crowd_coulomb"], D["crowd_viscous"])))]
     if method == 2:
         inputs.append((-grad, tension_noise * u["tension"]))
-    else:  # the drum's inertia on the rope, and the hoist current's noise
-        A = A + D["hoist_inertia"] * D["hoist_ratio"] ** 2 * np.outer(grad, grad)
-        inputs.append((-D["hoist_ratio"] * grad, hoist_gain * current_noise))
+    else:  # the drum's inertia on the rope, and the hoist current's and friction's noise
+        A = A + D["hoist_inertia"] * k ** 2 * np.outer(grad, grad)
+        inputs.append((-k * grad, torque_sigma(hoist_gain, friction(-k * grad @ qd, D["hoist_coulomb"], D["hoist_viscous"]))))
     Qc = np.diag(np.square(ACCEL_NOISE))
     for force, sigma in inputs:
         b = np.linalg.solve(A, force)

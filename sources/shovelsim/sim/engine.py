@@ -6,7 +6,9 @@
   once per scenario structure (FMU binaries, wiring, which parameters are set, the record) and cached
   under build/containers/; the parameters' values are set on it at each run.
 - ``master``: the Python master (shovelsim.sim.master), every base tick visible from Python: for debugging,
-  and for what a container cannot hold (a Python FMU such as the Exudyn plant).
+  and for what a container cannot hold (FMUs at more than two rates, a record interval off the container's
+  step). The Exudyn plant (a Python FMU) is contained like the others: the container runs in a Python
+  process, and no Python runs inside the plant's solver step.
 
 ``auto`` takes the container where the scenario can be contained and the master otherwise. The two
 engines exchange the same way (a slower FMU's outputs held to its next communication point), so their
