@@ -35,9 +35,13 @@ loadpin-demo: fmus
 bench: fmus
 	$(VENV)/bin/shovelsim bench
 
-# The default regression campaign: exits non-zero when a threshold of the campaign file is breached.
+# The shipped campaigns, both run whatever the first's verdict: the nominal machine (default.toml) and what
+# nobody has measured (field-envelope.toml); exits non-zero when a threshold of either is breached.
 campaign: fmus
-	$(VENV)/bin/shovelsim campaign scenarios/campaigns/default.toml
+	status=0; \
+	$(VENV)/bin/shovelsim campaign scenarios/campaigns/default.toml || status=1; \
+	$(VENV)/bin/shovelsim campaign scenarios/campaigns/field-envelope.toml || status=1; \
+	exit $$status
 
 # valgrind memcheck of every C FMU's lifecycle, the closed loop under ASan/UBSan (needs valgrind),
 # and 30 s of fuzzing per C FMU

@@ -48,9 +48,10 @@ def test_the_exudyn_plant_runs_in_the_container_as_on_the_master(tmp_path):
         sc.stop_time = 20.0
         passes[name] = report_run.passes(engine.run(sc, name))
     assert len(passes["master"]) == len(passes["container"]) == 1
-    for est, value in passes["master"][0]["estimates"].items():
+    assert passes["master"][0]["estimates"]["method_ii"]["payload_estimate"] > 80000.0  # it weighed the pass
+    for est, value in passes["master"][0]["estimates"].items():  # motor current: 0 on the brake, flagged, alike
         other = passes["container"][0]["estimates"][est]["payload_estimate"]
-        assert value["payload_estimate"] and abs(other - value["payload_estimate"]) < 1e-3 * 90000.0, est
+        assert abs(other - value["payload_estimate"]) < 1e-3 * 90000.0, est
 
 
 def test_a_record_interval_the_container_cannot_step_to_falls_back_to_the_master():

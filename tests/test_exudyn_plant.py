@@ -59,21 +59,23 @@ def test_the_fmus_dipper_mass_reaches_the_multibody_model():
     assert held > 1.015 * tension["nominal"]
 
 
+@pytest.mark.parametrize("fmi_version", [2, 3])
 @pytest.mark.parametrize("parameter, value, message", [
     ("rope_stiffness", -5e8, "rope_stiffness = -500000000.0 N is below its minimum 1.0 N"),
     ("rope_damping_ratio", float("nan"), "rope_damping_ratio = nan 1 is not a finite number"),
     ("dipper_mass", 0.0, "dipper_mass = 0.0 kg is below its minimum")])
-def test_a_non_physical_parameter_fails_initialisation_with_its_reason_at_error_level(parameter, value, message):
+def test_a_non_physical_parameter_fails_initialisation_with_its_reason_at_error_level(parameter, value, message,
+                                                                                     fmi_version):
     # With logging on (a pythonfmu FMU logs nothing with it off), in a child process: a Python FMU that failed
     # inside the test process leaves objects that crash its garbage collection later.
     import subprocess
     import sys
     code = ("import sys\nfrom shovelsim.codegen import build\nfrom shovelsim.sim.fmu import Fmu, FmuError\n"
-            f"try:\n    Fmu(build.fmu_path('ShovelPlantExudyn', 2), parameters={{{parameter!r}: float({str(value)!r})}},"
+            f"try:\n    Fmu(build.fmu_path('ShovelPlantExudyn', {fmi_version}), parameters={{{parameter!r}: float({str(value)!r})}},"
             " logging=True)\n"
             "except FmuError as err:\n    print(err)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120).stdout
-    assert re.search(r"\[ERROR\] fmi2ExitInitializationMode: " + re.escape(message), out), out
+    assert re.search(rf"\[ERROR\] fmi{fmi_version}ExitInitializationMode: " + re.escape(message), out), out
 
 
 def test_rope_stretch_under_a_static_load_is_f_l_over_ea():
@@ -253,6 +255,41 @@ def test_the_fmu_validates_and_keeps_the_rigid_plants_interface():
         rigid_md.defaultExperiment.stopTime, rigid_md.defaultExperiment.stepSize)  # the rigid plant's
 
 
+def test_the_fmi3_fmu_validates_and_declares_what_the_fmi2_one_does():
+    """FMI 3.0 (pythonfmu3): the same variables, causalities, units, bounds and default experiment as the FMI 2.0
+    FMU, the independent variable time besides, and no FMU state either."""
+    from fmpy import read_model_description
+    from fmpy.validation import validate_fmu
+    from shovelsim.codegen import build
+    path = build.fmu_path("ShovelPlantExudyn", 3)
+    assert validate_fmu(str(path)) == []
+    md2, md3 = (read_model_description(str(build.fmu_path("ShovelPlantExudyn", v))) for v in (2, 3))
+    two = {v.name: v for v in md2.modelVariables}
+    three = {v.name: v for v in md3.modelVariables if v.causality != "independent"}
+    assert [v.name for v in md3.modelVariables if v.causality == "independent"] == ["time"]
+    assert three.keys() == two.keys()
+    kind = {"Real": "Float64", "Boolean": "Boolean"}
+    for name, var in two.items():
+        other = three[name]
+        assert (other.causality, other.type, other.unit, other.min, other.max, other.description) == (
+            var.causality, kind[var.type], var.unit, var.min, var.max, var.description), name
+    assert not md3.coSimulation.canGetAndSetFMUstate and md3.coSimulation.canHandleVariableCommunicationStepSize
+    assert (md3.defaultExperiment.stopTime, md3.defaultExperiment.stepSize) == (
+        md2.defaultExperiment.stopTime, md2.defaultExperiment.stepSize)
+
+
+def test_the_fmi3_fmu_moves_as_the_fmi2_one():
+    """5 s of swinging and crowding stepped by fmpy at 10 ms: the FMI 3.0 FMU's motion is the FMI 2.0 one's."""
+    from fmpy import simulate_fmu
+    from shovelsim.codegen import build
+    names = ["theta1", "d3", "hoist_motor_speed"]
+    runs = [simulate_fmu(str(build.fmu_path("ShovelPlantExudyn", v)), stop_time=5.0, step_size=0.01,
+                         output_interval=0.01, start_values=HOISTING, output=names) for v in (2, 3)]
+    assert runs[0]["theta1"][-1] > 0.1  # it swung
+    for name in names:
+        assert np.array_equal(runs[0][name], runs[1][name]), name
+
+
 def test_scenarios_differ_only_in_the_plant():
     from shovelsim.sim.scenario import default_scenario, read_document
     rigid = read_document(default_scenario())
@@ -342,7 +379,8 @@ def test_a_failure_inside_the_solver_is_an_error_from_do_step_not_a_hang(tmp_pat
 
 
 @pytest.mark.skipif(not FMUSIM.exists(), reason="no fmusim here (set FMUSIM to its path, or put it on PATH)")
-def test_it_runs_in_fmusim(tmp_path):
+@pytest.mark.parametrize("fmi_version", [2, 3])
+def test_it_runs_in_fmusim(tmp_path, fmi_version):
     """The FMI reference importer (modelica/Reference-FMUs), 5 s with its default inputs, within a timeout."""
     from shovelsim.codegen import build
     from shovelsim.qa import robust
@@ -351,7 +389,7 @@ def test_it_runs_in_fmusim(tmp_path):
         pytest.skip("this Python has no shared library: a C host cannot load a Python FMU")
     out = tmp_path / "out.csv"
     done = subprocess.run([str(FMUSIM), "--interface-type", "cs", "--stop-time", "5", "--output-interval", "0.01",
-                           "--output-file", str(out), str(build.fmu_path("ShovelPlantExudyn", 2))],
+                           "--output-file", str(out), str(build.fmu_path("ShovelPlantExudyn", fmi_version))],
                           capture_output=True, text=True, env=env, timeout=120)
     assert done.returncode == 0, done.stdout + done.stderr
     rows = out.read_text().splitlines()

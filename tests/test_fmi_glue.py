@@ -70,7 +70,7 @@ def test_model_description_carries_units_and_display_units():
 MIXED_UNITS = {"PayloadEstimator": {"state"}}  # (q, q'): rad, rad, m, rad/s, rad/s, m/s
 
 
-@pytest.mark.parametrize("name,version", ALL + [("ShovelPlantExudyn", 2)])
+@pytest.mark.parametrize("name,version", ALL + [("ShovelPlantExudyn", 2), ("ShovelPlantExudyn", 3)])
 def test_every_real_variable_declares_a_unit_that_the_model_description_defines(name, version):
     md = fmpy.read_model_description(str(build.fmu_path(name, version)), validate=False)
     defined = {u.name for u in md.unitDefinitions}
@@ -97,19 +97,22 @@ def test_required_inputs_and_connector_groups_reach_both_model_descriptions():
     from shovelsim.sim.scenario import fmu_annotations
     declared = {g.name: g.members for g in fmi_interface.load(build.SOURCES / "ShovelPlantRigid" / "interface.toml").groups}
     for path in (build.fmu_path("ShovelPlantRigid", 2), build.fmu_path("ShovelPlantRigid", 3),
-                 build.fmu_path("ShovelPlantExudyn", 2)):
+                 build.fmu_path("ShovelPlantExudyn", 2), build.fmu_path("ShovelPlantExudyn", 3)):
         required, groups = fmu_annotations(path)
         assert required == {"swing_torque", "crowd_torque", "hoist_torque"}, path
         assert groups == declared and groups["operator_view"]["swing_angle"] == "theta1", path
-    with zipfile.ZipFile(build.fmu_path("ShovelPlantRigid", 3)) as zf:  # FMI 3: the standard terminals file
-        assert "terminalsAndIcons/terminalsAndIcons.xml" in zf.namelist()
+    terminals = {}
+    for name in ("ShovelPlantRigid", "ShovelPlantExudyn"):
+        with zipfile.ZipFile(build.fmu_path(name, 3)) as zf:  # FMI 3: the standard terminals file, the same
+            terminals[name] = zf.read("terminalsAndIcons/terminalsAndIcons.xml")
+    assert terminals["ShovelPlantRigid"] == terminals["ShovelPlantExudyn"]
 
 
 def test_every_model_description_carries_the_licence_and_the_version():
     import tomllib
     version = tomllib.loads((build.ROOT / "pyproject.toml").read_text())["project"]["version"]
     assert f"## {version}" in (build.ROOT / "CHANGELOG.md").read_text()
-    for name, fmi in ALL + [("ShovelPlantExudyn", 2)]:
+    for name, fmi in ALL + [("ShovelPlantExudyn", 2), ("ShovelPlantExudyn", 3)]:
         with zipfile.ZipFile(build.fmu_path(name, fmi)) as zf:
             root = ElementTree.fromstring(zf.read("modelDescription.xml"))
         assert root.get("license", "").startswith("BSD-3-Clause") and root.get("copyright"), name

@@ -93,3 +93,24 @@ def test_cholesky_solve_and_log_determinant(lib):
     assert logdet.value == pytest.approx(np.linalg.slogdet(a)[1], rel=1e-12)
     a[3, 3] = -1.0  # not positive definite
     assert not lib.mat_cholesky(7, ptr(a), ptr(factor), None)
+
+
+def test_forward_solve_and_symmetric_product(lib):
+    """The estimator's update: W = L^-1 B with L lower triangular (scipy's triangular solve), and the product
+    a b^T computed from its upper triangle when it is symmetric (numpy's product)."""
+    from scipy.linalg import solve_triangular
+    dp = ctypes.POINTER(ctypes.c_double)
+    lib.mat_forward_solve.argtypes = [ctypes.c_int, ctypes.c_int, dp, dp, dp]
+    lib.mat_mul_bt_symmetric.argtypes = [ctypes.c_int, ctypes.c_int, dp, dp, dp]
+    rng = np.random.default_rng(4)
+    lower = np.ascontiguousarray(np.tril(rng.normal(size=(7, 7))) + 4 * np.eye(7))
+    b = np.ascontiguousarray(rng.normal(size=(7, 6)))
+    w = np.zeros((7, 6))
+    lib.mat_forward_solve(7, 6, ptr(lower), ptr(b), ptr(w))
+    assert np.allclose(w, solve_triangular(lower, b, lower=True), rtol=1e-12, atol=1e-14)
+    phi, p = rng.normal(size=(6, 6)), rng.normal(size=(6, 6))
+    p = p @ p.T
+    t1 = np.ascontiguousarray(phi @ p)
+    c = np.full((6, 6), np.nan)
+    lib.mat_mul_bt_symmetric(6, 6, ptr(t1), ptr(np.ascontiguousarray(phi)), ptr(c))
+    assert np.allclose(c, phi @ p @ phi.T, rtol=1e-12) and np.array_equal(c, c.T)

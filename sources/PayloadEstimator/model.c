@@ -8,9 +8,9 @@
  * of k (T_h - f_h - J_h theta_h'').
  *
  * Per filter and sample: x- = RK4 of the non-linear dynamics over the sample; P- = Phi P Phi^T + Qd with
- * Phi = expm(F dt), F = df/dx by finite differences, Qd the exact white-noise-acceleration covariance
- * (plus, for Method II, the rope-tension noise mapped to accelerations, the same for every filter);
- * update with the Joseph form.
+ * Phi = expm(F dt), F = df/dx exact from the generated partial derivatives, Qd the exact white-noise-
+ * acceleration covariance (plus the input noise mapped to accelerations, the same for every filter);
+ * the update P = P- - W^T W, W = L^-1 H P-, S = L L^T.
  * Probabilities in the log domain: log mu_j += log p(r_j), normalised, floored, renormalised.
  * The estimate: sum M_j mu_j (payload_mean), refined by the vertex of the parabola through the
  * accumulated log-likelihoods around their maximum (payload), whose curvature gives payload_sigma.
@@ -292,9 +292,9 @@ static void reset_bank(Instance *inst, const double z[7], const double r_diag[7]
  * Qc += A^-1 b b^T A^-1 var dt per input, with A at one reference mass (the bank's middle hypothesis) for
  * every filter: were it each filter's own M, a heavier hypothesis would expect less noise and win through
  * log det S, a bias towards heavy payloads. Qc is integrated exactly over dt (white-noise acceleration).
- * A drive whose torque is an input carries its friction's uncertainty too: the model's friction at the
- * state's speed times friction_uncertainty, an error that persists (friction_time), entered with the
- * density of a first-order process of that variance and time constant at low frequency, 2 sigma^2 tau. */
+ * The swing and crowd torques carry their friction's uncertainty too: the model's friction at the state's
+ * speed times friction_uncertainty, an error that persists (friction_time), entered with the density of a
+ * first-order process of that variance and time constant at low frequency, 2 sigma^2 tau. */
 static bool add_process_noise(const Instance *inst, const double x[NX], const Inputs *u, double dt,
                               double P_pred[NX * NX])
 {
@@ -312,16 +312,14 @@ static bool add_process_noise(const Instance *inst, const double x[NX], const In
         for (int r = 0; r < 3; r++)
             for (int c = 0; c < 3; c++) A[3 * r + c] += v->hoist_inertia * k * k * grad[r] * grad[c];
     const double sigma_i = v->current_noise, *qd = x + 3;
-    const double drum_speed = -k * dot3(grad, qd);
     const double friction_var = 2.0 * v->friction_time / dt * v->friction_uncertainty * v->friction_uncertainty;
     const double swing_friction = friction(v->swing_ratio * qd[0], v->swing_coulomb, v->swing_viscous, v->friction_speed);
     const double crowd_friction = friction(v->crowd_ratio * qd[2], v->crowd_coulomb, v->crowd_viscous, v->friction_speed);
-    const double hoist_friction = friction(drum_speed, v->hoist_coulomb, v->hoist_viscous, v->friction_speed);
-    const double gains[3] = {u->swing_gain, u->crowd_gain, u->hoist_gain};
-    const double frictions[3] = {swing_friction, crowd_friction, hoist_friction};
+    const double gains[2] = {u->swing_gain, u->crowd_gain}, frictions[2] = {swing_friction, crowd_friction};
     double torque_sd[3]; /* the drive torque inputs' standard deviations per sample [N m] */
-    for (int i = 0; i < 3; i++)
+    for (int i = 0; i < 2; i++)
         torque_sd[i] = sqrt(gains[i] * gains[i] * sigma_i * sigma_i + friction_var * frictions[i] * frictions[i]);
+    torque_sd[2] = u->hoist_gain * sigma_i; /* the hoist's friction is not inflated: see friction_uncertainty */
     double inputs[4][4] = {
         /* generalized force per unit input (3), input standard deviation */
         {v->swing_ratio, 0.0, 0.0, torque_sd[0]},
@@ -358,7 +356,7 @@ static bool predict(const Instance *inst, const Filter *f, const Inputs *u, doub
     for (int i = 0; i < NX * NX; i++) Fdt[i] = F[i] * dt;
     if (!mat_expm(NX, Fdt, Phi)) return false;
     mat_mul(NX, NX, NX, Phi, f->P, T1);
-    mat_mul_bt(NX, NX, NX, T1, Phi, P_pred);
+    mat_mul_bt_symmetric(NX, NX, T1, Phi, P_pred); /* Phi P Phi^T is symmetric */
     return add_process_noise(inst, f->x, u, dt, P_pred);
 }
 
@@ -376,55 +374,44 @@ static bool correct(const Instance *inst, Filter *f, const Inputs *u, double M, 
         if (!dynamics(inst, x_pred, u, M, xdot, &hx[6], NULL, h)) return false;
         for (int a = 0; a < NX; a++) Ph[a] = dot3(P_pred + a * NX, h) + dot3(P_pred + a * NX + 3, h + 3);
     }
-    double PHt[NX * 7], S[49], r[7], Sinv_r[7], logdet;
+    double HP[7 * NX], S[49], r[7], logdet; /* H P- (m x NX) and S = H P- H^T + R */
+    memcpy(HP, P_pred, sizeof(double) * NX * NX);
+    if (m == 7) memcpy(HP + 6 * NX, Ph, sizeof Ph); /* h P- = (P- h^T)^T, P- symmetric */
     for (int a = 0; a < NX; a++) {
-        for (int b = 0; b < NX; b++) PHt[a * m + b] = S[a * m + b] = P_pred[a * NX + b];
-        if (m == 7) PHt[a * m + 6] = S[a * m + 6] = S[6 * m + a] = Ph[a];
+        for (int b = 0; b < NX; b++) S[a * m + b] = P_pred[a * NX + b];
+        if (m == 7) S[a * m + 6] = S[6 * m + a] = Ph[a];
     }
     if (m == 7) S[48] = dot3(h, Ph) + dot3(h + 3, Ph + 3);
     for (int i = 0; i < m; i++) {
         S[i * m + i] += r_diag[i];
         r[i] = z[i] - hx[i];
     }
-    /* One factorisation of S for the likelihood and the gain K = P H^T S^-1 (S K^T = H P); each size its own
-     * call, so the inline kernels unroll for it. */
-    double S_chol[49], HP[7 * NX], Kt[7 * NX], K[NX * 7];
-    for (int i = 0; i < m; i++)
-        for (int c = 0; c < NX; c++) HP[i * NX + c] = PHt[c * m + i];
-    if (m == 7) { /* S is symmetric positive definite: Cholesky */
+    /* With S = L L^T (Cholesky): W = L^-1 H P-, w = L^-1 r. Then x = x- + W^T w (the gain P- H^T S^-1 applied
+     * to r), P = P- - W^T W (the optimal gain's covariance, symmetric and computed as such), the NIS
+     * r^T S^-1 r = |w|^2. Each size its own call, so the inline kernels unroll for it. */
+    double S_chol[49], W[7 * NX], w[7];
+    if (m == 7) {
         if (!mat_cholesky(7, S, S_chol, &logdet)) return false;
-        mat_cholesky_solve(7, 1, S_chol, r, Sinv_r);
-        mat_cholesky_solve(7, NX, S_chol, HP, Kt);
+        mat_forward_solve(7, NX, S_chol, HP, W);
+        mat_forward_solve(7, 1, S_chol, r, w);
     } else {
         if (!mat_cholesky(6, S, S_chol, &logdet)) return false;
-        mat_cholesky_solve(6, 1, S_chol, r, Sinv_r);
-        mat_cholesky_solve(6, NX, S_chol, HP, Kt);
+        mat_forward_solve(6, NX, S_chol, HP, W);
+        mat_forward_solve(6, 1, S_chol, r, w);
     }
-    for (int i = 0; i < NX; i++)
-        for (int c = 0; c < m; c++) K[i * m + c] = Kt[c * NX + i];
     for (int i = 0; i < NX; i++) {
         double dx = 0.0;
-        for (int c = 0; c < m; c++) dx += K[i * m + c] * r[c];
+        for (int c = 0; c < m; c++) dx += W[c * NX + i] * w[c];
         f->x[i] = x_pred[i] + dx;
     }
-    /* Joseph form: P = (I - K H) P- (I - K H)^T + K R K^T. */
-    double IKH[NX * NX], T2[NX * NX], P_new[NX * NX];
     for (int a = 0; a < NX; a++)
-        for (int b = 0; b < NX; b++)
-            IKH[a * NX + b] = (a == b) - K[a * m + b] - (m == 7 ? K[a * m + 6] * h[b] : 0.0);
-    mat_mul(NX, NX, NX, IKH, P_pred, T2);
-    mat_mul_bt(NX, NX, NX, T2, IKH, P_new);
-    double KR[NX * 7], KRKt[NX * NX]; /* K R K^T, R diagonal; each size its own call (unrolled) */
-    for (int a = 0; a < NX; a++)
-        for (int c = 0; c < m; c++) KR[a * m + c] = K[a * m + c] * r_diag[c];
-    if (m == 7) mat_mul_bt(NX, 7, NX, KR, K, KRKt);
-    else mat_mul_bt(NX, 6, NX, KR, K, KRKt);
-    for (int i = 0; i < NX * NX; i++) P_new[i] += KRKt[i];
-    for (int a = 0; a < NX; a++) /* keep it symmetric */
-        for (int b = 0; b < a; b++) P_new[a * NX + b] = P_new[b * NX + a] = 0.5 * (P_new[a * NX + b] + P_new[b * NX + a]);
-    memcpy(f->P, P_new, sizeof P_new);
+        for (int b = a; b < NX; b++) {
+            double s = P_pred[a * NX + b];
+            for (int c = 0; c < m; c++) s -= W[c * NX + a] * W[c * NX + b];
+            f->P[a * NX + b] = f->P[b * NX + a] = s;
+        }
     f->nis = 0.0;
-    for (int i = 0; i < m; i++) f->nis += r[i] * Sinv_r[i];
+    for (int i = 0; i < m; i++) f->nis += w[i] * w[i];
     *loglik = -0.5 * (f->nis + logdet + m * log(2.0 * M_PI));
     return isfinite(*loglik);
 }

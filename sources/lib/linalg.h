@@ -34,6 +34,17 @@ inline void mat_mul_bt(int n, int m, int p, const double *a, const double *b, do
         }
 }
 
+/* c = a b^T for a product known to be symmetric (n-by-n; a and b n-by-m): the upper triangle, mirrored. */
+inline void mat_mul_bt_symmetric(int n, int m, const double *a, const double *b, double *c)
+{
+    for (int i = 0; i < n; i++)
+        for (int j = i; j < n; j++) {
+            double s = 0.0;
+            for (int k = 0; k < m; k++) s += a[i * m + k] * b[j * m + k];
+            c[i * n + j] = c[j * n + i] = s;
+        }
+}
+
 /* LU factors of a with partial pivoting (lu n-by-n, perm n); log|det a| in logdet unless NULL. */
 inline bool mat_lu(int n, const double *a, double *lu, int *perm, double *logdet)
 {
@@ -112,8 +123,8 @@ inline bool mat_cholesky(int n, const double *a, double *l, double *logdet)
     return true;
 }
 
-/* Solve a x = b for k right-hand sides (b and x n-by-k) from mat_cholesky's factor. */
-inline void mat_cholesky_solve(int n, int k, const double *l, const double *b, double *x)
+/* Solve l x = b for k right-hand sides (b and x n-by-k), l lower triangular (mat_cholesky's factor). */
+inline void mat_forward_solve(int n, int k, const double *l, const double *b, double *x)
 {
     for (int i = 0; i < n; i++) {
         double *xi = x + i * k, inverse = 1.0 / l[i * n + i];
@@ -122,6 +133,12 @@ inline void mat_cholesky_solve(int n, int k, const double *l, const double *b, d
             for (int c = 0; c < k; c++) xi[c] -= l[i * n + j] * x[j * k + c];
         for (int c = 0; c < k; c++) xi[c] *= inverse;
     }
+}
+
+/* Solve a x = b for k right-hand sides (b and x n-by-k) from mat_cholesky's factor. */
+inline void mat_cholesky_solve(int n, int k, const double *l, const double *b, double *x)
+{
+    mat_forward_solve(n, k, l, b, x);
     for (int i = n - 1; i >= 0; i--) {
         double *xi = x + i * k, inverse = 1.0 / l[i * n + i];
         for (int j = i + 1; j < n; j++)

@@ -176,17 +176,23 @@ def build(name: str, fmi_version: int) -> Path:
     return zip_tree(tree, fmu_path(name, fmi_version))
 
 
-def build_python_fmu(name: str = "ShovelPlantExudyn") -> Path:
-    """Stage the pythonfmu script with its resources and build fmus/fmi2/<name>.fmu."""
+PYTHON_FMU_SCRIPTS = {2: ("pythonfmu", "shovel_plant_exudyn.py"), 3: ("pythonfmu3", "shovel_plant_exudyn_fmi3.py")}
+
+
+def build_python_fmu(name: str = "ShovelPlantExudyn", fmi_version: int = 2) -> Path:
+    """Stage the pythonfmu (FMI 2.0) or pythonfmu3 (FMI 3.0) script with its resources and build
+    fmus/fmi<N>/<name>.fmu; the FMI 3.0 one gets the rigid plant's terminals."""
     import json
+    import zipfile
     from shovelsim.plants.exudyn_parameters import exudyn_parameters
 
-    stage_dir = BUILD / name / "pythonfmu"
+    tool, script_name = PYTHON_FMU_SCRIPTS[fmi_version]
+    stage_dir = BUILD / name / tool
     if stage_dir.exists():
         shutil.rmtree(stage_dir)
     stage_dir.mkdir(parents=True)
-    script = stage_dir / "shovel_plant_exudyn.py"
-    shutil.copy2(SOURCES / name / "shovel_plant_exudyn.py", script)
+    shutil.copy2(SOURCES / name / script_name, stage_dir / script_name)
+    shutil.copy2(SOURCES / name / "plant_fmu.py", stage_dir / "plant_fmu.py")
     shutil.copy2(SOURCES / "shovelsim" / "plants" / "exudyn_plant.py", stage_dir / "exudyn_plant.py")
     shutil.copy2(SOURCES / "shovelsim" / "machine" / "shovel_model_generated.py", stage_dir / "shovel_model_generated.py")
     rigid = fmi_interface.load(SOURCES / "ShovelPlantRigid" / "interface.toml")
@@ -197,18 +203,22 @@ def build_python_fmu(name: str = "ShovelPlantExudyn") -> Path:
         {"name": fmi_interface.TOOL, "copyright": fmi_interface.COPYRIGHT, "license": fmi_interface.LICENSE,
          "generation_tool": fmi_interface.generation_tool(),
          "annotation": fmi_interface.tool_annotation(rigid.required_inputs(), rigid.groups),
+         "annotation_fmi3": fmi_interface.tool_annotation(rigid.required_inputs(), []),  # groups: the terminals
          "default_experiment": {"stopTime": rigid.default_stop, "stepSize": rigid.default_step}}, indent=1) + "\n")
     (stage_dir / "parameters.json").write_text(json.dumps(exudyn_parameters(), indent=1) + "\n")
     (stage_dir / "units.json").write_text(json.dumps(fmi_interface.UNITS, indent=1) + "\n")
-    dest = FMUS / "fmi2"
+    dest = FMUS / f"fmi{fmi_version}"
     dest.mkdir(parents=True, exist_ok=True)
-    project = ["exudyn_plant.py", "shovel_model_generated.py", "plant_interface.json", "parameters.json", "units.json",
-               "tool.json"]
-    result = subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", script.name, "-d", str(dest), *project],
+    project = ["plant_fmu.py", "exudyn_plant.py", "shovel_model_generated.py", "plant_interface.json",
+               "parameters.json", "units.json", "tool.json"]
+    result = subprocess.run([sys.executable, "-m", tool, "build", "-f", script_name, "-d", str(dest), *project],
                             cwd=stage_dir, capture_output=True, text=True)
     built = dest / f"{name}.fmu"
     if result.returncode != 0 or not built.exists():
-        raise BuildError(f"building {name} with pythonfmu failed:\n{result.stdout}{result.stderr}")
+        raise BuildError(f"building {name} (FMI {fmi_version}.0) with {tool} failed:\n{result.stdout}{result.stderr}")
+    if fmi_version == 3:
+        with zipfile.ZipFile(built, "a", zipfile.ZIP_DEFLATED) as zf:
+            zf.writestr("terminalsAndIcons/terminalsAndIcons.xml", fmi_interface.fmi3_terminals(rigid))
     return built
 
 
@@ -231,7 +241,8 @@ def main(argv: list[str] | None = None) -> int:
         for n in names:
             write_docs(n)
         for n in python_fmus:
-            print(f"built {build_python_fmu(n).relative_to(ROOT)}")
+            for version in PYTHON_FMU_SCRIPTS:
+                print(f"built {build_python_fmu(n, version).relative_to(ROOT)}")
     except (BuildError, fmi_interface.InterfaceError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 1

@@ -84,8 +84,8 @@ def cdekf_step(x, Pcov, z, R, u, M, method, dt, reference_mass, hoist_gain=0.0, 
     """One predict-update of the filter for payload M [kg] from state x, covariance Pcov to measurement z
     (q, q', and for Method III the rope tension) with noise variances R; the input noise maps through A at
     reference_mass (the bank's middle hypothesis). hoist_gain: d torque / d current of the hoist [N m/A].
-    A drive torque input's noise has the current's and its friction's: friction_uncertainty (relative) of
-    the model's friction at x, persisting friction_time [s] (density 2 sigma^2 tau, per sample / dt).
+    The swing and crowd torque inputs' noise has the current's and their friction's: friction_uncertainty
+    (relative) of the model's friction at x, persisting friction_time [s] (density 2 sigma^2 tau, per sample / dt).
     Returns (x, P, log-likelihood)."""
     f = f_method_ii if method == 2 else f_method_iii
     k1 = f(x, u, M)
@@ -108,9 +108,9 @@ def cdekf_step(x, Pcov, z, R, u, M, method, dt, reference_mass, hoist_gain=0.0, 
                   P["crowd_ratio"] * qd[2], D["crowd_coulomb"], D["crowd_viscous"])))]
     if method == 2:
         inputs.append((-grad, tension_noise * u["tension"]))
-    else:  # the drum's inertia on the rope, and the hoist current's and friction's noise
+    else:  # the drum's inertia on the rope, and the hoist current's noise
         A = A + D["hoist_inertia"] * k ** 2 * np.outer(grad, grad)
-        inputs.append((-k * grad, torque_sigma(hoist_gain, friction(-k * grad @ qd, D["hoist_coulomb"], D["hoist_viscous"]))))
+        inputs.append((-k * grad, hoist_gain * current_noise))  # the hoist's friction not inflated
     Qc = np.diag(np.square(ACCEL_NOISE))
     for force, sigma in inputs:
         b = np.linalg.solve(A, force)

@@ -1,0 +1,137 @@
+"""What the Exudyn plant's FMUs share, FMI 2.0 (pythonfmu) and FMI 3.0 (pythonfmu3): the interface read from the
+resources, the parameters' checks, the plant's construction and its step, and the model description's parts that
+both versions write alike (units, the vendor annotation).
+
+Its inputs and outputs are declared by the rigid plant's interface (plant_interface.json in the resources, written
+from sources/ShovelPlantRigid/interface.toml at build time), so names, units and descriptions are the same by
+construction. Parameters: the Exudyn-specific ones below, defaults from the machine file (parameters.json, written
+at build time). One persistent Exudyn solver is advanced per doStep. FMU state get/set is not supported (declared so
+in the model description): Exudyn restores positions, velocities and accelerations, but not the generalized-alpha
+integrator's algorithmic accelerations, so a restored run would not continue as the saved one.
+"""
+
+import json
+import sys
+from pathlib import Path
+from xml.etree.ElementTree import Element, SubElement, fromstring
+
+# Exudyn plant parameters the FMU exposes (the rest are fixed at build time from the machine file):
+# the rigid plant's declaration where it has one (unit, bounds, description), else given here.
+PARAMETERS = ["rope_stiffness", "rope_damping_ratio", "dipper_mass", "theta1_start", "theta2_start", "d3_start",
+              "swing_coulomb", "swing_viscous", "crowd_coulomb", "crowd_viscous", "hoist_coulomb",
+              "hoist_viscous", "brake_torque", "brake_lock_speed", "internal_step"]
+OWN_PARAMETERS = {
+    "rope_stiffness": {"unit": "N", "min": 1.0, "description": "Axial stiffness EA of the hoist ropes together"},
+    "rope_damping_ratio": {"unit": "1", "min": 0.0, "max": 10.0,
+                           "description": "Damping ratio of the rope bounce mode (assumed, no source)"},
+    "internal_step": {"unit": "s", "min": 1e-6, "max": 0.01, "description": "Exudyn time step inside doStep"},
+}
+DESCRIPTION = ("Exudyn multibody rope shovel with an elastic hoist rope over the boom-point sheave, sheave on its "
+               "joint (the load-pin force), drum and crowd drive inertia, friction, brake; the rigid plant's interface.")
+
+
+class PlantCore:
+    """Mixed into a pythonfmu or pythonfmu3 slave (first among its bases, so that its lifecycle methods are the
+    ones called), which supplies declare(name, kind, causality, item) for the variables, ``fmi`` ("fmi2",
+    "fmi3": the API's prefix, for the messages) and ``error_status`` (its error status)."""
+
+    def fail(self, message: str):
+        """Log at error level (the importer sees why), then fail the call."""
+        self.log(message, self.error_status, "logStatusError")
+        raise RuntimeError(message)
+
+    def exit_initialization_mode(self):
+        self.build_plant(f"{self.fmi}ExitInitializationMode")
+
+    def do_step(self, current_time, step_size):
+        self.exchange(f"{self.fmi}DoStep", current_time, step_size)
+        self.time = current_time + step_size  # FMI 3.0's independent variable
+        return True
+
+    def setup(self, resources):
+        """Read the resources and declare the variables: the rigid plant's inputs and outputs, then PARAMETERS."""
+        self.folder = Path(resources) if resources else Path(__file__).parent
+        if str(self.folder) not in sys.path:
+            sys.path.insert(0, str(self.folder))
+        self.base = json.loads((self.folder / "parameters.json").read_text())
+        self.unit_table = json.loads((self.folder / "units.json").read_text())
+        self.tool = json.loads((self.folder / "tool.json").read_text())  # copyright, license, generation tool
+        interface = json.loads((self.folder / "plant_interface.json").read_text())
+        declared = {item["name"]: item for item in interface}
+        self.inputs, self.outputs_list = [], []
+        for item in interface:
+            name, causality, kind = item["name"], item["causality"], item.get("type", "Real")
+            if causality not in ("input", "output"):
+                continue
+            (self.inputs if causality == "input" else self.outputs_list).append(name)
+            value = item.get("start")  # outputs have none: they read 0 until initialisation has computed them
+            setattr(self, name, (False if kind == "Boolean" else 0.0) if value is None else value)
+            self.declare(name, kind, causality, item)
+        self.bounds = {}  # parameter: (min, max, unit), checked before the solver is built
+        for name in PARAMETERS:
+            item = OWN_PARAMETERS.get(name) or declared[name]
+            self.bounds[name] = (item.get("min"), item.get("max"), item.get("unit") or "")
+            setattr(self, name, float(self.base[name]))
+            self.declare(name, "Real", "parameter", item)
+        self.plant = None
+
+    def build_plant(self, call: str):
+        """Check the parameters and build the Exudyn model (call: the FMI function, for the messages)."""
+        import exudyn_plant
+        import shovel_model_generated as model
+
+        p = dict(self.base)
+        p.update({name: float(getattr(self, name)) for name in PARAMETERS})
+        for name, (low, high, unit) in self.bounds.items():
+            value, problem = p[name], None
+            if value != value or value in (float("inf"), float("-inf")):
+                problem = "is not a finite number"
+            elif low is not None and value < low:
+                problem = f"is below its minimum {low!r} {unit}"
+            elif high is not None and value > high:
+                problem = f"is above its maximum {high!r} {unit}"
+            if problem:
+                self.fail(f"{call}: {name} = {value!r} {unit} {problem}")
+        p["payload_start"] = max(0.0, float(self.payload_mass))
+        p["hoist_brake_start"] = bool(self.hoist_brake)
+        try:
+            p.update(exudyn_plant.start_state(p, model))
+            self.plant = exudyn_plant.ExudynShovel(p, internal_step=p["internal_step"])
+        except Exception as err:  # Exudyn's own reason, at error level rather than only in debug logging
+            self.fail(f"{call}: the Exudyn model could not be built: {err}")
+        self.exchange()
+
+    def exchange(self, call: str = "", current_time: float = 0.0, step_size: float = 0.0):
+        """Inputs to the plant, a communication step of step_size [s] unless 0, its outputs back (call: the FMI
+        function, for the message of a solver failure)."""
+        self.plant.set_inputs(**{name: getattr(self, name) for name in self.inputs})
+        if step_size > 0.0:
+            try:
+                self.plant.step(step_size)
+            except RuntimeError as err:  # an error status (the solver cannot go on), Exudyn's reason in the log
+                self.fail(f"{call} at t = {current_time:.6g} s: {err}")
+        for name, value in self.plant.outputs().items():
+            setattr(self, name, value)
+
+    def unit_definitions(self, used) -> Element:
+        """<UnitDefinitions> of the units used (the same element in FMI 2.0 and 3.0)."""
+        definitions = Element("UnitDefinitions")
+        for name in sorted(used):
+            unit = SubElement(definitions, "Unit", name=name)
+            if self.unit_table[name]["base"] is not None:
+                SubElement(unit, "BaseUnit", {k: str(e) for k, e in self.unit_table[name]["base"].items()})
+            for display, factor in self.unit_table[name]["display"].items():
+                SubElement(unit, "DisplayUnit", name=display, factor=repr(factor))
+        return definitions
+
+    def vendor_annotations(self) -> Element:
+        """Required inputs and connector groups, as the rigid plant's."""
+        vendor = Element("VendorAnnotations")
+        tool = SubElement(vendor, "Tool", name=self.tool["name"])
+        tool.append(fromstring(self.tool["annotation"]))
+        return vendor
+
+    def default_experiment_element(self) -> Element:
+        experiment = self.tool["default_experiment"]  # the rigid plant's
+        return Element("DefaultExperiment", startTime="0.0", stopTime=repr(float(experiment["stopTime"])),
+                       stepSize=repr(float(experiment["stepSize"])))
