@@ -22,7 +22,7 @@ fmus: $(STAMP)
 test: fmus
 	$(PY) -m pytest -q -rfE
 
-# The main job on the Exudyn plant (its closed loop runs faster than real time here).
+# The main job on the Exudyn plant (its closed loop runs at about real time here).
 run: fmus
 	$(VENV)/bin/shovelsim run scenarios/truck-loading-exudyn.toml
 
