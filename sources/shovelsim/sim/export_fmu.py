@@ -31,22 +31,11 @@ FAST = "fast.fmu"  # the nested container of the base-step FMUs
 def containable(sc: Scenario) -> str | None:
     """Why the scenario cannot be one container, or None when it can. A Python FMU (the Exudyn plant) can be
     contained: no Python runs inside its solver's step, so the container's C code may step it; a C host then
-    needs the Python environment the FMU needs alone (python_fmus, docs/plant-exudyn.md)."""
+    needs the Python environment the FMU needs alone (docs/plant-exudyn.md)."""
     rates = sorted({s.step for s in sc.fmus.values()})
     if len(rates) > 2 or (len(rates) == 2 and rates[0] != sc.base_step):
         return f"the FMUs step at {', '.join(f'{r:g}' for r in rates)} s: a container nests two rates, the base step and one other"
     return None
-
-
-def python_fmus(sc: Scenario) -> list[str]:
-    """The scenario's Python FMUs (pythonfmu): a C host running a container of them needs Python's library."""
-    return [n for n, s in sc.fmus.items() if _is_python_fmu(s.path)]
-
-
-def _is_python_fmu(path: Path) -> bool:
-    import zipfile
-    with zipfile.ZipFile(path) as zf:
-        return any(n.startswith("resources/") and n.endswith("slavemodule.txt") for n in zf.namelist())
 
 
 def _assemble(sc: Scenario, stage: Path, name: str):
