@@ -19,10 +19,8 @@ def lib(tmp_path_factory):
                     "-I", str(SOURCES), str(SOURCES / "lib" / "linalg.c"), "-o", str(so), "-lm"], check=True)
     dll = ctypes.CDLL(str(so))
     dp = ctypes.POINTER(ctypes.c_double)
-    dll.mat_expm.argtypes = [ctypes.c_int, dp, dp]
-    dll.mat_expm.restype = ctypes.c_bool
-    dll.mat_solve.argtypes = [ctypes.c_int, ctypes.c_int, dp, dp, dp, dp]
-    dll.mat_solve.restype = ctypes.c_bool
+    dll.mat_expm_second_order.argtypes = [ctypes.c_int, dp, ctypes.c_double, ctypes.c_double, dp]
+    dll.mat_expm_second_order.restype = ctypes.c_bool
     return dll
 
 
@@ -30,50 +28,66 @@ def ptr(a):
     return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
 
 
-@pytest.mark.parametrize("scale", [1e-3, 0.1, 1.0, 10.0, 300.0])
-def test_expm_matches_scipy(lib, scale):
-    rng = np.random.default_rng(int(scale * 1000))
-    for n in (1, 2, 6):
-        a = np.ascontiguousarray(rng.normal(size=(n, n)) * scale / n)
-        e = np.zeros((n, n))
-        assert lib.mat_expm(n, ptr(a), ptr(e))
-        ref = expm(a)
-        assert np.allclose(e, ref, rtol=1e-11, atol=1e-13 * np.abs(ref).max())
+def expm_second_order(lib, lower, dt, tol):
+    """The C kernel's expm(dt [[0, I], [a, b]]) from lower = [a b]."""
+    m = lower.shape[0]
+    e = np.zeros((2 * m, 2 * m))
+    assert lib.mat_expm_second_order(m, ptr(np.ascontiguousarray(lower, dtype=float)), dt, tol, ptr(e))
+    return e
 
 
-def test_expm_of_a_shovel_like_jacobian(lib):
-    # F dt of the CDEKF: [[0, I], [K, D]] dt with stiff and slow parts
-    F = np.zeros((6, 6))
-    F[:3, 3:] = np.eye(3)
-    F[3:, :3] = [[0, 0, 0], [0, -40.0, 3.0], [0, 2.0, -900.0]]
-    F[3:, 3:] = [[-0.05, 0, 0], [0, -2.0, 0.1], [0, 0.3, -60.0]]
-    a = np.ascontiguousarray(F * 0.01)
-    e = np.zeros((6, 6))
-    assert lib.mat_expm(6, ptr(a), ptr(e))
-    assert np.allclose(e, expm(a), rtol=1e-12, atol=1e-14)
+def first_order_form(lower):
+    m = lower.shape[0]
+    return np.block([[np.zeros((m, m)), np.eye(m)], [lower]])
 
 
-def test_solve_and_log_determinant(lib):
-    rng = np.random.default_rng(2)
-    a = rng.normal(size=(6, 6)) + 6 * np.eye(6)
-    b = rng.normal(size=(6, 2))
-    x, logdet = np.zeros((6, 2)), ctypes.c_double()
-    assert lib.mat_solve(6, 2, ptr(np.ascontiguousarray(a)), ptr(np.ascontiguousarray(b)), ptr(x), ctypes.byref(logdet))
-    assert np.allclose(x, np.linalg.solve(a, b), rtol=1e-12)
-    assert logdet.value == pytest.approx(np.linalg.slogdet(a)[1], rel=1e-12)
+@pytest.mark.parametrize("norm", [1e-4, 0.01, 0.05, 0.3, 0.5, 0.51, 2.0, 40.0])
+@pytest.mark.parametrize("tol", [1e-6, 1e-10, 1e-13])
+def test_second_order_expm_meets_its_tolerance_against_scipy(lib, norm, tol):
+    """The estimator's Phi: Taylor to the degree the tolerance needs, with squaring above a 1-norm of 1/2; its
+    error against scipy's expm is within the tolerance (plus the rounding) at every 1-norm and tolerance, and
+    a looser tolerance is a lower degree, so the error grows with it (the series is not summed to the end)."""
+    rng = np.random.default_rng(int(norm * 1e4))
+    lower = rng.normal(size=(3, 6))
+    F = first_order_form(lower)
+    dt = norm / np.abs(F).sum(axis=0).max()  # the 1-norm of dt F is norm
+    ref = expm(F * dt)
+    error = np.abs(expm_second_order(lib, lower, dt, tol) - ref).max() / np.abs(ref).max()
+    rounding = 1e-15 * max(1.0, norm) ** 2
+    assert error <= tol + rounding
+    if norm >= 0.01 and tol == 1e-13:
+        assert np.abs(expm_second_order(lib, lower, dt, 1e-6) - ref).max() / np.abs(ref).max() > 10 * error
 
 
-@pytest.mark.parametrize("norm", [0.01, 0.0149, 0.016, 0.25, 0.26, 0.95, 0.96, 2.09, 2.1, 5.3, 5.4, 40.0])
-def test_expm_of_every_pade_degree_matches_scipy_to_the_rounding(lib, norm):
-    """Degrees 3, 5, 7, 9 and 13 with squaring, each side of the 1-norm bounds that choose them (Higham 2005);
-    the estimator's F dt has 1-norms of 0.01..0.5 over its operating range (degrees 3..7)."""
-    rng = np.random.default_rng(int(norm * 1000))
-    a = rng.normal(size=(6, 6))
-    a = np.ascontiguousarray(a * norm / np.abs(a).sum(axis=0).max())
-    e = np.zeros((6, 6))
-    assert lib.mat_expm(6, ptr(a), ptr(e))
-    ref = expm(a)
-    assert np.abs(e - ref).max() <= 1e-14 * max(1.0, np.abs(ref).max()) * max(1.0, norm)
+def test_second_order_expm_of_a_stiff_shovel_like_jacobian(lib):
+    """F dt of the CDEKF, [[0, I], [K, D]] dt with stiff and slow parts (1-norm 9.0: five squarings)."""
+    lower = np.array([[0, 0, 0, -0.05, 0, 0], [0, -40.0, 3.0, 0, -2.0, 0.1], [0, 2.0, -900.0, 0, 0.3, -60.0]])
+    ref = expm(first_order_form(lower) * 0.01)
+    assert np.allclose(expm_second_order(lib, lower, 0.01, 1e-13), ref, rtol=1e-12, atol=1e-14)
+
+
+def test_second_order_expm_over_the_estimators_operating_range(lib):
+    """Phi = expm(F dt) at the estimator's own F (Methods II and III, the numpy reference's Jacobian by
+    differences) over the operating range: swing angles -1..2 rad, handle 0..0.6 rad, crowd 9..13 m, speeds up
+    to 0.4 rad/s and 0.5 m/s, payloads 0..150 t, rope tensions 0.8..2.5 MN, dt = 10 ms (1-norms 0.01..0.3)."""
+    from shovelsim.qa import estimator_reference as reference
+    rng = np.random.default_rng(11)
+    dt, worst, checked = 0.01, 0.0, 0
+    while checked < 200:
+        method = 2 + checked % 2
+        f = reference.f_method_ii if method == 2 else reference.f_method_iii
+        x = np.array([rng.uniform(-1, 2), rng.uniform(0.0, 0.6), rng.uniform(9, 13),
+                      rng.uniform(-0.4, 0.4), rng.uniform(-0.2, 0.2), rng.uniform(-0.5, 0.5)])
+        u = {"swing": 3.0e4, "crowd": 2.0e3, "tension": rng.uniform(0.8e6, 2.5e6), "hoist": 2.0e4}
+        M = rng.uniform(0.0, 150e3)
+        try:
+            F = reference.jacobian(lambda y: f(y, u, M), x)
+        except ValueError:  # outside the linkage's reach
+            continue
+        ref = expm(F * dt)
+        worst = max(worst, np.abs(expm_second_order(lib, F[3:], dt, 1e-12) - ref).max() / np.abs(ref).max())
+        checked += 1
+    assert worst <= 1e-12
 
 
 def test_cholesky_solve_and_log_determinant(lib):

@@ -8,9 +8,10 @@
  * of k (T_h - f_h - J_h theta_h'').
  *
  * Per filter and sample: x- = RK4 of the non-linear dynamics over the sample; P- = Phi P Phi^T + Qd with
- * Phi = expm(F dt), F = df/dx exact from the generated partial derivatives, Qd the exact white-noise-
- * acceleration covariance (plus the input noise mapped to accelerations, the same for every filter);
- * the update P = P- - W^T W, W = L^-1 H P-, S = L L^T.
+ * Phi = expm(F dt) (Taylor to a 1e-12 bound, from F's block structure), F = df/dx exact from the generated
+ * partial derivatives, Qd the exact white-noise-acceleration covariance (plus the input noise mapped to
+ * accelerations), one for every filter, at the measured state; the update P = P- - W^T W, W = L^-1 H P-,
+ * S = L L^T.
  * Probabilities in the log domain: log mu_j += log p(r_j), normalised, floored, renormalised.
  * The estimate: sum M_j mu_j (payload_mean), refined by the vertex of the parabola through the
  * accumulated log-likelihoods around their maximum (payload), whose curvature gives payload_sigma.
@@ -287,16 +288,15 @@ static void reset_bank(Instance *inst, const double z[7], const double r_diag[7]
     s->nis_count = 0;
 }
 
-/* Add to P- the process noise over dt at state x: white acceleration of density Qc (accel_noise_*) plus the
- * input noise (measured currents; Method II: the measured tension) mapped to the accelerations,
- * Qc += A^-1 b b^T A^-1 var dt per input, with A at one reference mass (the bank's middle hypothesis) for
- * every filter: were it each filter's own M, a heavier hypothesis would expect less noise and win through
- * log det S, a bias towards heavy payloads. Qc is integrated exactly over dt (white-noise acceleration).
+/* The process noise Qd over dt, one for every filter, at the measured state x: white acceleration of density
+ * Qc (accel_noise_*) plus the input noise (measured currents; Method II: the measured tension) mapped to the
+ * accelerations, Qc += A^-1 b b^T A^-1 var dt per input, with A at one reference mass (the bank's middle
+ * hypothesis): were it each filter's own M (or state), a heavier hypothesis would expect less noise and win
+ * through log det S, a bias towards heavy payloads. Qc is integrated exactly over dt (white-noise acceleration).
  * The swing and crowd torques carry their friction's uncertainty too: the model's friction at the state's
  * speed times friction_uncertainty, an error that persists (friction_time), entered with the density of a
  * first-order process of that variance and time constant at low frequency, 2 sigma^2 tau. */
-static bool add_process_noise(const Instance *inst, const double x[NX], const Inputs *u, double dt,
-                              double P_pred[NX * NX])
+static bool process_noise(const Instance *inst, const double x[NX], const Inputs *u, double dt, double Qd[NX * NX])
 {
     const Variables *v = &inst->d.v;
     const ModelState *s = &inst->d.s;
@@ -338,40 +338,46 @@ static bool add_process_noise(const Instance *inst, const double x[NX], const In
     for (int r = 0; r < 3; r++)
         for (int c = 0; c < 3; c++) {
             double q = Qc[3 * r + c];
-            P_pred[r * NX + c] += q * dt * dt * dt / 3.0;
-            P_pred[r * NX + 3 + c] += q * dt * dt / 2.0;
-            P_pred[(3 + r) * NX + c] += q * dt * dt / 2.0;
-            P_pred[(3 + r) * NX + 3 + c] += q * dt;
+            Qd[r * NX + c] = q * dt * dt * dt / 3.0;
+            Qd[r * NX + 3 + c] = Qd[(3 + r) * NX + c] = q * dt * dt / 2.0;
+            Qd[(3 + r) * NX + 3 + c] = q * dt;
         }
     return true;
 }
 
+/* Phi's truncation error bound (relative): the Taylor degree is chosen for it (linalg.h); against scipy's
+ * expm over the operating range the error is at most 4e-13 (tests/test_linalg.py). */
+#define PHI_TOLERANCE 1e-12
+
 /* The prediction of filter f for payload M over dt: RK4 of the non-linear dynamics from x, P- = Phi P Phi^T
- * + Qd with Phi = expm(F dt), F exact at x. */
-static bool predict(const Instance *inst, const Filter *f, const Inputs *u, double M, double dt, double x_pred[NX],
-                    double P_pred[NX * NX])
+ * + Qd with Phi = expm(F dt), F exact at x. Method III (tension_row not NULL): the rope tension's row
+ * dT/dx of H, at x too, so one evaluation of the partials serves both. */
+static bool predict(const Instance *inst, const Filter *f, const Inputs *u, double M, double dt, const double Qd[NX * NX],
+                    double x_pred[NX], double P_pred[NX * NX], double *tension_row)
 {
-    double f0[NX], F[NX * NX], Fdt[NX * NX], Phi[NX * NX], T1[NX * NX];
-    if (!dynamics(inst, f->x, u, M, f0, NULL, F, NULL) || !rk4(inst, f->x, f0, u, M, dt, x_pred)) return false;
-    for (int i = 0; i < NX * NX; i++) Fdt[i] = F[i] * dt;
-    if (!mat_expm(NX, Fdt, Phi)) return false;
+    double f0[NX], F[NX * NX], Phi[NX * NX], T1[NX * NX];
+    if (!dynamics(inst, f->x, u, M, f0, NULL, F, tension_row) || !rk4(inst, f->x, f0, u, M, dt, x_pred)) return false;
+    /* F = [[0, I], [d q''/dq, d q''/dq']]: Phi from its lower block row */
+    if (!mat_expm_second_order(3, F + 3 * NX, dt, PHI_TOLERANCE, Phi)) return false;
     mat_mul(NX, NX, NX, Phi, f->P, T1);
     mat_mul_bt_symmetric(NX, NX, T1, Phi, P_pred); /* Phi P Phi^T is symmetric */
-    return add_process_noise(inst, f->x, u, dt, P_pred);
+    for (int i = 0; i < NX * NX; i++) P_pred[i] += Qd[i];
+    return true;
 }
 
 /* The update of filter f from the prediction (x_pred, P_pred) with measurement z (m of them, noise
- * variances r_diag) and its log-likelihood. */
+ * variances r_diag) and its log-likelihood; Method III: h, the tension's row of H (from predict). */
 static bool correct(const Instance *inst, Filter *f, const Inputs *u, double M, const double x_pred[NX],
-                    const double P_pred[NX * NX], const double z[7], const double r_diag[7], int m, double *loglik)
+                    const double P_pred[NX * NX], const double z[7], const double r_diag[7], int m, const double h[NX],
+                    double *loglik)
 {
     /* Update. H = [I; h], h (Method III's tension row, m == 7) dT/dx: P H^T = [P | P h^T] and
      * S = H P H^T + R are written out rather than multiplied by the identity. */
-    double h[NX], hx[7], Ph[NX] = {0};
+    double hx[7], Ph[NX] = {0};
     memcpy(hx, x_pred, sizeof(double) * NX);
-    if (m == 7) { /* Method III: z[6] is the rope tension (held on a short dropout) */
+    if (m == 7) { /* Method III: z[6] is the rope tension (held on a short dropout), the model's at x- */
         double xdot[NX];
-        if (!dynamics(inst, x_pred, u, M, xdot, &hx[6], NULL, h)) return false;
+        if (!dynamics(inst, x_pred, u, M, xdot, &hx[6], NULL, NULL)) return false;
         for (int a = 0; a < NX; a++) Ph[a] = dot3(P_pred + a * NX, h) + dot3(P_pred + a * NX + 3, h + 3);
     }
     double HP[7 * NX], S[49], r[7], logdet; /* H P- (m x NX) and S = H P- H^T + R */
@@ -416,14 +422,17 @@ static bool correct(const Instance *inst, Filter *f, const Inputs *u, double M, 
     return isfinite(*loglik);
 }
 
-/* One predict-update cycle of filter j; returns false on a numerical failure. */
+/* One predict-update cycle of filter j with the process noise Qd; returns false on a numerical failure.
+ * Method III's tension row of H is taken at the filter's state before the prediction, where the partials
+ * are evaluated for F anyway: the dynamics move it by one sample's motion (docs/estimator.md). */
 static bool filter_step(Instance *inst, int j, const Inputs *u, const double z[7], const double r_diag[7], int m,
-                        double dt, double *loglik)
+                        double dt, const double Qd[NX * NX], double *loglik)
 {
     ModelState *s = &inst->d.s;
     Filter *f = &s->filter[j];
-    double M = s->bank_hypothesis[j], x_pred[NX], P_pred[NX * NX];
-    return predict(inst, f, u, M, dt, x_pred, P_pred) && correct(inst, f, u, M, x_pred, P_pred, z, r_diag, m, loglik);
+    double M = s->bank_hypothesis[j], x_pred[NX], P_pred[NX * NX], tension_row[NX];
+    return predict(inst, f, u, M, dt, Qd, x_pred, P_pred, m == 7 ? tension_row : NULL) &&
+           correct(inst, f, u, M, x_pred, P_pred, z, r_diag, m, tension_row, loglik);
 }
 
 /* Probabilities, the weighted mean and the refined (log-likelihood vertex) estimate. */
@@ -495,10 +504,11 @@ static void update_bank(Instance *inst, const Inputs *u, const double z[7], cons
 {
     Variables *v = &inst->d.v;
     ModelState *s = &inst->d.s;
-    double max_log = -INFINITY;
+    double max_log = -INFINITY, Qd[NX * NX];
+    const bool noise_ok = process_noise(inst, z, u, dt, Qd); /* at the measured state: the same for every filter */
     for (int j = 0; j < s->n; j++) {
         double ll;
-        if (!filter_step(inst, j, u, z, r_diag, m, dt, &ll)) {
+        if (!noise_ok || !filter_step(inst, j, u, z, r_diag, m, dt, Qd, &ll)) {
             /* A failed filter restarts from the measurement, with the lowest probability. */
             Filter *f = &s->filter[j];
             memcpy(f->x, z, sizeof f->x);

@@ -4,8 +4,9 @@ reference its cost is compared with.
 
 One continuous-discrete EKF step for payload hypothesis M: RK4 of the non-linear dynamics over dt,
 Phi = scipy's expm(F dt) with F by Richardson-extrapolated central differences (not the generated partial
-derivatives the FMU uses), the exact white-noise-acceleration Qd plus the input noise through A^-1 at a
-reference mass, the Kalman update with the Joseph form. SI units throughout.
+derivatives the FMU uses, nor its Taylor series for Phi), the exact white-noise-acceleration Qd plus the input
+noise through A^-1 at a reference mass and the measured state, the Kalman update with the Joseph form (Method III:
+the tension's row of H at the state before the prediction). SI units throughout.
 """
 
 from __future__ import annotations
@@ -83,7 +84,7 @@ def cdekf_step(x, Pcov, z, R, u, M, method, dt, reference_mass, hoist_gain=0.0, 
                current_noise=5.0, friction_uncertainty=0.5, friction_time=5.0):
     """One predict-update of the filter for payload M [kg] from state x, covariance Pcov to measurement z
     (q, q', and for Method III the rope tension) with noise variances R; the input noise maps through A at
-    reference_mass (the bank's middle hypothesis). hoist_gain: d torque / d current of the hoist [N m/A].
+    reference_mass (the bank's middle hypothesis) and the measured state z[:6], the same for every filter. hoist_gain: d torque / d current of the hoist [N m/A].
     The swing and crowd torque inputs' noise has the current's and their friction's: friction_uncertainty
     (relative) of the model's friction at x, persisting friction_time [s] (density 2 sigma^2 tau, per sample / dt).
     Returns (x, P, log-likelihood)."""
@@ -94,9 +95,10 @@ def cdekf_step(x, Pcov, z, R, u, M, method, dt, reference_mass, hoist_gain=0.0, 
     k4 = f(x + dt * k3, u, M)
     x_pred = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     Phi = expm(jacobian(lambda y: f(y, u, M), x) * dt)
-    A = np.array(model.mass_matrix(P, x[:3], reference_mass)).reshape(3, 3)
-    grad = np.array(model.rope(P, x[:3], x[3:])[1:4])
-    qd, k = x[3:], D["hoist_ratio"]
+    measured = np.asarray(z[:6], dtype=float)
+    A = np.array(model.mass_matrix(P, measured[:3], reference_mass)).reshape(3, 3)
+    grad = np.array(model.rope(P, measured[:3], measured[3:])[1:4])
+    qd, k = measured[3:], D["hoist_ratio"]
     persist = 2.0 * friction_time / dt * friction_uncertainty ** 2
 
     def torque_sigma(gain, drive_friction):
@@ -119,7 +121,7 @@ def cdekf_step(x, Pcov, z, R, u, M, method, dt, reference_mass, hoist_gain=0.0, 
     P_pred = Phi @ Pcov @ Phi.T + Qd
     H, hx = np.eye(6), x_pred
     if method == 3:
-        H = np.vstack([H, jacobian(lambda y: [method_iii(y, u, M)[1]], x_pred)])
+        H = np.vstack([H, jacobian(lambda y: [method_iii(y, u, M)[1]], x)])
         hx = np.append(x_pred, method_iii(x_pred, u, M)[1])
     S = H @ P_pred @ H.T + np.diag(R)
     r = z - hx
