@@ -33,6 +33,7 @@ enum { STATUS_OK = 0, STATUS_HELD = 1, STATUS_BRAKE = 2, STATUS_INVALID = 3, STA
 enum { PASS_HELD = 1, PASS_BRAKE = 2, PASS_INVALID = 4, PASS_NUMERIC = 8, PASS_FALLBACK = 16, PASS_EDGE = 32 };
 #define PASS_UNTRUSTED (PASS_BRAKE | PASS_EDGE)
 enum { BANK_PASS = 0, BANK_TARE = 1 };
+enum { COVARIANCE_PER_FILTER = 1, COVARIANCE_SHARED = 2 };
 enum { TARE_OFF = 0, TARE_OWN = 1, TARE_FROM_INPUT = 2 };
 enum { TARE_NONE = 0, TARE_CONVERGING = 1, TARE_CONVERGED = 2, TARE_DRIFTED = 3 };
 static const int STATUS_FLAG[] = {0, PASS_HELD, PASS_BRAKE, PASS_INVALID, PASS_NUMERIC, PASS_FALLBACK, PASS_EDGE};
@@ -270,6 +271,13 @@ static bool measure(Instance *inst, double z[7], double r_diag[7])
     return true; /* z[6], the rope tension, is set once the input method is chosen */
 }
 
+/* A bank's (or a failed filter's) covariance at its start: four times the measurement's. */
+static void reset_covariance(double P[NX * NX], const double r_diag[7])
+{
+    memset(P, 0, sizeof(double) * NX * NX);
+    for (int i = 0; i < NX; i++) P[i * NX + i] = 4.0 * r_diag[i];
+}
+
 static void reset_bank(Instance *inst, const double z[7], const double r_diag[7], int mode)
 {
     ModelState *s = &inst->d.s;
@@ -279,9 +287,11 @@ static void reset_bank(Instance *inst, const double z[7], const double r_diag[7]
         Filter *f = &s->filter[j];
         memset(f, 0, sizeof *f);
         memcpy(f->x, z, sizeof f->x);
-        for (int i = 0; i < NX; i++) f->P[i * NX + i] = 4.0 * r_diag[i];
+        reset_covariance(f->P, r_diag);
         f->log_mu = -log((double)s->n);
     }
+    reset_covariance(s->shared_P, r_diag);
+    s->reference = s->n / 2;
     s->bank_running = true;
     s->at_edge = false;
     s->nis_sum = 0.0;
@@ -349,38 +359,55 @@ static bool process_noise(const Instance *inst, const double x[NX], const Inputs
  * expm over the operating range the error is at most 4e-13 (tests/test_linalg.py). */
 #define PHI_TOLERANCE 1e-12
 
-/* The prediction of filter f for payload M over dt: RK4 of the non-linear dynamics from x, P- = Phi P Phi^T
- * + Qd with Phi = expm(F dt), F exact at x. Method III (tension_row not NULL): the rope tension's row
- * dT/dx of H, at x too, so one evaluation of the partials serves both. */
-static bool predict(const Instance *inst, const Filter *f, const Inputs *u, double M, double dt, const double Qd[NX * NX],
-                    double x_pred[NX], double P_pred[NX * NX], double *tension_row)
+/* F = df/dx at x (and Method III's tension row dT/dx where tension_row is not NULL) and Phi = expm(F dt):
+ * F = [[0, I], [d q''/dq, d q''/dq']], Phi from its lower block row. f0: f(x). */
+static bool transition(const Instance *inst, const double x[NX], const Inputs *u, double M, double dt, double f0[NX],
+                       double Phi[NX * NX], double *tension_row)
 {
-    double f0[NX], F[NX * NX], Phi[NX * NX], T1[NX * NX];
-    if (!dynamics(inst, f->x, u, M, f0, NULL, F, tension_row) || !rk4(inst, f->x, f0, u, M, dt, x_pred)) return false;
-    /* F = [[0, I], [d q''/dq, d q''/dq']]: Phi from its lower block row */
-    if (!mat_expm_second_order(3, F + 3 * NX, dt, PHI_TOLERANCE, Phi)) return false;
-    mat_mul(NX, NX, NX, Phi, f->P, T1);
+    double F[NX * NX];
+    return dynamics(inst, x, u, M, f0, NULL, F, tension_row) &&
+           mat_expm_second_order(3, F + 3 * NX, dt, PHI_TOLERANCE, Phi);
+}
+
+/* P- = Phi P Phi^T + Qd */
+static void propagate(const double Phi[NX * NX], const double P[NX * NX], const double Qd[NX * NX],
+                      double P_pred[NX * NX])
+{
+    double T1[NX * NX];
+    mat_mul(NX, NX, NX, Phi, P, T1);
     mat_mul_bt_symmetric(NX, NX, T1, Phi, P_pred); /* Phi P Phi^T is symmetric */
     for (int i = 0; i < NX * NX; i++) P_pred[i] += Qd[i];
+}
+
+/* The innovation r = z - h(x-) for payload M: the state itself, and (Method III, m == 7) the rope tension
+ * against the model's at x- (z[6] the measured one, held on a short dropout). */
+static bool innovation(const Instance *inst, const Inputs *u, double M, const double x_pred[NX], const double z[7],
+                       int m, double r[7])
+{
+    for (int i = 0; i < NX; i++) r[i] = z[i] - x_pred[i];
+    if (m == 7) {
+        double xdot[NX], tension;
+        if (!dynamics(inst, x_pred, u, M, xdot, &tension, NULL, NULL)) return false;
+        r[6] = z[6] - tension;
+    }
     return true;
 }
 
-/* The update of filter f from the prediction (x_pred, P_pred) with measurement z (m of them, noise
- * variances r_diag) and its log-likelihood; Method III: h, the tension's row of H (from predict). */
-static bool correct(const Instance *inst, Filter *f, const Inputs *u, double M, const double x_pred[NX],
-                    const double P_pred[NX * NX], const double z[7], const double r_diag[7], int m, const double h[NX],
-                    double *loglik)
+/* The update's gain from P- for H = [I; h] (h: Method III's tension row dT/dx, m == 7): S = H P- H^T + R = L L^T
+ * (Cholesky), W = L^-1 H P-, and P = P- - W^T W (the optimal gain's covariance, symmetric and computed as
+ * such). P H^T = [P | P h^T] and S are written out rather than multiplied by the identity; each size its own
+ * call, so the inline kernels unroll for it. */
+typedef struct {
+    int m;
+    double chol[49], W[7 * NX], logdet;
+} Gain;
+
+static bool make_gain(const double P_pred[NX * NX], const double h[NX], const double r_diag[7], int m, Gain *g,
+                      double P[NX * NX])
 {
-    /* Update. H = [I; h], h (Method III's tension row, m == 7) dT/dx: P H^T = [P | P h^T] and
-     * S = H P H^T + R are written out rather than multiplied by the identity. */
-    double hx[7], Ph[NX] = {0};
-    memcpy(hx, x_pred, sizeof(double) * NX);
-    if (m == 7) { /* Method III: z[6] is the rope tension (held on a short dropout), the model's at x- */
-        double xdot[NX];
-        if (!dynamics(inst, x_pred, u, M, xdot, &hx[6], NULL, NULL)) return false;
+    double Ph[NX] = {0}, HP[7 * NX], S[49]; /* H P- (m x NX) and S */
+    if (m == 7)
         for (int a = 0; a < NX; a++) Ph[a] = dot3(P_pred + a * NX, h) + dot3(P_pred + a * NX + 3, h + 3);
-    }
-    double HP[7 * NX], S[49], r[7], logdet; /* H P- (m x NX) and S = H P- H^T + R */
     memcpy(HP, P_pred, sizeof(double) * NX * NX);
     if (m == 7) memcpy(HP + 6 * NX, Ph, sizeof Ph); /* h P- = (P- h^T)^T, P- symmetric */
     for (int a = 0; a < NX; a++) {
@@ -388,51 +415,88 @@ static bool correct(const Instance *inst, Filter *f, const Inputs *u, double M, 
         if (m == 7) S[a * m + 6] = S[6 * m + a] = Ph[a];
     }
     if (m == 7) S[48] = dot3(h, Ph) + dot3(h + 3, Ph + 3);
-    for (int i = 0; i < m; i++) {
-        S[i * m + i] += r_diag[i];
-        r[i] = z[i] - hx[i];
-    }
-    /* With S = L L^T (Cholesky): W = L^-1 H P-, w = L^-1 r. Then x = x- + W^T w (the gain P- H^T S^-1 applied
-     * to r), P = P- - W^T W (the optimal gain's covariance, symmetric and computed as such), the NIS
-     * r^T S^-1 r = |w|^2. Each size its own call, so the inline kernels unroll for it. */
-    double S_chol[49], W[7 * NX], w[7];
+    for (int i = 0; i < m; i++) S[i * m + i] += r_diag[i];
+    g->m = m;
     if (m == 7) {
-        if (!mat_cholesky(7, S, S_chol, &logdet)) return false;
-        mat_forward_solve(7, NX, S_chol, HP, W);
-        mat_forward_solve(7, 1, S_chol, r, w);
+        if (!mat_cholesky(7, S, g->chol, &g->logdet)) return false;
+        mat_forward_solve(7, NX, g->chol, HP, g->W);
     } else {
-        if (!mat_cholesky(6, S, S_chol, &logdet)) return false;
-        mat_forward_solve(6, NX, S_chol, HP, W);
-        mat_forward_solve(6, 1, S_chol, r, w);
-    }
-    for (int i = 0; i < NX; i++) {
-        double dx = 0.0;
-        for (int c = 0; c < m; c++) dx += W[c * NX + i] * w[c];
-        f->x[i] = x_pred[i] + dx;
+        if (!mat_cholesky(6, S, g->chol, &g->logdet)) return false;
+        mat_forward_solve(6, NX, g->chol, HP, g->W);
     }
     for (int a = 0; a < NX; a++)
         for (int b = a; b < NX; b++) {
-            double s = P_pred[a * NX + b];
-            for (int c = 0; c < m; c++) s -= W[c * NX + a] * W[c * NX + b];
-            f->P[a * NX + b] = f->P[b * NX + a] = s;
+            double sum = P_pred[a * NX + b];
+            for (int c = 0; c < m; c++) sum -= g->W[c * NX + a] * g->W[c * NX + b];
+            P[a * NX + b] = P[b * NX + a] = sum;
         }
-    f->nis = 0.0;
-    for (int i = 0; i < m; i++) f->nis += w[i] * w[i];
-    *loglik = -0.5 * (f->nis + logdet + m * log(2.0 * M_PI));
+    return true;
+}
+
+/* The state's update for innovation r: with w = L^-1 r, x = x- + W^T w (the gain P- H^T S^-1 applied to r),
+ * the NIS r^T S^-1 r = |w|^2 and the log-likelihood of r. */
+static bool apply_gain(const Gain *g, const double x_pred[NX], const double r[7], double x[NX], double *nis,
+                       double *loglik)
+{
+    const int m = g->m;
+    double w[7];
+    if (m == 7) mat_forward_solve(7, 1, g->chol, r, w);
+    else mat_forward_solve(6, 1, g->chol, r, w);
+    for (int i = 0; i < NX; i++) {
+        double dx = 0.0;
+        for (int c = 0; c < m; c++) dx += g->W[c * NX + i] * w[c];
+        x[i] = x_pred[i] + dx;
+    }
+    *nis = 0.0;
+    for (int i = 0; i < m; i++) *nis += w[i] * w[i];
+    *loglik = -0.5 * (*nis + g->logdet + m * log(2.0 * M_PI));
     return isfinite(*loglik);
 }
 
-/* One predict-update cycle of filter j with the process noise Qd; returns false on a numerical failure.
- * Method III's tension row of H is taken at the filter's state before the prediction, where the partials
- * are evaluated for F anyway: the dynamics move it by one sample's motion (docs/estimator.md). */
+/* One predict-update cycle of filter j with its own covariance (covariance = 1): RK4 of the non-linear
+ * dynamics from x, P- = Phi P Phi^T + Qd with Phi = expm(F dt), F exact at x; Method III's tension row of H
+ * at x too, where the partials are evaluated for F anyway (the dynamics move it by one sample's motion,
+ * docs/estimator.md). False on a numerical failure. */
 static bool filter_step(Instance *inst, int j, const Inputs *u, const double z[7], const double r_diag[7], int m,
                         double dt, const double Qd[NX * NX], double *loglik)
 {
     ModelState *s = &inst->d.s;
     Filter *f = &s->filter[j];
-    double M = s->bank_hypothesis[j], x_pred[NX], P_pred[NX * NX], tension_row[NX];
-    return predict(inst, f, u, M, dt, Qd, x_pred, P_pred, m == 7 ? tension_row : NULL) &&
-           correct(inst, f, u, M, x_pred, P_pred, z, r_diag, m, tension_row, loglik);
+    const double M = s->bank_hypothesis[j];
+    double f0[NX], Phi[NX * NX], x_pred[NX], P_pred[NX * NX], tension_row[NX], r[7];
+    Gain g;
+    if (!transition(inst, f->x, u, M, dt, f0, Phi, m == 7 ? tension_row : NULL) ||
+        !rk4(inst, f->x, f0, u, M, dt, x_pred))
+        return false;
+    propagate(Phi, f->P, Qd, P_pred);
+    return innovation(inst, u, M, x_pred, z, m, r) && make_gain(P_pred, tension_row, r_diag, m, &g, f->P) &&
+           apply_gain(&g, x_pred, r, f->x, &f->nis, loglik);
+}
+
+/* The shared covariance (covariance = 2): one P for the bank, propagated with the reference filter's Phi
+ * (the likeliest at the previous sample, its own state and payload), and one gain for every filter. */
+static bool shared_gain(Instance *inst, const Inputs *u, const double r_diag[7], int m, double dt,
+                        const double Qd[NX * NX], Gain *g)
+{
+    ModelState *s = &inst->d.s;
+    const Filter *ref = &s->filter[s->reference];
+    double f0[NX], Phi[NX * NX], P_pred[NX * NX], tension_row[NX];
+    if (!transition(inst, ref->x, u, s->bank_hypothesis[s->reference], dt, f0, Phi, m == 7 ? tension_row : NULL))
+        return false;
+    propagate(Phi, s->shared_P, Qd, P_pred);
+    return make_gain(P_pred, tension_row, r_diag, m, g, s->shared_P);
+}
+
+/* Filter j's state with the shared gain: RK4 from x, the innovation and its likelihood. */
+static bool shared_filter_step(Instance *inst, int j, const Inputs *u, const double z[7], int m, double dt,
+                               const Gain *g, double *loglik)
+{
+    ModelState *s = &inst->d.s;
+    Filter *f = &s->filter[j];
+    const double M = s->bank_hypothesis[j];
+    double f0[NX], x_pred[NX], r[7];
+    return dynamics(inst, f->x, u, M, f0, NULL, NULL, NULL) && rk4(inst, f->x, f0, u, M, dt, x_pred) &&
+           innovation(inst, u, M, x_pred, z, m, r) && apply_gain(g, x_pred, r, f->x, &f->nis, loglik);
 }
 
 /* Probabilities, the weighted mean and the refined (log-likelihood vertex) estimate. */
@@ -506,14 +570,19 @@ static void update_bank(Instance *inst, const Inputs *u, const double z[7], cons
     ModelState *s = &inst->d.s;
     double max_log = -INFINITY, Qd[NX * NX];
     const bool noise_ok = process_noise(inst, z, u, dt, Qd); /* at the measured state: the same for every filter */
+    const bool shared = v->covariance == COVARIANCE_SHARED;
+    Gain gain;
+    const bool gain_ok = shared && noise_ok && shared_gain(inst, u, r_diag, m, dt, Qd, &gain);
+    if (shared && !gain_ok) reset_covariance(s->shared_P, r_diag);
     for (int j = 0; j < s->n; j++) {
         double ll;
-        if (!noise_ok || !filter_step(inst, j, u, z, r_diag, m, dt, Qd, &ll)) {
+        bool ok = shared ? gain_ok && shared_filter_step(inst, j, u, z, m, dt, &gain, &ll)
+                         : noise_ok && filter_step(inst, j, u, z, r_diag, m, dt, Qd, &ll);
+        if (!ok) {
             /* A failed filter restarts from the measurement, with the lowest probability. */
             Filter *f = &s->filter[j];
             memcpy(f->x, z, sizeof f->x);
-            memset(f->P, 0, sizeof f->P);
-            for (int i = 0; i < NX; i++) f->P[i * NX + i] = 4.0 * r_diag[i];
+            reset_covariance(f->P, r_diag);
             ll = -1e6;
             set_status(inst, STATUS_NUMERIC);
         }
@@ -529,7 +598,11 @@ static void update_bank(Instance *inst, const Inputs *u, const double z[7], cons
         s->filter[j].log_mu = fmax(s->filter[j].log_mu - max_log - log(sum), log_floor);
         total += exp(s->filter[j].log_mu);
     }
-    for (int j = 0; j < s->n; j++) s->filter[j].log_mu -= log(total);
+    s->reference = 0; /* the likeliest: the shared covariance's next reference */
+    for (int j = 0; j < s->n; j++) {
+        s->filter[j].log_mu -= log(total);
+        if (s->filter[j].log_mu > s->filter[s->reference].log_mu) s->reference = j;
+    }
     estimate(inst);
 }
 

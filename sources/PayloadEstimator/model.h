@@ -34,6 +34,8 @@ typedef struct {
     bool tare_edge, at_edge;              /* the latest estimate lies on its hypotheses' edge */
     int tare_count, tare_status;
     Filter filter[MAX_FILTERS];
+    double shared_P[NX * NX]; /* covariance = 2: the bank's one covariance */
+    int reference;            /* the filter whose Phi propagates it: the likeliest at the latest sample */
     double tension_mean;     /* the rope tension's running mean [N] */
     double bounce_in[2], bounce_out[2]; /* the bounce band-pass's last inputs and outputs [N] */
     double tension_var;      /* the variance of its output [N^2] */

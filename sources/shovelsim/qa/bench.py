@@ -73,15 +73,17 @@ def closed_loop_real_time_factor(scenario_file: str = "truck-loading.toml", stop
             "step_time": result.step_time}
 
 
-def estimator_cost(n_filters: int, samples: int = 200, method: int = 3) -> dict:
-    """Wall time of one estimator sample with n filters, inside a loaded swing (the bank running)."""
+def estimator_cost(n_filters: int, samples: int = 200, method: int = 3, covariance: int = 1) -> dict:
+    """Wall time of one estimator sample with n filters, inside a loaded swing (the bank running);
+    covariance: the estimator's parameter (1 per filter, 2 shared)."""
     import math
     from shovelsim.machine import kinematics
     from shovelsim import machine
     p = machine.model_parameters()
     v = machine.load()
     k, counts = v["hoist.rope_force_per_torque"], v["sensors.resolver_counts"]
-    with Fmu(fmu_path("PayloadEstimator", 2), parameters={"n_filters": n_filters, "method": method}) as est:
+    with Fmu(fmu_path("PayloadEstimator", 2), parameters={"n_filters": n_filters, "method": method,
+                                                                   "covariance": covariance}) as est:
         def feed(i):
             q = (0.3 + 0.002 * i, 0.25, 10.5)
             psi = kinematics.motors_from_q(p, q, k)

@@ -80,21 +80,26 @@ def jacobian(f, x):
     return np.array(columns).T
 
 
-def cdekf_step(x, Pcov, z, R, u, M, method, dt, reference_mass, hoist_gain=0.0, tension_noise=0.035,
-               current_noise=5.0, friction_uncertainty=0.5, friction_time=5.0):
-    """One predict-update of the filter for payload M [kg] from state x, covariance Pcov to measurement z
-    (q, q', and for Method III the rope tension) with noise variances R; the input noise maps through A at
-    reference_mass (the bank's middle hypothesis) and the measured state z[:6], the same for every filter. hoist_gain: d torque / d current of the hoist [N m/A].
-    The swing and crowd torque inputs' noise has the current's and their friction's: friction_uncertainty
-    (relative) of the model's friction at x, persisting friction_time [s] (density 2 sigma^2 tau, per sample / dt).
-    Returns (x, P, log-likelihood)."""
-    f = f_method_ii if method == 2 else f_method_iii
+def rk4(f, x, u, M, dt):
+    """x(t + dt) by RK4 of x' = f(x, u, M)."""
     k1 = f(x, u, M)
     k2 = f(x + dt / 2 * k1, u, M)
     k3 = f(x + dt / 2 * k2, u, M)
     k4 = f(x + dt * k3, u, M)
-    x_pred = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    Phi = expm(jacobian(lambda y: f(y, u, M), x) * dt)
+    return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def dynamics_of(method):
+    return f_method_ii if method == 2 else f_method_iii
+
+
+def process_noise(z, u, method, dt, reference_mass, hoist_gain=0.0, tension_noise=0.035, current_noise=5.0,
+                  friction_uncertainty=0.5, friction_time=5.0):
+    """Qd over dt, the same for every filter: white acceleration (ACCEL_NOISE) plus the input noise through A at
+    reference_mass (the bank's middle hypothesis) and the measured state z[:6]. hoist_gain: d torque / d current
+    of the hoist [N m/A]. The swing and crowd torque inputs' noise has the current's and their friction's:
+    friction_uncertainty (relative) of the model's friction, persisting friction_time [s] (density
+    2 sigma^2 tau, per sample / dt)."""
     measured = np.asarray(z[:6], dtype=float)
     A = np.array(model.mass_matrix(P, measured[:3], reference_mass)).reshape(3, 3)
     grad = np.array(model.rope(P, measured[:3], measured[3:])[1:4])
@@ -117,16 +122,53 @@ def cdekf_step(x, Pcov, z, R, u, M, method, dt, reference_mass, hoist_gain=0.0, 
     for force, sigma in inputs:
         b = np.linalg.solve(A, force)
         Qc = Qc + sigma ** 2 * dt * np.outer(b, b)
-    Qd = np.block([[Qc * dt ** 3 / 3, Qc * dt ** 2 / 2], [Qc * dt ** 2 / 2, Qc * dt]])
-    P_pred = Phi @ Pcov @ Phi.T + Qd
-    H, hx = np.eye(6), x_pred
+    return np.block([[Qc * dt ** 3 / 3, Qc * dt ** 2 / 2], [Qc * dt ** 2 / 2, Qc * dt]])
+
+
+def linearised(x, u, M, method, dt):
+    """Phi = expm(F dt) and H at x (Method III: the tension's row, at the state before the prediction)."""
+    Phi = expm(jacobian(lambda y: dynamics_of(method)(y, u, M), x) * dt)
+    H = np.eye(6)
     if method == 3:
         H = np.vstack([H, jacobian(lambda y: [method_iii(y, u, M)[1]], x)])
-        hx = np.append(x_pred, method_iii(x_pred, u, M)[1])
+    return Phi, H
+
+
+def predicted_measurement(x_pred, u, M, method):
+    return x_pred if method == 2 else np.append(x_pred, method_iii(x_pred, u, M)[1])
+
+
+def kalman_update(x_pred, P_pred, H, hx, z, R):
+    """The update with the Joseph form; returns (x, P, log-likelihood)."""
     S = H @ P_pred @ H.T + np.diag(R)
     r = z - hx
     K = P_pred @ H.T @ np.linalg.inv(S)
-    IKH = np.eye(6) - K @ H
+    IKH = np.eye(len(x_pred)) - K @ H
     P_new = IKH @ P_pred @ IKH.T + K @ np.diag(R) @ K.T
     loglik = -0.5 * (r @ np.linalg.solve(S, r) + np.linalg.slogdet(S)[1] + len(r) * math.log(2 * math.pi))
     return x_pred + K @ r, P_new, loglik
+
+
+def cdekf_step(x, Pcov, z, R, u, M, method, dt, reference_mass, **noise):
+    """One predict-update of the filter for payload M [kg] with its own covariance (the FMU's covariance = 1)
+    from state x, covariance Pcov to measurement z (q, q', and for Method III the rope tension) with noise
+    variances R; the process noise as process_noise (its keywords in noise). Returns (x, P, log-likelihood)."""
+    Phi, H = linearised(x, u, M, method, dt)
+    x_pred = rk4(dynamics_of(method), x, u, M, dt)
+    P_pred = Phi @ Pcov @ Phi.T + process_noise(z, u, method, dt, reference_mass, **noise)
+    return kalman_update(x_pred, P_pred, H, predicted_measurement(x_pred, u, M, method), z, R)
+
+
+def shared_bank_step(states, Pcov, z, R, u, hypotheses, reference, method, dt, reference_mass, **noise):
+    """One predict-update of a bank sharing one covariance (the FMU's covariance = 2): Pcov propagated with Phi
+    and H of filter `reference` (its state and payload), one gain, every filter's own RK4 prediction and
+    innovation. Returns (states, P, log-likelihoods)."""
+    Phi, H = linearised(states[reference], u, hypotheses[reference], method, dt)
+    P_pred = Phi @ Pcov @ Phi.T + process_noise(z, u, method, dt, reference_mass, **noise)
+    updated, logliks, P_new = [], [], None
+    for x, M in zip(states, hypotheses):
+        x_pred = rk4(dynamics_of(method), x, u, M, dt)
+        x_new, P_new, loglik = kalman_update(x_pred, P_pred, H, predicted_measurement(x_pred, u, M, method), z, R)
+        updated.append(x_new)
+        logliks.append(loglik)
+    return updated, P_new, logliks
