@@ -249,7 +249,6 @@ def test_the_fmu_validates_and_keeps_the_rigid_plants_interface():
             assert exudyn[name].causality == var.causality and exudyn[name].type == var.type, name
             assert (exudyn[name].unit or None) == (var.unit or None), name
     md = read_model_description(str(path))
-    assert not md.coSimulation.canGetAndSetFMUstate  # declared unsupported
     rigid_md = read_model_description(str(build.fmu_path("ShovelPlantRigid", 2)))
     assert (md.defaultExperiment.stopTime, md.defaultExperiment.stepSize) == (
         rigid_md.defaultExperiment.stopTime, rigid_md.defaultExperiment.stepSize)  # the rigid plant's
@@ -257,7 +256,7 @@ def test_the_fmu_validates_and_keeps_the_rigid_plants_interface():
 
 def test_the_fmi3_fmu_validates_and_declares_what_the_fmi2_one_does():
     """FMI 3.0 (pythonfmu3): the same variables, causalities, units, bounds and default experiment as the FMI 2.0
-    FMU, the independent variable time besides, and no FMU state either."""
+    FMU, the independent variable time besides, and the FMU state as well."""
     from fmpy import read_model_description
     from fmpy.validation import validate_fmu
     from shovelsim.codegen import build
@@ -273,7 +272,7 @@ def test_the_fmi3_fmu_validates_and_declares_what_the_fmi2_one_does():
         other = three[name]
         assert (other.causality, other.type, other.unit, other.min, other.max, other.description) == (
             var.causality, kind[var.type], var.unit, var.min, var.max, var.description), name
-    assert not md3.coSimulation.canGetAndSetFMUstate and md3.coSimulation.canHandleVariableCommunicationStepSize
+    assert md3.coSimulation.canGetAndSetFMUstate and md3.coSimulation.canHandleVariableCommunicationStepSize
     assert (md3.defaultExperiment.stopTime, md3.defaultExperiment.stepSize) == (
         md2.defaultExperiment.stopTime, md2.defaultExperiment.stepSize)
 
@@ -288,6 +287,66 @@ def test_the_fmi3_fmu_moves_as_the_fmi2_one():
     assert runs[0]["theta1"][-1] > 0.1  # it swung
     for name in names:
         assert np.array_equal(runs[0][name], runs[1][name]), name
+
+
+def test_a_restored_plant_continues_as_the_saved_one_to_the_bit():
+    """ExudynShovel.get_state / set_state, through JSON: 2 s after the restore repeat the saved run's every output
+    exactly, across dig resistance, a payload put in, the brake set, slipping, locked and released."""
+    import json
+    plant = ExudynShovel(exudyn_parameters())
+
+    def run(k0, n):
+        out = []
+        for k in range(k0, k0 + n):
+            plant.set_inputs(swing_torque=4e4 * np.sin(0.005 * k), crowd_torque=2e3, hoist_torque=2.2e4 * (1 + 0.1 * np.sin(0.03 * k)),
+                             hoist_brake=150 <= k < 220, payload_mass=5e4 if k > 120 else 0.0,
+                             dig_resistance=1e5 if k < 110 else 0.0)
+            plant.step(0.01)
+            values = plant.outputs()
+            out.append([values[name] for name in sorted(values)])
+        return np.array(out)
+
+    run(0, 100)
+    state = json.loads(json.dumps(plant.get_state()))
+    first = run(100, 200)
+    assert np.ptp(first[:, 0]) > 0  # it moved
+    plant.set_state(state)
+    assert np.array_equal(run(100, 200), first)
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_the_fmu_state_get_set_and_serialize_continue_to_the_bit(version):
+    """The FMU's state (fmpy): after a restore, and after serializing it to bytes and restoring those into a second
+    instance, the next second's outputs are the saved run's, across a brake set and locked; the model description
+    says so."""
+    from conftest import fmu
+    with fmu("ShovelPlantExudyn", version) as s, fmu("ShovelPlantExudyn", version) as other:
+        assert s.model_description.coSimulation.canGetAndSetFMUstate
+        assert s.model_description.coSimulation.canSerializeFMUstate
+        outputs = [v.name for v in s.model_description.modelVariables
+                   if v.causality == "output" and v.type in ("Real", "Float64")]
+        get_state, set_state = ((s.slave.getFMUState, s.slave.setFMUState) if version == 3 else
+                                (s.slave.getFMUstate, s.slave.setFMUstate))
+
+        def run(instance, k0, n):
+            out = []
+            for k in range(k0, k0 + n):
+                instance.set(hoist_brake=k >= 60, swing_torque=4e4, crowd_torque=500.0)
+                instance.step(0.01)
+                out.append(instance.get(*outputs))
+            return np.array(out)
+
+        run(s, 0, 50)
+        state, saved_time = get_state(), s.time
+        blob = s.slave.serializeFMUState(state) if version == 3 else s.slave.serializeFMUstate(state)
+        first = run(s, 50, 100)
+        set_state(state)
+        s.time = saved_time
+        assert np.array_equal(run(s, 50, 100), first)
+        restored = (other.slave.deserializeFMUState(blob) if version == 3 else other.slave.deSerializeFMUstate(blob))
+        (other.slave.setFMUState if version == 3 else other.slave.setFMUstate)(restored)
+        other.time = saved_time
+        assert np.array_equal(run(other, 50, 100), first)
 
 
 def test_scenarios_differ_only_in_the_plant():

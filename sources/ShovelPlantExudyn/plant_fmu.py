@@ -5,9 +5,9 @@ both versions write alike (units, the vendor annotation).
 Its inputs and outputs are declared by the rigid plant's interface (plant_interface.json in the resources, written
 from sources/ShovelPlantRigid/interface.toml at build time), so names, units and descriptions are the same by
 construction. Parameters: the Exudyn-specific ones below, defaults from the machine file (parameters.json, written
-at build time). One persistent Exudyn solver is advanced per doStep. FMU state get/set is not supported (declared so
-in the model description): Exudyn restores positions, velocities and accelerations, but not the generalized-alpha
-integrator's algorithmic accelerations, so a restored run would not continue as the saved one.
+at build time). One persistent Exudyn solver is advanced per doStep. The FMU state (get, set, serialize) is the
+variables' values and the plant's state (exudyn_plant.ExudynShovel.get_state: Exudyn's system state with its
+accelerations, which is all the trapezoidal integrator carries), so a restored run continues as the saved one did.
 """
 
 import json
@@ -39,6 +39,25 @@ class PlantCore:
         """Log at error level (the importer sees why), then fail the call."""
         self.log(message, self.error_status, "logStatusError")
         raise RuntimeError(message)
+
+    PLANT_STATE = "_plant_state"  # the FMU state's entry for the plant (not a variable's name)
+
+    def _get_fmu_state(self):
+        """The FMU state: the variables (pythonfmu's part) and the plant's, as JSON-exact numbers and lists."""
+        state = super()._get_fmu_state()
+        state[self.PLANT_STATE] = self.plant.get_state() if self.plant is not None else None
+        return state
+
+    def _set_fmu_state(self, state):
+        state = dict(state)
+        plant = state.pop(self.PLANT_STATE, None)
+        super()._set_fmu_state(state)
+        if plant is None:
+            self.plant = None  # saved before initialisation: as then
+            return
+        if self.plant is None:  # restored into an instance not yet initialised: its plant from the parameters
+            self.build_plant(f"{self.fmi}SetFMUstate")
+        self.plant.set_state(plant)
 
     def exit_initialization_mode(self):
         self.build_plant(f"{self.fmi}ExitInitializationMode")

@@ -57,8 +57,6 @@ class ShovelPlantExudyn(PlantCore, Fmi2Slave):
     def to_xml(self, model_options=dict()):
         root = super().to_xml(model_options)
         cosim = root.find("CoSimulation")
-        cosim.set("canGetAndSetFMUstate", "false")  # plant_fmu's docstring says why
-        cosim.set("canSerializeFMUstate", "false")
         used = {v.unit for v in self.vars.values() if isinstance(v, RealWithUnit) and v.unit}
         root.insert(list(root).index(cosim) + 1, self.unit_definitions(used))
         root.set("generationTool", self.tool["generation_tool"])

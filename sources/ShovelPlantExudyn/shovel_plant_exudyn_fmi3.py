@@ -54,8 +54,6 @@ class ShovelPlantExudyn(PlantCore, Fmi3Slave):
     def to_xml(self, model_options=dict()):
         root = super().to_xml(model_options)
         cosim = root.find("CoSimulation")
-        cosim.set("canGetAndSetFMUState", "false")  # plant_fmu's docstring says why
-        cosim.set("canSerializeFMUState", "false")
         cosim.set("canHandleVariableCommunicationStepSize", "true")
         used = {v.unit for v in self.vars.values() if isinstance(v, Float64) and v.unit}
         root.insert(list(root).index(cosim) + 1, self.unit_definitions(used))

@@ -211,7 +211,9 @@ def build_python_fmu(name: str = "ShovelPlantExudyn", fmi_version: int = 2) -> P
     dest.mkdir(parents=True, exist_ok=True)
     project = ["plant_fmu.py", "exudyn_plant.py", "shovel_model_generated.py", "plant_interface.json",
                "parameters.json", "units.json", "tool.json"]
-    result = subprocess.run([sys.executable, "-m", tool, "build", "-f", script_name, "-d", str(dest), *project],
+    # --handle-state, --serialize-state: the FMU state is PlantCore's (the variables and the plant's own)
+    result = subprocess.run([sys.executable, "-m", tool, "build", "-f", script_name, "-d", str(dest),
+                             "--handle-state", "--serialize-state", *project],
                             cwd=stage_dir, capture_output=True, text=True)
     built = dest / f"{name}.fmu"
     if result.returncode != 0 or not built.exists():

@@ -261,7 +261,14 @@ class ExudynShovel:
         ti.numberOfSteps = 1
         ti.endTime = internal_step
         ti.newton.useModifiedNewton = True
-        ti.generalizedAlpha.spectralRadius = 0.8
+        # The trapezoidal rule (Newmark, beta 1/4, gamma 1/2) with index-2 constraints, not the generalized-alpha
+        # method: it has no algorithmic accelerations beside the system's, so the system state (coordinates,
+        # rates, accelerations) is all there is to save and restore (get_state); second order as well, and the
+        # rope's own damping is physical. Its motion agrees with generalized-alpha (spectral radius 0.8) to
+        # 1e-8 rad over a second of swinging (docs/plant-exudyn.md).
+        alpha = ti.generalizedAlpha
+        alpha.useNewmark, alpha.newmarkBeta, alpha.newmarkGamma = True, 0.25, 0.5
+        alpha.useIndex2Constraints = True
         ti.verboseMode = 0
         self.settings.solution.file.write = False
         self.settings.solution.sensors.writePeriod = 1e9
@@ -272,6 +279,43 @@ class ExudynShovel:
         self.theta1 = theta1
         self.unwrapped_theta1 = theta1
         self.hoist_offset = k * (p["rope_reference"] - p["rope_variable_length_start"])
+
+    # -- state: everything the next step depends on --------------------------------------------------------
+    _OWN_STATE = ("time", "last_drum_speed", "theta1", "unwrapped_theta1", "locked", "payload_set")
+
+    def _configurations(self):
+        c = self.exu.ConfigurationType
+        return {"current": c.Current, "start_of_step": c.StartOfStep}
+
+    def get_state(self) -> dict:
+        """The plant's state as plain numbers and lists (JSON keeps them exactly): Exudyn's system state
+        (coordinates, rates, algebraic and data coordinates) and accelerations in the current and start-of-step
+        configurations, the solver's time and step count, the brake's lock, the payload's mass, the inputs and
+        the plant's own bookkeeping."""
+        data, it = self.mbs.systemData, self.solver.it
+        system = {name: {"state": [np.asarray(x, dtype=float).tolist() for x in data.GetSystemState(configuration=c)],
+                         "accelerations": np.asarray(data.GetODE2Coordinates_tt(configuration=c), dtype=float).tolist()}
+                  for name, c in self._configurations().items()}
+        return {"system": system, "solver": [it.currentTime, it.startTime, it.currentStepIndex],
+                "brake": [float(self.mbs.GetObjectParameter(self.brake, "offset")),
+                          bool(self.mbs.GetObjectParameter(self.brake, "activeConnector"))],
+                "inputs": dict(self.inputs), "own": {k: getattr(self, k) for k in self._OWN_STATE}}
+
+    def set_state(self, state: dict) -> None:
+        """Restore a get_state() of this plant (the same parameters): the next steps repeat the saved run's."""
+        data, it = self.mbs.systemData, self.solver.it
+        for name, c in self._configurations().items():
+            saved = state["system"][name]
+            data.SetSystemState([np.array(x, dtype=float) for x in saved["state"]], configuration=c)
+            data.SetODE2Coordinates_tt(np.array(saved["accelerations"], dtype=float), configuration=c)
+        it.currentTime, it.startTime, it.currentStepIndex = state["solver"]
+        offset, locked = state["brake"]
+        self.mbs.SetObjectParameter(self.brake, "offset", offset)
+        self.mbs.SetObjectParameter(self.brake, "activeConnector", locked)
+        self.inputs.update(state["inputs"])
+        for key, value in state["own"].items():
+            setattr(self, key, value)
+        self.mbs.SetObjectParameter(self.bPayload, "mass", self.payload_set)
 
     # -- connector laws, recorded once as symbolic expressions (a connector's force opposes its coordinate) --
     def _swing_torque(self, rotation, angular_velocity):
