@@ -269,6 +269,9 @@ class ExudynShovel:
         alpha = ti.generalizedAlpha
         alpha.useNewmark, alpha.newmarkBeta, alpha.newmarkGamma = True, 0.25, 0.5
         alpha.useIndex2Constraints = True
+        # Eigen's dense LU for the Newton matrix (73 x 73): a doStep of one internal step, which factorizes it once,
+        # costs about half what it does with Exudyn's default dense solver (docs/plant-exudyn.md)
+        self.settings.linearSolver.solverType = exu.LinearSolverType.EigenDense
         ti.verboseMode = 0
         self.settings.solution.file.write = False
         self.settings.solution.sensors.writePeriod = 1e9
