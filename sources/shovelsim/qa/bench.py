@@ -73,7 +73,7 @@ def closed_loop_real_time_factor(scenario_file: str = "truck-loading.toml", stop
             "step_time": result.step_time}
 
 
-def estimator_cost(n_filters: int, samples: int = 200, method: int = 3, covariance: int = 1) -> dict:
+def estimator_cost(n_filters: int, samples: int = 200, method: int = 3, covariance: int = 2) -> dict:
     """Wall time of one estimator sample with n filters, inside a loaded swing (the bank running);
     covariance: the estimator's parameter (1 per filter, 2 shared)."""
     import math
@@ -194,7 +194,7 @@ def main() -> None:
               f"{r['iterations_median']:12.1f} {r['iterations_max']:9d}")
         table.append((f"processor, solver {solver}: us per sample (iterations median/max)",
                       f"{r['us_per_sample']:.2f} ({r['iterations_median']:.0f}/{r['iterations_max']})"))
-    print("\nPayloadEstimator (Method III, the costliest), one 10 ms sample inside a loaded swing")
+    print("\nPayloadEstimator (Method III, the costliest; the shared covariance), one 10 ms sample inside a loaded swing")
     print(f"{'n':>5} {'us/sample':>10} {'us/filter':>10} {'real-time factor at 100 Hz':>27}")
     for n in (8, 16, 32, 64, 128):
         r = estimator_cost(n)
@@ -202,12 +202,16 @@ def main() -> None:
         table.append((f"estimator step, n = {n}: us (real-time factor at 100 Hz)",
                       f"{r['us_per_sample']:.0f} ({r['real_time_factor']:.1f})"))
     for method in (2, 3):
-        c_cost = estimator_cost(64, method=method)["us_per_sample"] * 1e-6
-        numpy_cost = numpy_bank_cost(64, method=method)
-        print(f"  Method {'II' if method == 2 else 'III'}, n = 64: C {c_cost * 1e6:.0f} us, numpy reference "
-              f"{numpy_cost * 1e3:.1f} ms: {numpy_cost / c_cost:.0f}x")
-        table.append((f"estimator, Method {'II' if method == 2 else 'III'}, n = 64: numpy reference / C (same step)",
-                      f"{numpy_cost / c_cost:.0f}x"))
+        name = "II" if method == 2 else "III"
+        shared = estimator_cost(64, method=method, covariance=2)["us_per_sample"] * 1e-6
+        own = estimator_cost(64, method=method, covariance=1)["us_per_sample"] * 1e-6
+        numpy_cost = numpy_bank_cost(64, method=method)  # every filter its own covariance, as covariance = 1
+        print(f"  Method {name}, n = 64: C {shared * 1e6:.0f} us with the shared covariance, {own * 1e6:.0f} us with "
+              f"every filter its own ({own / shared:.1f}x); numpy reference of the latter {numpy_cost * 1e3:.1f} ms: "
+              f"{numpy_cost / own:.0f}x")
+        table.append((f"estimator, Method {name}, n = 64: us a sample, shared covariance (each its own)",
+                      f"{shared * 1e6:.0f} ({own * 1e6:.0f})"))
+        table.append((f"estimator, Method {name}, n = 64: numpy reference / C (same step)", f"{numpy_cost / own:.0f}x"))
     print("\nclosed loop, 30 s of truck loading (fmpy master, 1 ms base step), where the wall time goes, "
           "and each FMU's cost per doStep")
     for scenario_file in ("truck-loading.toml", "truck-loading-exudyn.toml"):
