@@ -56,14 +56,14 @@ def inputs_for(x_true, swing_current, crowd_current, tension):
     return fmu_inputs, counts, speeds
 
 
-@pytest.mark.parametrize("covariance", [1, 2])
+@pytest.mark.parametrize("groups", [2, 1])
 @pytest.mark.parametrize("method", [2, 3])
-def test_one_cdekf_step_matches_an_independent_numpy_implementation(method, covariance):
+def test_one_cdekf_step_matches_an_independent_numpy_implementation(method, groups):
     """Reset and one predict-update of a two-filter bank against numpy (shovelsim.qa.estimator_reference): RK4, F
     by central differences (the FMU's F is generated from the sympy model's partials), scipy's expm (the FMU's
     Taylor series), the exact white-noise-acceleration Qd, the Kalman update in the Joseph form; Method III with
-    the tension's row in H. Each filter its own covariance (1), or one shared at the reference filter (2: the
-    middle hypothesis after a reset)."""
+    the tension's row in H. Each filter its own covariance (covariance_groups 2), or one shared (1) at the
+    reference filter (the middle hypothesis after a reset)."""
     from shovelsim.codegen import drive_tables
     hypotheses = (60000.0, 100000.0)
     dt = 0.01
@@ -75,7 +75,7 @@ def test_one_cdekf_step_matches_an_independent_numpy_implementation(method, cova
          "hoist": hoist_motors * drive_tables.interpolate(hoist_current, field)}
     hoist_gain = hoist_motors * (drive_tables.interpolate(hoist_current + 1, field)
                                  - drive_tables.interpolate(hoist_current - 1, field)) / 2
-    with fmu("PayloadEstimator", method=method, covariance=covariance, hypotheses="60000, 100000",
+    with fmu("PayloadEstimator", method=method, covariance_groups=groups, hypotheses="60000, 100000",
              tension_noise=0.035) as est:
         in1, c1, s1 = inputs_for(x1, 1200.0, 300.0, tension)
         est.set(**in1, hoist_current=hoist_current)
@@ -93,7 +93,7 @@ def test_one_cdekf_step_matches_an_independent_numpy_implementation(method, cova
     if method == 3:
         z2, R2 = np.append(z2, tension), np.append(R2, (0.035 * tension) ** 2)
     posterior, logliks = [], []
-    if covariance == 1:
+    if groups == 2:
         for M in hypotheses:
             x, _, loglik = reference.cdekf_step(z1.copy(), np.diag(4 * R1), z2, R2, u, M, method, dt,
                                                 reference_mass=hypotheses[1], hoist_gain=hoist_gain)
@@ -187,20 +187,21 @@ def test_with_a_rigid_rope_the_bounce_allowance_changes_method_ii_by_less_than_a
         assert abs(with_allowance - without) < 2e-3 * row["payload_true"], row["pass"]
 
 
-def test_the_shared_covariance_reads_as_every_filter_its_own():
-    """The rigid plant, default noise and friction, the first two passes: every method's per-pass estimate with one
-    covariance for the bank (covariance 2, the default) within 0.1 % of the payload of the bank of independent EKFs
-    (covariance 1, the published algorithm: the oracle). Measured: 0.02 % at most."""
+@pytest.mark.parametrize("groups", [8, 1])
+def test_fewer_covariances_read_as_every_filter_its_own(groups):
+    """The rigid plant, default noise and friction, the first two passes: every method's per-pass estimate with 8
+    covariance groups (the default) and with one covariance for the bank, within 0.1 % of the payload of the bank
+    of independent EKFs (covariance_groups = n_filters, the published algorithm: the oracle)."""
     names = ("method_ii", "method_iii", "motor_current")
     estimates = {}
-    for covariance in (1, 2):
-        sc = scenario.load(scenario.default_scenario(), {f"{name}.covariance": covariance for name in names})
+    for count in (64, groups):
+        sc = scenario.load(scenario.default_scenario(), {f"{name}.covariance_groups": count for name in names})
         sc.stop_time = 50.0
         rows = [r for r in report_run.passes(master.run(sc, progress=False)) if r["estimates"]["method_ii"]["detected"]]
-        estimates[covariance] = [(r["payload_true"], [r["estimates"][n]["payload_estimate"] for n in names]) for r in rows]
-    assert len(estimates[1]) == len(estimates[2]) >= 2
-    for (truth, own), (_, shared) in zip(estimates[1], estimates[2]):
-        assert np.allclose(shared, own, rtol=0, atol=1e-3 * truth), (truth, own, shared)
+        estimates[count] = [(r["payload_true"], [r["estimates"][n]["payload_estimate"] for n in names]) for r in rows]
+    assert len(estimates[64]) == len(estimates[groups]) >= 2
+    for (truth, own), (_, fewer) in zip(estimates[64], estimates[groups]):
+        assert np.allclose(fewer, own, rtol=0, atol=1e-3 * truth), (truth, own, fewer)
 
 
 @pytest.fixture(scope="module")

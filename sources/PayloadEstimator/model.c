@@ -33,7 +33,6 @@ enum { STATUS_OK = 0, STATUS_HELD = 1, STATUS_BRAKE = 2, STATUS_INVALID = 3, STA
 enum { PASS_HELD = 1, PASS_BRAKE = 2, PASS_INVALID = 4, PASS_NUMERIC = 8, PASS_FALLBACK = 16, PASS_EDGE = 32 };
 #define PASS_UNTRUSTED (PASS_BRAKE | PASS_EDGE)
 enum { BANK_PASS = 0, BANK_TARE = 1 };
-enum { COVARIANCE_PER_FILTER = 1, COVARIANCE_SHARED = 2 };
 enum { TARE_OFF = 0, TARE_OWN = 1, TARE_FROM_INPUT = 2 };
 enum { TARE_NONE = 0, TARE_CONVERGING = 1, TARE_CONVERGED = 2, TARE_DRIFTED = 3 };
 static const int STATUS_FLAG[] = {0, PASS_HELD, PASS_BRAKE, PASS_INVALID, PASS_NUMERIC, PASS_FALLBACK, PASS_EDGE};
@@ -271,7 +270,16 @@ static bool measure(Instance *inst, double z[7], double r_diag[7])
     return true; /* z[6], the rope tension, is set once the input method is chosen */
 }
 
-/* A bank's (or a failed filter's) covariance at its start: four times the measurement's. */
+/* The bank's covariances (docs/estimator.md): the hypotheses in covariance_groups contiguous groups, each with one
+ * covariance P and one gain. Group g holds filters group_start(g) .. group_start(g + 1) - 1. */
+static int groups(const Instance *inst)
+{
+    return inst->d.v.covariance_groups < inst->d.s.n ? inst->d.v.covariance_groups : inst->d.s.n;
+}
+
+static int group_start(const Instance *inst, int g) { return g * inst->d.s.n / groups(inst); }
+
+/* A bank's covariance at its start (and a failed group's): four times the measurement's. */
 static void reset_covariance(double P[NX * NX], const double r_diag[7])
 {
     memset(P, 0, sizeof(double) * NX * NX);
@@ -287,11 +295,12 @@ static void reset_bank(Instance *inst, const double z[7], const double r_diag[7]
         Filter *f = &s->filter[j];
         memset(f, 0, sizeof *f);
         memcpy(f->x, z, sizeof f->x);
-        reset_covariance(f->P, r_diag);
         f->log_mu = -log((double)s->n);
     }
-    reset_covariance(s->shared_P, r_diag);
-    s->reference = s->n / 2;
+    for (int g = 0; g < groups(inst); g++) {
+        reset_covariance(s->group_P[g], r_diag);
+        s->group_reference[g] = (group_start(inst, g) + group_start(inst, g + 1)) / 2; /* its middle */
+    }
     s->bank_running = true;
     s->at_edge = false;
     s->nis_sum = 0.0;
@@ -453,50 +462,36 @@ static bool apply_gain(const Gain *g, const double x_pred[NX], const double r[7]
     return isfinite(*loglik);
 }
 
-/* One predict-update cycle of filter j with its own covariance (covariance = 1): RK4 of the non-linear
- * dynamics from x, P- = Phi P Phi^T + Qd with Phi = expm(F dt), F exact at x; Method III's tension row of H
- * at x too, where the partials are evaluated for F anyway (the dynamics move it by one sample's motion,
- * docs/estimator.md). False on a numerical failure. */
-static bool filter_step(Instance *inst, int j, const Inputs *u, const double z[7], const double r_diag[7], int m,
-                        double dt, const double Qd[NX * NX], double *loglik)
+
+/* Group g's gain: its P- = Phi P Phi^T + Qd with Phi = expm(F dt), F exact at the state of its reference filter
+ * (the group's likeliest at the previous sample; its middle after a reset) for that filter's payload, and
+ * Method III's tension row of H there too, where the partials are evaluated anyway (the dynamics move the state
+ * by one sample's motion before the update, docs/estimator.md); P updated. f0: f(x) of the reference filter. */
+static bool group_gain(Instance *inst, int g, const Inputs *u, const double r_diag[7], int m, double dt,
+                       const double Qd[NX * NX], Gain *gain, double f0[NX])
+{
+    ModelState *s = &inst->d.s;
+    const int ref = s->group_reference[g];
+    double Phi[NX * NX], P_pred[NX * NX], tension_row[NX];
+    if (!transition(inst, s->filter[ref].x, u, s->bank_hypothesis[ref], dt, f0, Phi, m == 7 ? tension_row : NULL))
+        return false;
+    propagate(Phi, s->group_P[g], Qd, P_pred);
+    return make_gain(P_pred, tension_row, r_diag, m, gain, s->group_P[g]);
+}
+
+/* Filter j with its group's gain: RK4 of the non-linear dynamics from x (f0: f(x) where the caller has it), the
+ * innovation, the state's update and the log-likelihood. False on a numerical failure. */
+static bool filter_step(Instance *inst, int j, const Inputs *u, const double z[7], int m, double dt,
+                        const Gain *gain, const double *f0, double *loglik)
 {
     ModelState *s = &inst->d.s;
     Filter *f = &s->filter[j];
     const double M = s->bank_hypothesis[j];
-    double f0[NX], Phi[NX * NX], x_pred[NX], P_pred[NX * NX], tension_row[NX], r[7];
-    Gain g;
-    if (!transition(inst, f->x, u, M, dt, f0, Phi, m == 7 ? tension_row : NULL) ||
-        !rk4(inst, f->x, f0, u, M, dt, x_pred))
-        return false;
-    propagate(Phi, f->P, Qd, P_pred);
-    return innovation(inst, u, M, x_pred, z, m, r) && make_gain(P_pred, tension_row, r_diag, m, &g, f->P) &&
-           apply_gain(&g, x_pred, r, f->x, &f->nis, loglik);
-}
-
-/* The shared covariance (covariance = 2): one P for the bank, propagated with the reference filter's Phi
- * (the likeliest at the previous sample, its own state and payload), and one gain for every filter. */
-static bool shared_gain(Instance *inst, const Inputs *u, const double r_diag[7], int m, double dt,
-                        const double Qd[NX * NX], Gain *g)
-{
-    ModelState *s = &inst->d.s;
-    const Filter *ref = &s->filter[s->reference];
-    double f0[NX], Phi[NX * NX], P_pred[NX * NX], tension_row[NX];
-    if (!transition(inst, ref->x, u, s->bank_hypothesis[s->reference], dt, f0, Phi, m == 7 ? tension_row : NULL))
-        return false;
-    propagate(Phi, s->shared_P, Qd, P_pred);
-    return make_gain(P_pred, tension_row, r_diag, m, g, s->shared_P);
-}
-
-/* Filter j's state with the shared gain: RK4 from x, the innovation and its likelihood. */
-static bool shared_filter_step(Instance *inst, int j, const Inputs *u, const double z[7], int m, double dt,
-                               const Gain *g, double *loglik)
-{
-    ModelState *s = &inst->d.s;
-    Filter *f = &s->filter[j];
-    const double M = s->bank_hypothesis[j];
-    double f0[NX], x_pred[NX], r[7];
-    return dynamics(inst, f->x, u, M, f0, NULL, NULL, NULL) && rk4(inst, f->x, f0, u, M, dt, x_pred) &&
-           innovation(inst, u, M, x_pred, z, m, r) && apply_gain(g, x_pred, r, f->x, &f->nis, loglik);
+    double k1[NX], x_pred[NX], r[7];
+    if (f0) memcpy(k1, f0, sizeof k1);
+    else if (!dynamics(inst, f->x, u, M, k1, NULL, NULL, NULL)) return false;
+    return rk4(inst, f->x, k1, u, M, dt, x_pred) && innovation(inst, u, M, x_pred, z, m, r) &&
+           apply_gain(gain, x_pred, r, f->x, &f->nis, loglik);
 }
 
 /* Probabilities, the weighted mean and the refined (log-likelihood vertex) estimate. */
@@ -570,25 +565,23 @@ static void update_bank(Instance *inst, const Inputs *u, const double z[7], cons
     ModelState *s = &inst->d.s;
     double max_log = -INFINITY, Qd[NX * NX];
     const bool noise_ok = process_noise(inst, z, u, dt, Qd); /* at the measured state: the same for every filter */
-    const bool shared = v->covariance == COVARIANCE_SHARED;
-    Gain gain;
-    const bool gain_ok = shared && noise_ok && shared_gain(inst, u, r_diag, m, dt, Qd, &gain);
-    if (shared && !gain_ok) reset_covariance(s->shared_P, r_diag);
-    for (int j = 0; j < s->n; j++) {
-        double ll;
-        bool ok = shared ? gain_ok && shared_filter_step(inst, j, u, z, m, dt, &gain, &ll)
-                         : noise_ok && filter_step(inst, j, u, z, r_diag, m, dt, Qd, &ll);
-        if (!ok) {
-            /* A failed filter restarts from the measurement, with the lowest probability. */
-            Filter *f = &s->filter[j];
-            memcpy(f->x, z, sizeof f->x);
-            reset_covariance(f->P, r_diag);
-            ll = -1e6;
-            set_status(inst, STATUS_NUMERIC);
+    for (int g = 0; g < groups(inst); g++) {
+        Gain gain;
+        double f0[NX];
+        const bool gain_ok = noise_ok && group_gain(inst, g, u, r_diag, m, dt, Qd, &gain, f0);
+        if (!gain_ok) reset_covariance(s->group_P[g], r_diag);
+        for (int j = group_start(inst, g); j < group_start(inst, g + 1); j++) {
+            double ll;
+            if (!gain_ok || !filter_step(inst, j, u, z, m, dt, &gain, j == s->group_reference[g] ? f0 : NULL, &ll)) {
+                /* A failed filter restarts from the measurement, with the lowest probability. */
+                memcpy(s->filter[j].x, z, sizeof s->filter[j].x);
+                ll = -1e6;
+                set_status(inst, STATUS_NUMERIC);
+            }
+            s->filter[j].loglik += ll;
+            s->filter[j].log_mu += ll;
+            max_log = fmax(max_log, s->filter[j].log_mu);
         }
-        s->filter[j].loglik += ll;
-        s->filter[j].log_mu += ll;
-        max_log = fmax(max_log, s->filter[j].log_mu);
     }
     /* Normalise in the log domain, floor, renormalise. */
     double sum = 0.0;
@@ -598,10 +591,12 @@ static void update_bank(Instance *inst, const Inputs *u, const double z[7], cons
         s->filter[j].log_mu = fmax(s->filter[j].log_mu - max_log - log(sum), log_floor);
         total += exp(s->filter[j].log_mu);
     }
-    s->reference = 0; /* the likeliest: the shared covariance's next reference */
-    for (int j = 0; j < s->n; j++) {
-        s->filter[j].log_mu -= log(total);
-        if (s->filter[j].log_mu > s->filter[s->reference].log_mu) s->reference = j;
+    for (int j = 0; j < s->n; j++) s->filter[j].log_mu -= log(total);
+    for (int g = 0; g < groups(inst); g++) { /* each group's likeliest: its next reference */
+        int *ref = &s->group_reference[g];
+        *ref = group_start(inst, g);
+        for (int j = *ref + 1; j < group_start(inst, g + 1); j++)
+            if (s->filter[j].log_mu > s->filter[*ref].log_mu) *ref = j;
     }
     estimate(inst);
 }

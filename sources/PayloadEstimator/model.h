@@ -12,7 +12,6 @@
 
 typedef struct {
     double x[NX];
-    double P[NX * NX];
     double log_mu;   /* log of the hypothesis probability (floored) */
     double loglik;   /* accumulated log-likelihood since the bank's reset (not floored) */
     double nis;      /* normalised innovation squared of the latest update */
@@ -34,8 +33,8 @@ typedef struct {
     bool tare_edge, at_edge;              /* the latest estimate lies on its hypotheses' edge */
     int tare_count, tare_status;
     Filter filter[MAX_FILTERS];
-    double shared_P[NX * NX]; /* covariance = 2: the bank's one covariance */
-    int reference;            /* the filter whose Phi propagates it: the likeliest at the latest sample */
+    double group_P[MAX_FILTERS][NX * NX]; /* each covariance group's P (covariance_groups of them) */
+    int group_reference[MAX_FILTERS];     /* the filter whose Phi propagates it: the group's likeliest */
     double tension_mean;     /* the rope tension's running mean [N] */
     double bounce_in[2], bounce_out[2]; /* the bounce band-pass's last inputs and outputs [N] */
     double tension_var;      /* the variance of its output [N^2] */
