@@ -56,14 +56,15 @@ def inputs_for(x_true, swing_current, crowd_current, tension):
     return fmu_inputs, counts, speeds
 
 
-@pytest.mark.parametrize("groups", [2, 1])
+@pytest.mark.parametrize("groups", [2, 1, 0])
 @pytest.mark.parametrize("method", [2, 3])
 def test_one_cdekf_step_matches_an_independent_numpy_implementation(method, groups):
     """Reset and one predict-update of a two-filter bank against numpy (shovelsim.qa.estimator_reference): RK4, F
     by central differences (the FMU's F is generated from the sympy model's partials), scipy's expm (the FMU's
     Taylor series), the exact white-noise-acceleration Qd, the Kalman update in the Joseph form; Method III with
     the tension's row in H. Each filter its own covariance (covariance_groups 2), or one shared (1) at the
-    reference filter (the middle hypothesis after a reset)."""
+    reference filter (the middle hypothesis after a reset); the default (0) is the shared one for Method II and
+    each its own for Method III."""
     from shovelsim.codegen import drive_tables
     hypotheses = (60000.0, 100000.0)
     dt = 0.01
@@ -93,7 +94,7 @@ def test_one_cdekf_step_matches_an_independent_numpy_implementation(method, grou
     if method == 3:
         z2, R2 = np.append(z2, tension), np.append(R2, (0.035 * tension) ** 2)
     posterior, logliks = [], []
-    if groups == 2:
+    if groups == 2 or (groups == 0 and method == 3):
         for M in hypotheses:
             x, _, loglik = reference.cdekf_step(z1.copy(), np.diag(4 * R1), z2, R2, u, M, method, dt,
                                                 reference_mass=hypotheses[1], hoist_gain=hoist_gain)
@@ -190,8 +191,8 @@ def test_with_a_rigid_rope_the_bounce_allowance_changes_method_ii_by_less_than_a
 @pytest.mark.parametrize("groups", [8, 1])
 def test_fewer_covariances_read_as_every_filter_its_own(groups):
     """The rigid plant, default noise and friction, the first two passes: every method's per-pass estimate with 8
-    covariance groups (the default) and with one covariance for the bank, within 0.1 % of the payload of the bank
-    of independent EKFs (covariance_groups = n_filters, the published algorithm: the oracle)."""
+    covariance groups and with one covariance for the bank, within 0.1 % of the payload of the bank of independent
+    EKFs (covariance_groups = n_filters, the published algorithm: the oracle)."""
     names = ("method_ii", "method_iii", "motor_current")
     estimates = {}
     for count in (64, groups):

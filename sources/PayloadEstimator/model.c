@@ -271,10 +271,14 @@ static bool measure(Instance *inst, double z[7], double r_diag[7])
 }
 
 /* The bank's covariances (docs/estimator.md): the hypotheses in covariance_groups contiguous groups, each with one
- * covariance P and one gain. Group g holds filters group_start(g) .. group_start(g + 1) - 1. */
+ * covariance P and one gain. Group g holds filters group_start(g) .. group_start(g + 1) - 1. covariance_groups 0:
+ * by the bank's input method, one for Method II (as accurate as every filter its own: the payload shows in the
+ * innovations), every filter its own where the drive torque is the input (one covariance biased those). */
 static int groups(const Instance *inst)
 {
-    return inst->d.v.covariance_groups < inst->d.s.n ? inst->d.v.covariance_groups : inst->d.s.n;
+    const ModelState *s = &inst->d.s;
+    int count = inst->d.v.covariance_groups > 0 ? inst->d.v.covariance_groups : (s->bank_method == METHOD_II ? 1 : s->n);
+    return count < s->n ? count : s->n;
 }
 
 static int group_start(const Instance *inst, int g) { return g * inst->d.s.n / groups(inst); }
@@ -801,13 +805,13 @@ static void process_sample(Instance *inst, double dt)
     }
     if (started || (return_started && v->tare_mode == TARE_OWN)) {
         s->swing_flags = 0; /* from this measurement: the next sample predicts and updates */
-        reset_bank(inst, z, r_diag, started ? BANK_PASS : BANK_TARE);
         s->bank_method = u.method;
+        reset_bank(inst, z, r_diag, started ? BANK_PASS : BANK_TARE);
     } else if (s->bank_running && u.method != s->bank_method) {
         /* The input changed (the load pin failed for good): likelihoods under another input model do not
          * compare, so the bank restarts on the new one; the pass's estimate comes from the rest of the swing. */
-        reset_bank(inst, z, r_diag, s->bank_mode);
         s->bank_method = u.method;
+        reset_bank(inst, z, r_diag, s->bank_mode);
     } else if (s->bank_running) {
         update_bank(inst, &u, z, r_diag, m, dt);
     }

@@ -73,9 +73,9 @@ def closed_loop_real_time_factor(scenario_file: str = "truck-loading.toml", stop
             "step_time": result.step_time}
 
 
-def estimator_cost(n_filters: int, samples: int = 200, method: int = 3, covariance_groups: int = 8) -> dict:
+def estimator_cost(n_filters: int, samples: int = 200, method: int = 3, covariance_groups: int = 0) -> dict:
     """Wall time of one estimator sample with n filters, inside a loaded swing (the bank running), with
-    covariance_groups covariances (the estimator's parameter; n_filters: every filter its own)."""
+    covariance_groups covariances (the estimator's parameter; n_filters: every filter its own; 0 its default)."""
     import math
     from shovelsim.machine import kinematics
     from shovelsim import machine
@@ -194,7 +194,7 @@ def main() -> None:
               f"{r['iterations_median']:12.1f} {r['iterations_max']:9d}")
         table.append((f"processor, solver {solver}: us per sample (iterations median/max)",
                       f"{r['us_per_sample']:.2f} ({r['iterations_median']:.0f}/{r['iterations_max']})"))
-    print("\nPayloadEstimator (Method III, the costliest; 8 covariance groups), one 10 ms sample inside a loaded swing")
+    print("\nPayloadEstimator (Method III, the costliest; its default: every filter its own covariance), one 10 ms sample inside a loaded swing")
     print(f"{'n':>5} {'us/sample':>10} {'us/filter':>10} {'real-time factor at 100 Hz':>27}")
     for n in (8, 16, 32, 64, 128):
         r = estimator_cost(n)
@@ -203,13 +203,14 @@ def main() -> None:
                       f"{r['us_per_sample']:.0f} ({r['real_time_factor']:.1f})"))
     for method in (2, 3):
         name = "II" if method == 2 else "III"
-        cost = {g: estimator_cost(64, method=method, covariance_groups=g)["us_per_sample"] * 1e-6 for g in (1, 8, 64)}
+        cost = {g: estimator_cost(64, method=method, covariance_groups=g)["us_per_sample"] * 1e-6 for g in (1, 64)}
         numpy_cost = numpy_bank_cost(64, method=method)  # every filter its own covariance, as 64 groups
-        print(f"  Method {name}, n = 64: C {cost[8] * 1e6:.0f} us with 8 covariance groups (the default), "
-              f"{cost[1] * 1e6:.0f} us with one, {cost[64] * 1e6:.0f} us with every filter its own; "
-              f"the numpy reference of the latter {numpy_cost * 1e3:.1f} ms: {numpy_cost / cost[64]:.0f}x")
-        table.append((f"estimator, Method {name}, n = 64: us a sample, 8 covariances (1; 64)",
-                      f"{cost[8] * 1e6:.0f} ({cost[1] * 1e6:.0f}; {cost[64] * 1e6:.0f})"))
+        print(f"  Method {name}, n = 64: C {cost[1] * 1e6:.0f} us with one covariance for the bank, "
+              f"{cost[64] * 1e6:.0f} us with every filter its own ({cost[64] / cost[1]:.1f}x; the default: "
+              f"{'the former' if method == 2 else 'the latter'}); the numpy reference of the latter "
+              f"{numpy_cost * 1e3:.1f} ms: {numpy_cost / cost[64]:.0f}x")
+        table.append((f"estimator, Method {name}, n = 64: us a sample, one covariance (each its own)",
+                      f"{cost[1] * 1e6:.0f} ({cost[64] * 1e6:.0f})"))
         table.append((f"estimator, Method {name}, n = 64: numpy reference / C (same step)", f"{numpy_cost / cost[64]:.0f}x"))
     print("\nclosed loop, 30 s of truck loading (fmpy master, 1 ms base step), where the wall time goes, "
           "and each FMU's cost per doStep")
