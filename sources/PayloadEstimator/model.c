@@ -7,11 +7,12 @@
  * tension acting directly on the links (Method II). Method III adds the rope tension as a measurement
  * of k (T_h - f_h - J_h theta_h'').
  *
- * Per filter and sample: x- = RK4 of the non-linear dynamics over the sample; P- = Phi P Phi^T + Qd with
+ * Per filter and sample: x- = RK4 of the non-linear dynamics over the sample, x+ = x- + W^T L^-1 r. Per
+ * covariance (each filter its own, or one per group of hypotheses: covariance_groups): P- = Phi P Phi^T + Qd with
  * Phi = expm(F dt) (Taylor to a 1e-12 bound, from F's block structure), F = df/dx exact from the generated
- * partial derivatives, Qd the exact white-noise-acceleration covariance (plus the input noise mapped to
- * accelerations), one for every filter, at the measured state; the update P = P- - W^T W, W = L^-1 H P-,
- * S = L L^T.
+ * partial derivatives at the group's reference filter, Qd the exact white-noise-acceleration covariance (plus
+ * the input noise mapped to accelerations), one for every filter, at the measured state; the update
+ * P = P- - W^T W, W = L^-1 H P-, S = L L^T.
  * Probabilities in the log domain: log mu_j += log p(r_j), normalised, floored, renormalised.
  * The estimate: sum M_j mu_j (payload_mean), refined by the vertex of the parabola through the
  * accumulated log-likelihoods around their maximum (payload), whose curvature gives payload_sigma.

@@ -150,8 +150,8 @@ def kalman_update(x_pred, P_pred, H, hx, z, R):
 
 
 def cdekf_step(x, Pcov, z, R, u, M, method, dt, reference_mass, **noise):
-    """One predict-update of the filter for payload M [kg] with its own covariance (the FMU's covariance = 1)
-    from state x, covariance Pcov to measurement z (q, q', and for Method III the rope tension) with noise
+    """One predict-update of the filter for payload M [kg] with its own covariance (the FMU's covariance_groups =
+    n_filters) from state x, covariance Pcov to measurement z (q, q', and for Method III the rope tension) with noise
     variances R; the process noise as process_noise (its keywords in noise). Returns (x, P, log-likelihood)."""
     Phi, H = linearised(x, u, M, method, dt)
     x_pred = rk4(dynamics_of(method), x, u, M, dt)
@@ -160,7 +160,7 @@ def cdekf_step(x, Pcov, z, R, u, M, method, dt, reference_mass, **noise):
 
 
 def shared_bank_step(states, Pcov, z, R, u, hypotheses, reference, method, dt, reference_mass, **noise):
-    """One predict-update of a bank sharing one covariance (the FMU's covariance = 2): Pcov propagated with Phi
+    """One predict-update of a bank sharing one covariance (the FMU's covariance_groups = 1): Pcov propagated with Phi
     and H of filter `reference` (its state and payload), one gain, every filter's own RK4 prediction and
     innovation. Returns (states, P, log-likelihoods)."""
     Phi, H = linearised(states[reference], u, hypotheses[reference], method, dt)
