@@ -430,9 +430,9 @@ def test_the_fmu_runs_in_a_c_host_as_in_python(tmp_path):
 
 
 def test_a_failure_inside_the_solver_is_an_error_from_do_step_not_a_hang(tmp_path):
-    """A torque that tears the model apart: fmi2DoStep returns an error within the timeout, Exudyn's reason in
-    the importer's log at error level."""
-    done, _ = c_host_run(tmp_path, {"hoist_brake": False, "swing_torque": 1e14, "hoist_torque": -1e13}, [], stop=1.0)
+    """A hoist torque that pulls the bail pin into the sheave (where the rope has no tangent): fmi2DoStep returns
+    an error within the timeout, Exudyn's reason in the importer's log at error level."""
+    done, _ = c_host_run(tmp_path, {"hoist_brake": False, "hoist_torque": 1e9}, [], stop=1.0)
     assert done.returncode == 3, (done.returncode, done.stderr)
     assert "fmi2DoStep at t = " in done.stderr and "fmi2DoStep failed" in done.stderr, done.stderr
 

@@ -3,26 +3,26 @@
 
 Self-contained (numpy and exudyn only, parameters passed in) so that it can be packed into an FMU.
 
-Bodies, in the machine frame (x forward, z up; the boom plane is the house's x-z plane):
-- house and boom: one body on a revolute joint about the vertical swing axis (its inertia about the
-  axis includes the swing motors reflected through their ratio);
-- boom-point sheave: a body on a revolute joint on the house (the report's mass and inertia); its
-  joint reaction is the load-pin force (the sheave's static weight tared out, its inertia kept);
-- saddle: a small body on a revolute joint on the house; handle and dipper: one body on a prismatic
-  joint in the saddle (frame origin at the bail pin, x along the handle); payload: a point mass fixed
-  to the handle whose mass follows the input;
+The links, in the machine frame (x forward, z up; the boom plane is the house's x-z plane), are an Exudyn
+kinematic tree in minimal coordinates (theta1, -theta2, d3), Exudyn's recursive multibody dynamics:
+- house and boom with the boom-point sheave: revolute about the vertical swing axis (its inertia about
+  the axis includes the sheave and the swing motors reflected through their ratio);
+- saddle: a small link, revolute about the house's y axis at the shipper shaft; handle and dipper:
+  prismatic along the saddle's x (frame origin at the bail pin, x along the handle), with the payload a
+  point mass at the payload's centre whose mass follows the input;
 - hoist rope: ``ReevingSystemSprings`` from the drum over the sheave to the bail pin (axial stiffness
   EA, damping from a damping ratio), paid in by a winch coordinate with the hoist motors' and drum's
   inertia reflected (J k^2), driven by k T_h, with Coulomb and viscous friction and a brake that
   stops and then locks it (a coordinate constraint switched on);
 - crowd: a coordinate carrying the crowd motor's reflected inertia (J_c k_c^2), driven by k_c T_c with
-  friction, end stops and the dig resistance, tied to the saddle-to-bail-pin distance by a stiff
-  two-point link (the rack); swing torque on the house;
+  friction, end stops and the dig resistance, tied to d3 by a stiff spring (the rack); the swing drive
+  on theta1;
 - the dig resistance, as in the rigid plant (one law, numerics.dig_speed in the machine file): against
-  the crowd motion on the crowd coordinate and against the handle's rotation as a torque on the handle.
+  the crowd motion on the crowd coordinate and against the handle's rotation on theta2.
 
 The sheaves of ``ReevingSystemSprings`` are torque free: the rope does not spin the sheave, so its
-inertia about the axle plays no part (its mass does, in the pin force under swing).
+inertia about the axle plays no part. The sheave turns with the house; the load-pin force is what holds
+it against its two rope legs and swings it (``_pin_force``).
 """
 
 from __future__ import annotations
@@ -32,21 +32,10 @@ import math
 import numpy as np
 
 GRAVITY_DIRECTION = np.array([0.0, 0.0, -1.0])
-SADDLE_MASS = 200.0     # [kg] a light body carrying the prismatic joint (part of the house's mass budget)
+SADDLE_MASS = 200.0     # [kg] a light link carrying the prismatic joint (part of the house's mass budget)
 SADDLE_INERTIA = 20.0   # [kg m^2]
-REGULARIZATION = -1.0  # negative: the rack link also carries compression (a rope would go slack)
-ROPE_REGULARIZATION = 0.1  # [N] positive: the hoist rope cannot push (at most 0.1 N of compression, then slack)
 RACK_STIFFNESS = 5.0e9  # [N/m] crowd rack and handle, axially: stiff against the rope, soft enough for 1 ms steps
-
-
-def _rot_z(angle):
-    c, s = math.cos(angle), math.sin(angle)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def _rot_y(angle):
-    c, s = math.cos(angle), math.sin(angle)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+ROPE_REGULARIZATION = 0.1  # [N] positive: the hoist rope cannot push (at most 0.1 N of compression, then slack)
 
 
 def _friction(speed, coulomb, viscous, smoothing, tanh=math.tanh):
@@ -65,11 +54,26 @@ def start_state(p: dict, model) -> dict:
             "rope_variable_length_start": rope[0]}
 
 
+def _contact_angle(c1, r1, c2, r2) -> float:
+    """Where the rope leaves circle 1 (centre c1, radius r1, in the boom plane) for circle 2: the angle of the
+    tangent point from c1. The rope wraps every circle the same way (over the sheave from the drum to the bail),
+    so this is their outer common tangent, which touches both at this angle."""
+    dx, dz = c2[0] - c1[0], c2[1] - c1[1]
+    return math.atan2(dz, dx) + math.acos((r1 - r2) / math.hypot(dx, dz))
+
+
+def rope_leg(c1, r1, c2, r2) -> tuple:
+    """Unit vector along the free rope from circle 1 to circle 2 (boom plane, x and z)."""
+    angle = _contact_angle(c1, r1, c2, r2)
+    n = (math.cos(angle), math.sin(angle))
+    dx, dz = c2[0] + r2 * n[0] - c1[0] - r1 * n[0], c2[1] + r2 * n[1] - c1[1] - r1 * n[1]
+    length = math.hypot(dx, dz)
+    return dx / length, dz / length
+
+
 def rope_angle(p: dict, bail_xz) -> float:
     """Included rope angle alpha at the sheave for a bail pin at (x, z) in the boom plane."""
-    dx, dz = bail_xz[0] - p["sheave_x"], bail_xz[1] - p["sheave_z"]
-    tangent = math.atan2(dz, dx) + math.acos(p["sheave_radius"] / math.hypot(dx, dz))
-    return tangent + math.pi / 2 - p["psi1"]
+    return _contact_angle((p["sheave_x"], p["sheave_z"]), p["sheave_radius"], bail_xz, 0.0) + math.pi / 2 - p["psi1"]
 
 
 class ExudynShovel:
@@ -85,9 +89,6 @@ class ExudynShovel:
                        "payload_mass": 0.0, "dig_resistance": 0.0}
         self.SC = exu.SystemContainer()
         self.mbs = self.SC.AddSystem()
-        self._gravity = list(GRAVITY_DIRECTION * p["gravity"])
-        self._R1 = _rot_z(p["theta1_start"])
-        self._ground = self.mbs.AddObject(self._utilities().ObjectGround())
         self._add_links(p)
         mWinch, mFixed = self._add_hoist(p)
         self._add_drives(p, mWinch, mFixed)
@@ -99,136 +100,118 @@ class ExudynShovel:
         import exudyn.utilities
         return exudyn.utilities
 
-    def _world(self, x, z):
-        """A point of the boom plane at the start, in the world frame."""
-        return list(self._R1 @ np.array([x, 0.0, z]))
-
-    def _body(self, mass, inertia, position, rotation, com=(0.0, 0.0, 0.0), gravity=True):
-        u = self._utilities()
-        inertia = u.RigidBodyInertia(mass=mass, inertiaTensor=np.diag(inertia), com=list(com)) if np.ndim(inertia) == 1 else inertia
-        made = self.mbs.CreateRigidBody(inertia=inertia, nodeType=self.exu.NodeType.RotationEulerParameters,
-                                        referencePosition=list(position), referenceRotationMatrix=rotation,
-                                        gravity=self._gravity if gravity else [0, 0, 0], returnDict=True)
-        return made["nodeNumber"], made["bodyNumber"]
-
-    def _marker(self, b, local=(0.0, 0.0, 0.0)):
-        return self.mbs.AddMarker(self._utilities().MarkerBodyRigid(bodyNumber=b, localPosition=list(local)))
+    # the links of the kinematic tree and its coordinates q = (theta1, -theta2, d3)
+    HOUSE, SADDLE, HANDLE = 0, 1, 2
 
     def _add_links(self, p: dict) -> None:
-        """House, sheave, saddle, handle with the dipper, and the payload, at the start configuration."""
-        u = self._utilities()
-        GenericJoint, RigidBodyInertia = u.GenericJoint, u.RigidBodyInertia
-        mbs, body, marker, world, R1, ground = self.mbs, self._body, self._marker, self._world, self._R1, self._ground
-        theta2, d3 = p["theta2_start"], p["d3_start"]
-        # house: revolute about z at the origin. The machine's house inertia includes the boom and its
-        # sheave; the sheave and the saddle are separate bodies here, so what they add is taken off.
-        i_z = (p["house_inertia"] + p["swing_inertia"] * p["swing_ratio"] ** 2
-               - p["sheave_mass"] * p["sheave_x"] ** 2 - p["sheave_inertia_radial"]
-               - SADDLE_MASS * p["saddle_x"] ** 2 - SADDLE_INERTIA)
-        self.nHouse, self.bHouse = body(1.0e5, [i_z, i_z, i_z], [0, 0, 0], R1, gravity=False)
-        mbs.AddObject(GenericJoint(markerNumbers=[marker(ground), marker(self.bHouse)], constrainedAxes=[1, 1, 1, 1, 1, 0]))
-        # sheave: revolute about the house's y axis
-        sheave_local = [p["sheave_x"], 0.0, p["sheave_z"]]
-        self.nSheave, self.bSheave = body(p["sheave_mass"], [p["sheave_inertia_radial"], p["sheave_inertia"],
-                                                             p["sheave_inertia_radial"]], world(*sheave_local[::2]), R1)
-        self.jSheave = mbs.AddObject(GenericJoint(markerNumbers=[marker(self.bHouse, sheave_local), marker(self.bSheave)],
-                                                  constrainedAxes=[1, 1, 1, 1, 0, 1]))
-        # saddle and handle
-        saddle_local = [p["saddle_x"], 0.0, p["saddle_z"]]
-        R2 = R1 @ _rot_y(-theta2)
-        self.nSaddle, self.bSaddle = body(SADDLE_MASS, [SADDLE_INERTIA] * 3, world(*saddle_local[::2]), R2)
-        mbs.AddObject(GenericJoint(markerNumbers=[marker(self.bHouse, saddle_local), marker(self.bSaddle)],
-                                   constrainedAxes=[1, 1, 1, 1, 0, 1]))
+        """House (with the boom and its sheave), saddle, and the handle with the dipper and the payload: a
+        kinematic tree in the minimal coordinates (theta1, -theta2, d3), at the start configuration."""
+        u, exu, mbs = self._utilities(), self.exu, self.mbs
+        # house: revolute about z. The machine's house inertia includes the boom and its sheave (which turns with
+        # the house: see _pin_force() for its share of the pin force); the saddle is a link of its own, so what
+        # it adds is taken off.
+        i_z = p["house_inertia"] + p["swing_inertia"] * p["swing_ratio"] ** 2 - SADDLE_MASS * p["saddle_x"] ** 2 - SADDLE_INERTIA
         m_h, m_d = p["handle_mass"], p["dipper_mass"]
-        c_h = np.array([-p["handle_length"] / 2, 0.0, 0.0])
-        c_d = np.array([p["dipper_com_along"], 0.0, p["dipper_com_normal"]])
-        handle = (RigidBodyInertia(mass=m_h, inertiaTensor=np.diag([1e3, p["handle_inertia"], p["handle_inertia"]]))
-                  .Translated(list(c_h)))
-        handle = handle + (RigidBodyInertia(mass=m_d, inertiaTensor=np.diag([p["dipper_inertia"]] * 3)).Translated(list(c_d)))
-        e = np.array([math.cos(theta2), 0.0, math.sin(theta2)])
-        bail = np.array(saddle_local) + d3 * e
-        self.nHandle, self.bHandle = body(0, handle, R1 @ bail, R2)
-        mbs.AddObject(GenericJoint(markerNumbers=[marker(self.bSaddle), marker(self.bHandle, [-d3, 0, 0])],
-                                   constrainedAxes=[0, 1, 1, 1, 1, 1]))
-        # payload: a point mass on the handle
-        payload_local = [p["payload_com_along"], 0.0, p["payload_com_normal"]]
+        handle = (u.RigidBodyInertia(mass=m_h, inertiaTensor=np.diag([1e3, p["handle_inertia"], p["handle_inertia"]]))
+                  .Translated([-p["handle_length"] / 2, 0.0, 0.0]))
+        self._handle_and_dipper = handle + (u.RigidBodyInertia(mass=m_d, inertiaTensor=np.diag([p["dipper_inertia"]] * 3))
+                                            .Translated([p["dipper_com_along"], 0.0, p["dipper_com_normal"]]))
+        self._payload_local = [p["payload_com_along"], 0.0, p["payload_com_normal"]]
         self.payload_set = max(1.0, p.get("payload_start", 0.0))
         self.inputs["payload_mass"] = self.payload_set
-        self.nPayload, self.bPayload = body(self.payload_set, [1.0, 1.0, 1.0],
-                                            R1 @ (bail + _rot_y(-theta2) @ np.array(payload_local)), R2)
-        mbs.AddObject(GenericJoint(markerNumbers=[marker(self.bHandle, payload_local), marker(self.bPayload)],
-                                   constrainedAxes=[1, 1, 1, 1, 1, 1]))
+        start = [p["theta1_start"], -p["theta2_start"], p["d3_start"]]
+        self.nTree = mbs.AddNode(u.NodeGenericODE2(referenceCoordinates=[0.0] * 3, initialCoordinates=start,
+                                                   initialCoordinates_t=[0.0] * 3, numberOfODE2Coordinates=3))
+        joints = [exu.JointType.RevoluteZ, exu.JointType.RevoluteY, exu.JointType.PrismaticX]
+        offsets, turns = exu.Vector3DList(), exu.Matrix3DList()
+        for offset in ([0.0, 0.0, 0.0], [p["saddle_x"], 0.0, p["saddle_z"]], [0.0, 0.0, 0.0]):
+            offsets.Append(offset)
+            turns.Append(np.eye(3))
+        self._links = [u.RigidBodyInertia(mass=1.0e5, inertiaTensor=np.diag([i_z] * 3)),
+                       u.RigidBodyInertia(mass=SADDLE_MASS, inertiaTensor=np.diag([SADDLE_INERTIA] * 3)),
+                       self._handle_inertia(self.payload_set)]
+        self.tree = mbs.AddObject(u.ObjectKinematicTree(
+            nodeNumber=self.nTree, gravity=list(GRAVITY_DIRECTION * p["gravity"]), jointTypes=joints,
+            linkParents=[-1, 0, 1], jointTransformations=turns, jointOffsets=offsets, **self._link_parameters()))
+
+    def _handle_inertia(self, payload_mass: float):
+        """The handle with the dipper and the payload (a point mass at the payload's centre, as rigidly fixed to
+        the dipper as the dipper is to the handle): one link whose mass, centre and inertia follow the payload.
+        Its frame: origin at the bail pin, x along the handle."""
+        payload = self._utilities().RigidBodyInertia(mass=payload_mass, inertiaTensor=np.eye(3)).Translated(self._payload_local)
+        return self._handle_and_dipper + payload
+
+    def _link_parameters(self) -> dict:
+        exu = self.exu
+        inertias, centres = exu.Matrix3DList(), exu.Vector3DList()
+        for link in self._links:
+            inertias.Append(link.InertiaCOM())
+            centres.Append(link.COM())
+        return {"linkInertiasCOM": inertias, "linkCOMs": centres, "linkMasses": [link.Mass() for link in self._links]}
+
+    def _set_payload(self, payload_mass: float) -> None:
+        self._links[self.HANDLE] = self._handle_inertia(payload_mass)
+        for name, value in self._link_parameters().items():
+            self.mbs.SetObjectParameter(self.tree, name, value)
+        self.payload_set = payload_mass
+
+    def _link_marker(self, link: int, local=(0.0, 0.0, 0.0)):
+        return self.mbs.AddMarker(self._utilities().MarkerKinematicTreeRigid(objectNumber=self.tree, linkNumber=link,
+                                                                             localPosition=list(local)))
+
+    def _coordinate_marker(self, node, coordinate: int = 0):
+        return self.mbs.AddMarker(self._utilities().MarkerNodeCoordinate(nodeNumber=node, coordinate=coordinate))
 
     def _add_hoist(self, p: dict):
         """The winch coordinate (the drum's inertia), its brake and the elastic rope drum -> sheave -> bail pin;
         returns the winch's and the fixed coordinate's markers."""
         u = self._utilities()
-        mbs, marker, exu = self.mbs, self._marker, self.exu
+        mbs, exu = self.mbs, self.exu
         # winch coordinate w: rope paid in [m]
         k = p["hoist_ratio"]
         self.nWinch = mbs.AddNode(u.NodeGenericODE2(referenceCoordinates=[0.0], initialCoordinates=[0.0],
                                                   initialCoordinates_t=[0.0], numberOfODE2Coordinates=1))
         mbs.AddObject(u.Mass1D(mass=p["hoist_inertia"] * k * k, nodeNumber=self.nWinch))
-        mWinch = mbs.AddMarker(u.MarkerNodeCoordinate(nodeNumber=self.nWinch, coordinate=0))
-        nFixed = mbs.AddNode(u.NodePointGround(referenceCoordinates=[0.0, 0.0, 0.0]))
-        mFixed = mbs.AddMarker(u.MarkerNodeCoordinate(nodeNumber=nFixed, coordinate=0))
+        mWinch = self._coordinate_marker(self.nWinch)
+        mFixed = self._coordinate_marker(mbs.AddNode(u.NodePointGround(referenceCoordinates=[0.0, 0.0, 0.0])))
         self.locked = bool(p.get("hoist_brake_start", True))
         self.brake = mbs.AddObject(u.CoordinateConstraint(markerNumbers=[mFixed, mWinch], offset=0.0,
                                                         activeConnector=self.locked))
-        # the rope: drum -> sheave -> bail pin, shortened by the winch coordinate
+        # the rope: drum -> sheave (both on the house) -> bail pin, shortened by the winch coordinate
         axes = exu.Vector3DList()
         for _ in range(3):
             axes.Append([0.0, 1.0, 0.0])
-        drum_local = [p["drum_x"], 0.0, p["drum_z"]]
+        points = [self._link_marker(self.HOUSE, [p["drum_x"], 0.0, p["drum_z"]]),
+                  self._link_marker(self.HOUSE, [p["sheave_x"], 0.0, p["sheave_z"]]), self._link_marker(self.HANDLE)]
         self.rope = mbs.AddObject(u.ReevingSystemSprings(
-            markerNumbers=[marker(self.bHouse, drum_local), marker(self.bSheave), marker(self.bHandle), mWinch, mFixed],
-            hasCoordinateMarkers=True, coordinateFactors=[-1.0, 0.0], stiffnessPerLength=p["rope_stiffness"],
-            dampingPerLength=0.0, referenceLength=1.0, sheavesAxes=axes,
+            markerNumbers=points + [mWinch, mFixed], hasCoordinateMarkers=True, coordinateFactors=[-1.0, 0.0],
+            stiffnessPerLength=p["rope_stiffness"], dampingPerLength=0.0, referenceLength=1.0, sheavesAxes=axes,
             sheavesRadii=[p["drum_radius"], p["sheave_radius"], 0.0], regularizationForce=ROPE_REGULARIZATION))
         return mWinch, mFixed
 
     def _add_drives(self, p: dict, mWinch, mFixed) -> None:
-        """The drives, frictions, brake, end stops and dig resistance as Exudyn connectors whose forces are
+        """The drives, frictions, brake, end stops and dig resistance as coordinate connectors whose forces are
         symbolic user functions: expression trees Exudyn evaluates in C++, so no Python runs inside
         ``SolveSteps`` (a C host's thread need not hold the interpreter). The inputs are symbolic variables
         set between steps (``_symbols``)."""
         u = self._utilities()
-        mbs, marker, exu = self.mbs, self._marker, self.exu
-        esym = exu.symbolic
-        d3, m_h, m_d = p["d3_start"], p["handle_mass"], p["dipper_mass"]
+        mbs, esym = self.mbs, self.exu.symbolic
         self._symbols = {name: esym.Real(name, 0.0) for name in
                          ("swing_torque", "crowd_torque", "hoist_torque", "dig_resistance", "braking", "d3")}
         self._symbolic_functions = []  # Exudyn keeps only a reference: the expression trees live here
-        # crowd: a coordinate c carrying the crowd motor's reflected inertia, tied to the saddle-to-bail-pin
-        # distance by a stiff two-point link (the rack) so that d3 = d3_start - c
+        # crowd: a coordinate c carrying the crowd motor's reflected inertia, tied to the handle (d3 = d3_start - c)
         self.nCrowd = mbs.AddNode(u.NodeGenericODE2(referenceCoordinates=[0.0], initialCoordinates=[0.0],
                                                   initialCoordinates_t=[0.0], numberOfODE2Coordinates=1))
         mbs.AddObject(u.Mass1D(mass=p["crowd_inertia"] * p["crowd_ratio"] ** 2, nodeNumber=self.nCrowd))
-        mCrowd = mbs.AddMarker(u.MarkerNodeCoordinate(nodeNumber=self.nCrowd, coordinate=0))
-        no_sheaves = exu.Vector3DList()
-        no_sheaves.Append([0.0, 1.0, 0.0])
-        no_sheaves.Append([0.0, 1.0, 0.0])
-        link_mass = p["crowd_inertia"] * p["crowd_ratio"] ** 2 + m_h + m_d
-        self.crowd_link = mbs.AddObject(u.ReevingSystemSprings(
-            markerNumbers=[marker(self.bSaddle), marker(self.bHandle), mCrowd, mFixed], hasCoordinateMarkers=True,
-            coordinateFactors=[-1.0, 0.0], stiffnessPerLength=RACK_STIFFNESS * d3,
-            dampingPerLength=2.0 * 0.3 * math.sqrt(RACK_STIFFNESS * link_mass) * d3, referenceLength=d3,
-            sheavesAxes=no_sheaves, sheavesRadii=[0.0, 0.0], regularizationForce=REGULARIZATION))
-        self.mHouse = marker(self.bHouse)
-        # swing: a torsional connector ground -> house about the vertical
-        swing = mbs.AddObject(u.TorsionalSpringDamper(markerNumbers=[marker(self._ground), self.mHouse]))
-        self._symbolic(swing, "springTorqueUserFunction", self._swing_torque, u)
-        crowd = mbs.AddObject(u.CoordinateSpringDamper(markerNumbers=[mFixed, mCrowd]))
-        self._symbolic(crowd, "springForceUserFunction", self._crowd_force, u)
-        hoist = mbs.AddObject(u.CoordinateSpringDamper(markerNumbers=[mFixed, mWinch]))
-        self._symbolic(hoist, "springForceUserFunction", self._hoist_force, u)
-        # the dig resistance's torque on the handle: a torsional connector house -> saddle about the house's
-        # y axis; the joint frame's z is the house's -y, the direction theta2 grows in
-        to_minus_y = [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]
-        framed = [mbs.AddMarker(u.MarkerBodyRigid(bodyNumber=body, localHT=exu.HT(rotation=to_minus_y, translation=local)))
-                  for body, local in ((self.bHouse, [p["saddle_x"], 0.0, p["saddle_z"]]), (self.bSaddle, [0.0, 0.0, 0.0]))]
-        dig = mbs.AddObject(u.TorsionalSpringDamper(markerNumbers=framed))
-        self._symbolic(dig, "springTorqueUserFunction", self._handle_dig_torque, u)
+        mCrowd = self._coordinate_marker(self.nCrowd)
+        swing_angle, handle_angle, extension = (self._coordinate_marker(self.nTree, i) for i in range(3))
+        link_mass = p["crowd_inertia"] * p["crowd_ratio"] ** 2 + p["handle_mass"] + p["dipper_mass"]
+        mbs.AddObject(u.CoordinateSpringDamper(markerNumbers=[mCrowd, extension], stiffness=RACK_STIFFNESS, offset=p["d3_start"],
+                                               damping=2.0 * 0.3 * math.sqrt(RACK_STIFFNESS * link_mass)))
+        for marker, law in ((swing_angle, self._swing_torque), (mCrowd, self._crowd_force), (mWinch, self._hoist_force),
+                            (handle_angle, self._handle_dig_torque)):
+            drive = mbs.AddObject(u.CoordinateSpringDamper(markerNumbers=[mFixed, marker]))
+            self._symbolic(drive, "springForceUserFunction", law, u)
 
     def _symbolic(self, item, name, law, u) -> None:
         """Record law(coordinate, rate) as the connector's symbolic user function."""
@@ -255,7 +238,7 @@ class ExudynShovel:
 
     def _init_solver(self, internal_step: float) -> None:
         exu, p = self.exu, self.p
-        theta1, k = p["theta1_start"], p["hoist_ratio"]
+        k = p["hoist_ratio"]
         self.settings = exu.SimulationSettings()
         ti = self.settings.timeIntegration
         ti.numberOfSteps = 1
@@ -279,12 +262,12 @@ class ExudynShovel:
         self.solver.InitializeSolver(self.mbs, self.settings)
         self.time = 0.0
         self.last_drum_speed = 0.0
-        self.theta1 = theta1
-        self.unwrapped_theta1 = theta1
         self.hoist_offset = k * (p["rope_reference"] - p["rope_variable_length_start"])
+        drum_leg = rope_leg((p["drum_x"], p["drum_z"]), p["drum_radius"], (p["sheave_x"], p["sheave_z"]), p["sheave_radius"])
+        self._to_drum = (-drum_leg[0], -drum_leg[1])  # from the sheave along the rope to the drum: fixed in the house
 
     # -- state: everything the next step depends on --------------------------------------------------------
-    _OWN_STATE = ("time", "last_drum_speed", "theta1", "unwrapped_theta1", "locked", "payload_set")
+    _OWN_STATE = ("time", "last_drum_speed", "locked", "payload_set")
 
     def _configurations(self):
         c = self.exu.ConfigurationType
@@ -318,7 +301,7 @@ class ExudynShovel:
         self.inputs.update(state["inputs"])
         for key, value in state["own"].items():
             setattr(self, key, value)
-        self.mbs.SetObjectParameter(self.bPayload, "mass", self.payload_set)
+        self._set_payload(self.payload_set)
 
     # -- connector laws, recorded once as symbolic expressions (a connector's force opposes its coordinate) --
     def _swing_torque(self, rotation, angular_velocity):
@@ -330,10 +313,10 @@ class ExudynShovel:
         return -ratio * (self._symbols["swing_torque"] - friction)
 
     def _crowd_force(self, c, c_dot):
-        """On the crowd coordinate c (d3 = d3_start - c): the crowd drive with its friction, the dig resistance
+        """On the crowd coordinate c (d3 = d3_start + c): the crowd drive with its friction, the dig resistance
         against the crowd motion and the end stops."""
         p, esym, symbols = self.p, self.exu.symbolic, self._symbols
-        d3, d3_dot = p["d3_start"] - c, -c_dot
+        d3, d3_dot = p["d3_start"] + c, c_dot
         ratio = p["crowd_ratio"]
         force = ratio * (symbols["crowd_torque"] - _friction(ratio * d3_dot, p["crowd_coulomb"], p["crowd_viscous"],
                                                              p["friction_speed"], esym.tanh))
@@ -342,7 +325,7 @@ class ExudynShovel:
                                         - p["stop_damping"] * esym.min(d3_dot, 0.0), esym.Real(0.0))
         force = force - esym.IfThenElse(d3 > p["crowd_max"], p["stop_stiffness"] * (d3 - p["crowd_max"])
                                         + p["stop_damping"] * esym.max(d3_dot, 0.0), esym.Real(0.0))
-        return force  # along d3, i.e. against c
+        return -force  # along d3 and c
 
     def _hoist_force(self, w, w_dot):
         """On the winch coordinate w (rope paid in): k (T_hoist - friction(k w') - braking T_brake tanh(k w' / v)),
@@ -355,30 +338,23 @@ class ExudynShovel:
         torque = torque - symbols["braking"] * p["brake_torque"] * esym.tanh(speed / p["friction_speed"])
         return -k * torque
 
-    def _handle_dig_torque(self, rotation, theta2_dot):
+    def _handle_dig_torque(self, minus_theta2, minus_theta2_dot):
         """The dig resistance at the bail pin against the handle's rotation, the rigid plant's law: the
-        generalized force -dig d3 tanh(d3 theta2' / dig_speed) on theta2 (d3 as at the step's start: it moves
-        less than a millimetre in a step)."""
+        generalized force -dig d3 tanh(d3 theta2' / dig_speed) on theta2, here on the tree's coordinate -theta2
+        (d3 as at the step's start: it moves less than a millimetre in a step)."""
         symbols = self._symbols
         d3 = symbols["d3"]
-        return symbols["dig_resistance"] * d3 * self.exu.symbolic.tanh(d3 * theta2_dot / self.p["dig_speed"])
+        return symbols["dig_resistance"] * d3 * self.exu.symbolic.tanh(d3 * minus_theta2_dot / self.p["dig_speed"])
 
-    def _house_omega(self):
-        return float(self.mbs.GetNodeOutput(self.nHouse, self.exu.OutputVariableType.AngularVelocity)[2])
-
-    def _crowd_state(self):
+    def _tree(self):
+        """The tree's coordinates (theta1, -theta2, d3) and their rates."""
         out = self.exu.OutputVariableType
-        rot = np.array(self.mbs.GetNodeOutput(self.nHandle, out.RotationMatrix)).reshape(3, 3)
-        e = rot[:, 0]
-        bail = np.array(self.mbs.GetNodeOutput(self.nHandle, out.Position))
-        saddle = np.array(self.mbs.GetNodeOutput(self.nSaddle, out.Position))
-        v = np.array(self.mbs.GetNodeOutput(self.nHandle, out.Velocity)) - np.array(self.mbs.GetNodeOutput(self.nSaddle, out.Velocity))
-        return float((bail - saddle) @ e), float(v @ e), rot
+        return (self.mbs.GetNodeOutput(self.nTree, out.Coordinates), self.mbs.GetNodeOutput(self.nTree, out.Coordinates_t))
 
     def _winch(self):
         out = self.exu.OutputVariableType
-        return (float(np.ravel(self.mbs.GetNodeOutput(self.nWinch, out.Coordinates))[0]),
-                float(np.ravel(self.mbs.GetNodeOutput(self.nWinch, out.Coordinates_t))[0]))
+        return (float(self.mbs.GetNodeOutput(self.nWinch, out.Coordinates)),
+                float(self.mbs.GetNodeOutput(self.nWinch, out.Coordinates_t)))
 
     # -- stepping ---------------------------------------------------------------------------------------
     def set_inputs(self, **values):
@@ -397,8 +373,7 @@ class ExudynShovel:
         mbs = self.mbs
         mass = max(1.0, self.inputs["payload_mass"])
         if abs(mass - self.payload_set) > 1e-9:
-            mbs.SetObjectParameter(self.bPayload, "mass", mass)
-            self.payload_set = mass
+            self._set_payload(mass)
         if not self.inputs["hoist_brake"]:
             self.last_drum_speed = 0.0
             if self.locked:
@@ -407,7 +382,7 @@ class ExudynShovel:
         symbols = self._symbols
         for name in ("swing_torque", "crowd_torque", "hoist_torque", "dig_resistance"):
             symbols[name].SetValue(self.inputs[name])
-        symbols["d3"].SetValue(self._crowd_state()[0])  # moves a few mm in a step: < 0.1 % of the dig torque
+        symbols["d3"].SetValue(float(self._tree()[0][2]))  # moves a few mm in a step: < 0.1 % of the dig torque
         done = 0
         while done < n:
             slipping = self.inputs["hoist_brake"] and not self.locked
@@ -439,34 +414,40 @@ class ExudynShovel:
             self.locked = True
 
     def outputs(self) -> dict:
-        p, mbs, out = self.p, self.mbs, self.exu.OutputVariableType
-        rot_house = np.array(mbs.GetNodeOutput(self.nHouse, out.RotationMatrix)).reshape(3, 3)
-        theta1 = math.atan2(rot_house[1, 0], rot_house[0, 0])
-        self.unwrapped_theta1 += (theta1 - self.theta1 + math.pi) % (2 * math.pi) - math.pi
-        self.theta1 = theta1
-        d3, d3_dot, rot_h = self._crowd_state()
-        e = rot_house.T @ rot_h[:, 0]
-        theta2 = math.atan2(e[2], e[0])
-        omega_rel = rot_house.T @ (np.array(mbs.GetNodeOutput(self.nHandle, out.AngularVelocity))
-                                   - np.array(mbs.GetNodeOutput(self.nHouse, out.AngularVelocity)))
-        bail = rot_house.T @ np.array(mbs.GetNodeOutput(self.nHandle, out.Position))
-        n = np.array([-math.sin(theta2), math.cos(theta2)])
-        dipper = bail[[0, 2]] + p["dipper_com_along"] * e[[0, 2]] + p["dipper_com_normal"] * n
-        tension = float(mbs.GetObjectOutput(self.rope, out.ForceLocal))
-        pin = np.array(mbs.GetObjectOutput(self.jSheave, out.ForceLocal))  # in the joint frame: house-fixed
+        """The plant's outputs; positions in the boom plane (the house's x-z plane)."""
+        p = self.p
+        (theta1, minus_theta2, d3), (theta1_dot, minus_theta2_dot, d3_dot) = (q.tolist() for q in self._tree())
+        theta2 = -minus_theta2
+        along, normal = (math.cos(theta2), math.sin(theta2)), (-math.sin(theta2), math.cos(theta2))
+        bail = (p["saddle_x"] + d3 * along[0], p["saddle_z"] + d3 * along[1])
+        tension = float(self.mbs.GetObjectOutput(self.rope, self.exu.OutputVariableType.ForceLocal))
+        pin_x, pin_y = self._pin_force(tension, bail, theta1_dot)
         w, w_dot = self._winch()
         k = p["hoist_ratio"]
         return {
-            "swing_motor_angle": p["swing_ratio"] * self.unwrapped_theta1, "crowd_motor_angle": p["crowd_ratio"] * d3,
+            "swing_motor_angle": p["swing_ratio"] * theta1, "crowd_motor_angle": p["crowd_ratio"] * d3,
             "hoist_motor_angle": k * w + self.hoist_offset,
-            "swing_motor_speed": p["swing_ratio"] * self._house_omega(), "crowd_motor_speed": p["crowd_ratio"] * d3_dot,
+            "swing_motor_speed": p["swing_ratio"] * theta1_dot, "crowd_motor_speed": p["crowd_ratio"] * d3_dot,
             "hoist_motor_speed": k * w_dot,
-            "theta1": self.unwrapped_theta1, "theta2": theta2, "d3": d3,
-            "theta1_dot": self._house_omega(), "theta2_dot": float(-omega_rel[1]), "d3_dot": d3_dot,
-            "dipper_x": float(dipper[0]), "dipper_z": float(dipper[1]),
-            "rope_tension": tension, "rope_angle": rope_angle(p, (bail[0], bail[2])),
-            # the joint reaction in the boom-plane frame (x to the cabin, y down), the sheave's weight tared
-            "pin_force_x": float(-pin[0]), "pin_force_y": float(-pin[2] - p["sheave_mass"] * p["gravity"]),
+            "theta1": theta1, "theta2": theta2, "d3": d3,
+            "theta1_dot": theta1_dot, "theta2_dot": -minus_theta2_dot, "d3_dot": d3_dot,
+            "dipper_x": bail[0] + p["dipper_com_along"] * along[0] + p["dipper_com_normal"] * normal[0],
+            "dipper_z": bail[1] + p["dipper_com_along"] * along[1] + p["dipper_com_normal"] * normal[1],
+            "rope_tension": tension, "rope_angle": rope_angle(p, bail),
+            "pin_force_x": pin_x, "pin_force_y": pin_y,
             "payload_true": max(0.0, self.inputs["payload_mass"]), "brake_holding": self.locked,
             "rope_slack": tension <= 0.0,
         }
+
+    def _pin_force(self, tension: float, bail_xz, swing_rate: float):
+        """The load-pin force in the boom-plane frame (x towards the cabin, y down), the sheave's static weight
+        tared out: what holds the sheave against the pull of its two rope legs and moves it with the house.
+        The sheave turns with the house about the swing axis (its spin about the axle is torque free), so of its
+        inertia only the centripetal force m w^2 r lies in the boom plane (the tangential one is across it)."""
+        p = self.p
+        sheave = (p["sheave_x"], p["sheave_z"])
+        to_bail = rope_leg(sheave, p["sheave_radius"], bail_xz, 0.0)
+        pull_x = tension * (self._to_drum[0] + to_bail[0])  # the ropes' pull on the sheave (house x, z)
+        pull_z = tension * (self._to_drum[1] + to_bail[1])
+        centripetal = p["sheave_mass"] * swing_rate ** 2 * p["sheave_x"]
+        return -pull_x - centripetal, -pull_z
