@@ -56,10 +56,40 @@ def inputs_for(x_true, swing_current, crowd_current, tension):
     return fmu_inputs, counts, speeds
 
 
+def test_the_prediction_is_as_close_to_the_exact_flow_as_rk4_over_the_operating_range():
+    """The prediction's integrator (Ralston's third-order Runge-Kutta, three model evaluations) against scipy's
+    DOP853 at 1e-12 over one 10 ms sample, in units of the process noise's standard deviation a sample: 300 states
+    over the operating range (swing -1..2 rad, handle 0..0.6 rad, crowd 9..13 m, speeds to 0.4 rad/s and 0.5 m/s,
+    payloads 0..150 t, rope tensions 0.8..2.5 MN, both methods). RK4 (four evaluations) reaches at most 5.3 %;
+    Heun's second-order method (two) 39 %, which this bound fails."""
+    from scipy.integrate import solve_ivp
+    rng = np.random.default_rng(11)
+    dt = 0.01
+    sigma = np.concatenate([np.array(reference.ACCEL_NOISE) * math.sqrt(dt ** 3 / 3),  # q, then q' (Qd's diagonal)
+                            np.array(reference.ACCEL_NOISE) * math.sqrt(dt)])
+    errors = []
+    while len(errors) < 300:
+        method = 2 + len(errors) % 2
+        f = reference.dynamics_of(method)
+        x = np.array([rng.uniform(-1, 2), rng.uniform(0.0, 0.6), rng.uniform(9, 13),
+                      rng.uniform(-0.4, 0.4), rng.uniform(-0.2, 0.2), rng.uniform(-0.5, 0.5)])
+        u = {"swing": rng.uniform(-3e4, 3e4), "crowd": rng.uniform(-3e3, 3e3), "tension": rng.uniform(0.8e6, 2.5e6),
+             "hoist": 2.0e4}
+        M = rng.uniform(0.0, 150e3)
+        try:
+            exact = solve_ivp(lambda t, y: f(y, u, M), (0, dt), x, method="DOP853", rtol=1e-12, atol=1e-14).y[:, -1]
+        except ValueError:  # outside the linkage's reach
+            continue
+        errors.append(np.abs(reference.rk3(f, x, u, M, dt) - exact) / sigma)
+    errors = np.array(errors)
+    assert errors.max() <= 0.08
+    assert np.percentile(errors, 95, axis=0).max() <= 1e-3
+
+
 @pytest.mark.parametrize("groups", [2, 1, 0])
 @pytest.mark.parametrize("method", [2, 3])
 def test_one_cdekf_step_matches_an_independent_numpy_implementation(method, groups):
-    """Reset and one predict-update of a two-filter bank against numpy (shovelsim.qa.estimator_reference): RK4, F
+    """Reset and one predict-update of a two-filter bank against numpy (shovelsim.qa.estimator_reference): RK3, F
     by central differences (the FMU's F is generated from the sympy model's partials), scipy's expm (the FMU's
     Taylor series), the exact white-noise-acceleration Qd, the Kalman update in the Joseph form; Method III with
     the tension's row in H. Each filter its own covariance (covariance_groups 2), or one shared (1) at the

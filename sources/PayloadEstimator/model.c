@@ -7,7 +7,7 @@
  * tension acting directly on the links (Method II). Method III adds the rope tension as a measurement
  * of k (T_h - f_h - J_h theta_h'').
  *
- * Per filter and sample: x- = RK4 of the non-linear dynamics over the sample, x+ = x- + W^T L^-1 r. Per
+ * Per filter and sample: x- by Ralston's third-order Runge-Kutta method over the sample, x+ = x- + W^T L^-1 r. Per
  * covariance (each filter its own, or one per group of hypotheses: covariance_groups): P- = Phi P Phi^T + Qd with
  * Phi = expm(F dt) (Taylor to a 1e-12 bound, from F's block structure), F = df/dx exact from the generated
  * partial derivatives at the group's reference filter, Qd the exact white-noise-acceleration covariance (plus
@@ -157,18 +157,18 @@ static bool dynamics(const Instance *inst, const double x[NX], const Inputs *u, 
     return true;
 }
 
-/* x(t + dt) by RK4 from x, whose derivative k1 the caller has. */
-static bool rk4(const Instance *inst, const double x[NX], const double k1[NX], const Inputs *u, double payload,
+/* x(t + dt) by Ralston's third-order Runge-Kutta method from x, whose derivative k1 the caller has: three model
+ * evaluations, not RK4's four, and over the operating range as close to the exact flow as RK4 (at most 6 % of the
+ * process noise's standard deviation a sample, like RK4; docs/estimator.md, tests/test_estimator.py). */
+static bool rk3(const Instance *inst, const double x[NX], const double k1[NX], const Inputs *u, double payload,
                 double dt, double out[NX])
 {
-    double k2[NX], k3[NX], k4[NX], y[NX];
+    double k2[NX], k3[NX], y[NX];
     for (int i = 0; i < NX; i++) y[i] = x[i] + 0.5 * dt * k1[i];
     if (!dynamics(inst, y, u, payload, k2, NULL, NULL, NULL)) return false;
-    for (int i = 0; i < NX; i++) y[i] = x[i] + 0.5 * dt * k2[i];
+    for (int i = 0; i < NX; i++) y[i] = x[i] + 0.75 * dt * k2[i];
     if (!dynamics(inst, y, u, payload, k3, NULL, NULL, NULL)) return false;
-    for (int i = 0; i < NX; i++) y[i] = x[i] + dt * k3[i];
-    if (!dynamics(inst, y, u, payload, k4, NULL, NULL, NULL)) return false;
-    for (int i = 0; i < NX; i++) out[i] = x[i] + dt / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
+    for (int i = 0; i < NX; i++) out[i] = x[i] + dt / 9.0 * (2.0 * k1[i] + 3.0 * k2[i] + 4.0 * k3[i]);
     return true;
 }
 
@@ -484,8 +484,8 @@ static bool group_gain(Instance *inst, int g, const Inputs *u, const double r_di
     return make_gain(P_pred, tension_row, r_diag, m, gain, s->group_P[g]);
 }
 
-/* Filter j with its group's gain: RK4 of the non-linear dynamics from x (f0: f(x) where the caller has it), the
- * innovation, the state's update and the log-likelihood. False on a numerical failure. */
+/* Filter j with its group's gain: the prediction (rk3) of the non-linear dynamics from x (f0: f(x) where the
+ * caller has it), the innovation, the state's update and the log-likelihood. False on a numerical failure. */
 static bool filter_step(Instance *inst, int j, const Inputs *u, const double z[7], int m, double dt,
                         const Gain *gain, const double *f0, double *loglik)
 {
@@ -495,7 +495,7 @@ static bool filter_step(Instance *inst, int j, const Inputs *u, const double z[7
     double k1[NX], x_pred[NX], r[7];
     if (f0) memcpy(k1, f0, sizeof k1);
     else if (!dynamics(inst, f->x, u, M, k1, NULL, NULL, NULL)) return false;
-    return rk4(inst, f->x, k1, u, M, dt, x_pred) && innovation(inst, u, M, x_pred, z, m, r) &&
+    return rk3(inst, f->x, k1, u, M, dt, x_pred) && innovation(inst, u, M, x_pred, z, m, r) &&
            apply_gain(gain, x_pred, r, f->x, &f->nis, loglik);
 }
 

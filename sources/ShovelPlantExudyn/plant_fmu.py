@@ -26,8 +26,9 @@ OWN_PARAMETERS = {
                            "description": "Damping ratio of the rope bounce mode (assumed, no source)"},
     "internal_step": {"unit": "s", "min": 1e-6, "max": 0.01, "description": "Exudyn time step inside doStep"},
 }
-DESCRIPTION = ("Exudyn multibody rope shovel with an elastic hoist rope over the boom-point sheave, sheave on its "
-               "joint (the load-pin force), drum and crowd drive inertia, friction, brake; the rigid plant's interface.")
+DESCRIPTION = ("Exudyn multibody rope shovel (a kinematic tree) with an elastic hoist rope over the boom-point sheave "
+               "(the load-pin force: what holds the sheave against its rope legs), drum and crowd drive inertia, "
+               "friction, brake; the rigid plant's interface.")
 
 
 class PlantCore:

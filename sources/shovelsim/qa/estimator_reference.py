@@ -2,7 +2,7 @@
 independently of the C FMU: its test oracle (tests/test_estimator.py) and, in ``make bench``, the
 reference its cost is compared with.
 
-One continuous-discrete EKF step for payload hypothesis M: RK4 of the non-linear dynamics over dt,
+One continuous-discrete EKF step for payload hypothesis M: Ralston's third-order Runge-Kutta method over dt,
 Phi = scipy's expm(F dt) with F by Richardson-extrapolated central differences (not the generated partial
 derivatives the FMU uses, nor its Taylor series for Phi), the exact white-noise-acceleration Qd plus the input
 noise through A^-1 at a reference mass and the measured state, the Kalman update with the Joseph form (Method III:
@@ -80,8 +80,16 @@ def jacobian(f, x):
     return np.array(columns).T
 
 
+def rk3(f, x, u, M, dt):
+    """x(t + dt) by Ralston's third-order Runge-Kutta method for x' = f(x, u, M) (the FMU's prediction)."""
+    k1 = f(x, u, M)
+    k2 = f(x + dt / 2 * k1, u, M)
+    k3 = f(x + 3 * dt / 4 * k2, u, M)
+    return x + dt / 9 * (2 * k1 + 3 * k2 + 4 * k3)
+
+
 def rk4(f, x, u, M, dt):
-    """x(t + dt) by RK4 of x' = f(x, u, M)."""
+    """x(t + dt) by the classical fourth-order Runge-Kutta method (what the prediction was; its tests compare)."""
     k1 = f(x, u, M)
     k2 = f(x + dt / 2 * k1, u, M)
     k3 = f(x + dt / 2 * k2, u, M)
@@ -154,20 +162,20 @@ def cdekf_step(x, Pcov, z, R, u, M, method, dt, reference_mass, **noise):
     n_filters) from state x, covariance Pcov to measurement z (q, q', and for Method III the rope tension) with noise
     variances R; the process noise as process_noise (its keywords in noise). Returns (x, P, log-likelihood)."""
     Phi, H = linearised(x, u, M, method, dt)
-    x_pred = rk4(dynamics_of(method), x, u, M, dt)
+    x_pred = rk3(dynamics_of(method), x, u, M, dt)
     P_pred = Phi @ Pcov @ Phi.T + process_noise(z, u, method, dt, reference_mass, **noise)
     return kalman_update(x_pred, P_pred, H, predicted_measurement(x_pred, u, M, method), z, R)
 
 
 def shared_bank_step(states, Pcov, z, R, u, hypotheses, reference, method, dt, reference_mass, **noise):
     """One predict-update of a bank sharing one covariance (the FMU's covariance_groups = 1): Pcov propagated with Phi
-    and H of filter `reference` (its state and payload), one gain, every filter's own RK4 prediction and
+    and H of filter `reference` (its state and payload), one gain, every filter's own prediction and
     innovation. Returns (states, P, log-likelihoods)."""
     Phi, H = linearised(states[reference], u, hypotheses[reference], method, dt)
     P_pred = Phi @ Pcov @ Phi.T + process_noise(z, u, method, dt, reference_mass, **noise)
     updated, logliks, P_new = [], [], None
     for x, M in zip(states, hypotheses):
-        x_pred = rk4(dynamics_of(method), x, u, M, dt)
+        x_pred = rk3(dynamics_of(method), x, u, M, dt)
         x_new, P_new, loglik = kalman_update(x_pred, P_pred, H, predicted_measurement(x_pred, u, M, method), z, R)
         updated.append(x_new)
         logliks.append(loglik)
