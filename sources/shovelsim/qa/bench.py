@@ -74,8 +74,9 @@ def closed_loop_real_time_factor(scenario_file: str = "truck-loading.toml", stop
 
 
 def estimator_cost(n_filters: int, samples: int = 200, method: int = 3, covariance_groups: int = 0) -> dict:
-    """Wall time of one estimator sample with n filters, inside a loaded swing (the bank running), with
-    covariance_groups covariances (the estimator's parameter; n_filters: every filter its own; 0 its default)."""
+    """Wall time of one estimator sample with n filters (the median over samples), inside a loaded swing (the bank
+    running), with covariance_groups covariances (the estimator's parameter; n_filters: every filter its own; 0 its
+    default)."""
     import math
     from shovelsim.machine import kinematics
     from shovelsim import machine
@@ -92,13 +93,13 @@ def estimator_cost(n_filters: int, samples: int = 200, method: int = 3, covarian
                     swing_current=1200.0, crowd_current=300.0, hoist_current=1800.0, rope_tension=1.7e6)
         feed(0)
         est.step(0.01)  # the swing starts, the bank resets
-        elapsed = 0.0
+        elapsed = []
         for i in range(1, samples + 1):
             feed(i)
             t0 = time.perf_counter()
             est.step(0.01)
-            elapsed += time.perf_counter() - t0
-    per_sample = elapsed / samples
+            elapsed.append(time.perf_counter() - t0)
+    per_sample = float(np.median(elapsed))  # the median: this host's stalls (up to 2x for seconds) do not count
     return {"n": n_filters, "us_per_sample": per_sample * 1e6, "real_time_factor": 0.01 / per_sample}
 
 
