@@ -169,6 +169,28 @@ def test_dask_without_the_cluster_extra_says_which_extra_to_install(tmp_path, ca
     assert not list((tmp_path / "o" / "runs").glob("*/result.json"))
 
 
+def test_more_runs_extend_the_files_sample_and_bad_counts_are_one_line(tmp_path, capsys):
+    """--runs N: the file's runs first (the same conditions), then more of the same sample, as if the file asked
+    for N; a grid or N < 1 is a one-line error before any run."""
+    c = campaign.load(write(tmp_path))
+    more = campaign.with_runs(c, c.runs + 4)
+    drawn, longer = campaign.run_specs(c), campaign.run_specs(more)
+    assert len(longer) == c.runs + 4
+    strip = [{k: v for k, v in s.items() if k != "id"} for s in longer[:c.runs]]
+    assert strip == [{k: v for k, v in s.items() if k != "id"} for s in drawn]
+    seven = write(tmp_path)
+    seven.write_text(seven.read_text().replace("runs = 3", "runs = 7"))
+    assert longer == campaign.run_specs(campaign.load(seven))  # the same runs as the file asking for 7, ids too
+    assert cli.main(["campaign", str(write(tmp_path)), "--runs", "0", "--out", str(tmp_path / "o")]) != 0
+    err = capsys.readouterr().err.strip()
+    assert "--runs must be at least 1" in err and "\n" not in err and not (tmp_path / "o" / "runs").exists()
+    grid = write(tmp_path)
+    grid.write_text(grid.read_text().replace('name = "t"', 'name = "t"\nsampling = "grid"')
+                    .replace("[-5.0, 80000.0]", "[60000.0, 80000.0]"))
+    with pytest.raises(campaign.CampaignError, match="a grid campaign runs every combination"):
+        campaign.with_runs(campaign.load(grid), 10)
+
+
 def test_grid_sampling_runs_every_combination(tmp_path):
     path = write(tmp_path)
     path.write_text(path.read_text().replace('name = "t"', 'name = "t"\nsampling = "grid"')

@@ -98,7 +98,7 @@ def test_rope_stretch_under_a_static_load_is_f_l_over_ea():
 
 
 def test_pin_force_is_in_the_boom_plane_frame_after_a_swing():
-    """The sheave-joint reaction turns with the house: after a swing the held dipper loads the pin as before."""
+    """The pin force is in the house's frame: after a swing the held dipper loads the pin as before."""
     p = exudyn_parameters({"payload_start": 80000.0, "theta1_start": 1.2})
     plant = ExudynShovel(p)
     plant.step(0.3)

@@ -42,7 +42,10 @@ def parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("campaign", help="run a regression campaign, write its report, check its thresholds")
     p.add_argument("file", type=Path, help="campaign TOML, e.g. scenarios/campaigns/default.toml")
-    p.add_argument("--out", type=Path, default=None, help="output folder (default out/campaigns/<name>/)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="output folder (default out/campaigns/<name>/, with --runs out/campaigns/<name>-<N>-runs/)")
+    p.add_argument("--runs", type=int, default=None, metavar="N",
+                   help="N runs instead of the file's campaign.runs: its first runs and more of the same sample")
     p.add_argument("--workers", type=int, default=None, help="parallel runs (default: all cores)")
     p.add_argument("--dask", default=None, metavar="ADDRESS", help="run on an existing Dask cluster (scheduler address)")
     p.add_argument("--engine", choices=ENGINES, default="auto", help=ENGINE_HELP)
@@ -94,7 +97,9 @@ def _print_breached(breached) -> None:
 def _campaign(args) -> int:
     from shovelsim.studies import campaign, campaign_report
     c = campaign.load(args.file)
-    out = args.out or Path("out") / "campaigns" / c.name
+    if args.runs is not None:
+        c = campaign.with_runs(c, args.runs)
+    out = args.out or Path("out") / "campaigns" / (c.name if args.runs is None else f"{c.name}-{c.runs}-runs")
     counts = campaign.run(c, out, workers=args.workers, dask_address=args.dask, engine=args.engine)
     print(f"{c.name}: {counts['ran']} runs done, {counts['skipped']} already done, {counts['failed']} failed")
     _, breached = campaign_report.write(out, c.name, c.thresholds, c.passes_per_truck)

@@ -35,7 +35,7 @@ tare has its first empty swing before the first pass. They are not passes of the
 ``condition`` is ``all``, ``brake``, ``nobrake``; statistics are listed in
 :data:`shovelsim.studies.campaign_report.STATISTICS`.
 
-``shovelsim campaign FILE [--out DIR] [--workers N] [--dask ADDRESS]`` runs it on all local cores
+``shovelsim campaign FILE [--out DIR] [--runs N] [--workers N] [--dask ADDRESS]`` runs it on all local cores
 (or on an existing Dask cluster) with a progress bar. A run's identity is a hash of everything it
 depends on (its conditions, the scenario documents, the FMU binaries, the stop time), so a changed
 campaign never reuses a stale result; a finished run (a readable ``runs/<id>/result.json``, written
@@ -54,7 +54,7 @@ import multiprocessing
 import os
 import socket
 import traceback
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -263,6 +263,17 @@ def _normalise(spec: dict) -> dict:
     for p in spec["passes"]:
         p["brake_in_swing"] = bool(p["brake_in_swing"])
     return spec
+
+
+def with_runs(campaign: Campaign, runs: int) -> Campaign:
+    """The campaign with ``runs`` runs instead of its file's ``campaign.runs``. The seed draws the runs one after
+    the other, so the first ones are the file's: more runs extend its sample (random sampling only)."""
+    if campaign.sampling == "grid":
+        raise CampaignError(f"{campaign.path}: --runs: a grid campaign runs every combination of [vary] "
+                            f"({campaign.runs} runs)")
+    if runs < 1:
+        raise CampaignError(f"{campaign.path}: --runs must be at least 1, not {runs}")
+    return replace(campaign, runs=runs)
 
 
 def run_specs(campaign: Campaign, engine: str = "auto") -> list[dict]:
