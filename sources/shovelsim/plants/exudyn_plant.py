@@ -127,6 +127,7 @@ class ExudynShovel:
         for offset in ([0.0, 0.0, 0.0], [p["saddle_x"], 0.0, p["saddle_z"]], [0.0, 0.0, 0.0]):
             offsets.Append(offset)
             turns.Append(np.eye(3))
+        # (the house turns about z at the origin only, so of its inertia only i_z counts)
         self._links = [u.RigidBodyInertia(mass=1.0e5, inertiaTensor=np.diag([i_z] * 3)),
                        u.RigidBodyInertia(mass=SADDLE_MASS, inertiaTensor=np.diag([SADDLE_INERTIA] * 3)),
                        self._handle_inertia(self.payload_set)]
@@ -199,7 +200,8 @@ class ExudynShovel:
         self._symbols = {name: esym.Real(name, 0.0) for name in
                          ("swing_torque", "crowd_torque", "hoist_torque", "dig_resistance", "braking", "d3")}
         self._symbolic_functions = []  # Exudyn keeps only a reference: the expression trees live here
-        # crowd: a coordinate c carrying the crowd motor's reflected inertia, tied to the handle (d3 = d3_start - c)
+        # crowd: a coordinate c carrying the crowd motor's reflected inertia, tied to the handle's d3 by the rack
+        # (a stiff spring, d3 = d3_start + c where it is slack)
         self.nCrowd = mbs.AddNode(u.NodeGenericODE2(referenceCoordinates=[0.0], initialCoordinates=[0.0],
                                                   initialCoordinates_t=[0.0], numberOfODE2Coordinates=1))
         mbs.AddObject(u.Mass1D(mass=p["crowd_inertia"] * p["crowd_ratio"] ** 2, nodeNumber=self.nCrowd))
