@@ -67,7 +67,7 @@ def test_the_prediction_is_as_close_to_the_exact_flow_as_rk4_over_the_operating_
     dt = 0.01
     sigma = np.concatenate([np.array(reference.ACCEL_NOISE) * math.sqrt(dt ** 3 / 3),  # q, then q' (Qd's diagonal)
                             np.array(reference.ACCEL_NOISE) * math.sqrt(dt)])
-    errors = []
+    errors, rk4_errors = [], []
     while len(errors) < 300:
         method = 2 + len(errors) % 2
         f = reference.dynamics_of(method)
@@ -81,8 +81,9 @@ def test_the_prediction_is_as_close_to_the_exact_flow_as_rk4_over_the_operating_
         except ValueError:  # outside the linkage's reach
             continue
         errors.append(np.abs(reference.rk3(f, x, u, M, dt) - exact) / sigma)
+        rk4_errors.append(np.abs(reference.rk4(f, x, u, M, dt) - exact) / sigma)
     errors = np.array(errors)
-    assert errors.max() <= 0.08
+    assert errors.max() <= 0.08 and errors.max() <= 1.2 * np.max(rk4_errors)
     assert np.percentile(errors, 95, axis=0).max() <= 1e-3
 
 

@@ -89,7 +89,7 @@ def rk3(f, x, u, M, dt):
 
 
 def rk4(f, x, u, M, dt):
-    """x(t + dt) by the classical fourth-order Runge-Kutta method (what the prediction was; its tests compare)."""
+    """x(t + dt) by the classical fourth-order Runge-Kutta method (what the prediction was: its test compares)."""
     k1 = f(x, u, M)
     k2 = f(x + dt / 2 * k1, u, M)
     k3 = f(x + dt / 2 * k2, u, M)
