@@ -16,7 +16,7 @@ pytest.importorskip("exudyn")
 
 from shovelsim.plants.exudyn_parameters import exudyn_parameters
 from shovelsim.machine import shovel_model_generated as model
-from shovelsim.plants.exudyn_plant import ExudynShovel
+from shovelsim.plants.exudyn_plant import NEWTON_MATRIX_STEPS, ExudynShovel
 
 
 @pytest.mark.parametrize("theta2,d3,payload", [(0.0, 8.77462120245875, 100000.0), (0.2, 10.0, 50000.0),
@@ -289,6 +289,30 @@ def test_the_fmi3_fmu_moves_as_the_fmi2_one():
         assert np.array_equal(runs[0][name], runs[1][name]), name
 
 
+def test_the_kept_newton_matrix_moves_the_plant_as_a_fresh_one_every_step():
+    """The plant keeps its Newton matrix over NEWTON_MATRIX_STEPS steps (modified Newton); Exudyn's SolveSteps
+    builds and factorizes a fresh one every step. 3 s of 1 ms steps, hoisting and swinging at a rope damping of
+    0.02 through dig resistance, a payload put in, the brake set, slipping and locked, and released: the same
+    motion to 1e-7 of each output's range, with a twentieth of the matrices."""
+    p = exudyn_parameters({"payload_start": 60000.0, "rope_damping_ratio": 0.02})
+    kept, fresh = ExudynShovel(p), ExudynShovel(p)
+    fresh._advance = lambda dt: fresh._solve_steps(1, dt)
+    names = ("rope_tension", "pin_force_x", "pin_force_y", "theta1", "theta2", "d3", "hoist_motor_speed")
+    runs = {id(kept): [], id(fresh): []}
+    for k in range(3000):
+        for plant in (kept, fresh):
+            plant.set_inputs(payload_mass=60000.0 if k < 1500 else 95000.0, hoist_brake=not 100 < k < 2500,
+                             hoist_torque=2.0e4 * (1 + 0.3 * np.sin(0.003 * k)), swing_torque=3e4 * np.sin(0.002 * k),
+                             crowd_torque=1e3, dig_resistance=0.0 if k < 800 else 5e4)
+            plant.step(1e-3)
+            out = plant.outputs()
+            runs[id(plant)].append([out[name] for name in names])
+    a, b = np.array(runs[id(kept)]), np.array(runs[id(fresh)])
+    assert np.all(np.ptp(b, axis=0) > 0)  # everything moved
+    assert np.all(np.abs(a - b).max(axis=0) <= 1e-7 * np.ptp(b, axis=0)), dict(zip(names, np.abs(a - b).max(axis=0)))
+    assert kept.solver.it.newtonJacobiCount < fresh.solver.it.newtonJacobiCount / 15
+
+
 def test_a_restored_plant_continues_as_the_saved_one_to_the_bit():
     """ExudynShovel.get_state / set_state, through JSON: 2 s after the restore repeat the saved run's every output
     exactly, across dig resistance, a payload put in, the brake set, slipping, locked and released."""
@@ -306,12 +330,14 @@ def test_a_restored_plant_continues_as_the_saved_one_to_the_bit():
             out.append([values[name] for name in sorted(values)])
         return np.array(out)
 
-    run(0, 100)
+    run(0, 105)
     state = json.loads(json.dumps(plant.get_state()))
-    first = run(100, 200)
+    # saved while a Newton matrix built five steps before is still in use: the restore must rebuild that one
+    assert 1 < state["newton_matrix"]["age"] < NEWTON_MATRIX_STEPS
+    first = run(105, 200)
     assert np.ptp(first[:, 0]) > 0  # it moved
     plant.set_state(state)
-    assert np.array_equal(run(100, 200), first)
+    assert np.array_equal(run(105, 200), first)
 
 
 @pytest.mark.parametrize("version", [2, 3])
@@ -336,17 +362,17 @@ def test_the_fmu_state_get_set_and_serialize_continue_to_the_bit(version):
                 out.append(instance.get(*outputs))
             return np.array(out)
 
-        run(s, 0, 50)
+        run(s, 0, 55)  # saved while the plant keeps a Newton matrix built 5 doSteps before (the restore rebuilds it)
         state, saved_time = get_state(), s.time
         blob = s.slave.serializeFMUState(state) if version == 3 else s.slave.serializeFMUstate(state)
-        first = run(s, 50, 100)
+        first = run(s, 55, 100)
         set_state(state)
         s.time = saved_time
-        assert np.array_equal(run(s, 50, 100), first)
+        assert np.array_equal(run(s, 55, 100), first)
         restored = (other.slave.deserializeFMUState(blob) if version == 3 else other.slave.deSerializeFMUstate(blob))
         (other.slave.setFMUState if version == 3 else other.slave.setFMUstate)(restored)
         other.time = saved_time
-        assert np.array_equal(run(other, 50, 100), first)
+        assert np.array_equal(run(other, 55, 100), first)
 
 
 def test_scenarios_differ_only_in_the_plant():

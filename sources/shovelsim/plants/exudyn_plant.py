@@ -32,10 +32,15 @@ import math
 import numpy as np
 
 GRAVITY_DIRECTION = np.array([0.0, 0.0, -1.0])
+HANDLE_EXTENSION, WINCH = 2, 3  # d3's and the winch's index among the system's coordinates (the tree's node first)
 SADDLE_MASS = 200.0     # [kg] a light link carrying the prismatic joint (part of the house's mass budget)
 SADDLE_INERTIA = 20.0   # [kg m^2]
 RACK_STIFFNESS = 5.0e9  # [N/m] crowd rack and handle, axially: stiff against the rope, soft enough for 1 ms steps
 ROPE_REGULARIZATION = 0.1  # [N] positive: the hoist rope cannot push (at most 0.1 N of compression, then slack)
+# Internal steps one Newton matrix serves (modified Newton): built and factorized afresh every this many steps,
+# and whenever the system changes discretely (payload, brake, step size). Building it is three quarters of a step
+# with a fresh one; kept over 20 ms the Newton iterations stay at about two a step (docs/plant-exudyn.md).
+NEWTON_MATRIX_STEPS = 20
 
 
 def _friction(speed, coulomb, viscous, smoothing, tanh=math.tanh):
@@ -155,6 +160,7 @@ class ExudynShovel:
         for name, value in self._link_parameters().items():
             self.mbs.SetObjectParameter(self.tree, name, value)
         self.payload_set = payload_mass
+        self.matrix = None  # the mass matrix changed
 
     def _link_marker(self, link: int, local=(0.0, 0.0, 0.0)):
         return self.mbs.AddMarker(self._utilities().MarkerKinematicTreeRigid(objectNumber=self.tree, linkNumber=link,
@@ -199,6 +205,7 @@ class ExudynShovel:
         mbs, esym = self.mbs, self.exu.symbolic
         self._symbols = {name: esym.Real(name, 0.0) for name in
                          ("swing_torque", "crowd_torque", "hoist_torque", "dig_resistance", "braking", "d3")}
+        self._symbol_values = dict.fromkeys(self._symbols, 0.0)  # what they hold (setting one is a binding call)
         self._symbolic_functions = []  # Exudyn keeps only a reference: the expression trees live here
         # crowd: a coordinate c carrying the crowd motor's reflected inertia, tied to the handle's d3 by the rack
         # (a stiff spring, d3 = d3_start + c where it is slack)
@@ -262,6 +269,11 @@ class ExudynShovel:
         self.settings.solution.sensors.writePeriod = 1e9
         self.solver = exu.MainSolverImplicitSecondOrder()
         self.solver.InitializeSolver(self.mbs, self.settings)
+        self._it, self._conv = self.solver.it, self.solver.conv  # kept: each attribute access costs a binding call
+        self._configuration = (exu.ConfigurationType.Current, exu.ConfigurationType.StartOfStep)
+        self._jacobians = self._it.newtonJacobiCount
+        self._step_size_set = None  # the step size last given to the solver
+        self.matrix = None  # where the Newton matrix in use was built (_advance); None: build one at the next step
         self.time = 0.0
         self.last_drum_speed = 0.0
         self.hoist_offset = k * (p["rope_reference"] - p["rope_variable_length_start"])
@@ -272,31 +284,31 @@ class ExudynShovel:
     _OWN_STATE = ("time", "last_drum_speed", "locked", "payload_set")
 
     def _configurations(self):
-        c = self.exu.ConfigurationType
-        return {"current": c.Current, "start_of_step": c.StartOfStep}
+        current, start_of_step = self._configuration
+        return {"current": current, "start_of_step": start_of_step}
 
     def get_state(self) -> dict:
         """The plant's state as plain numbers and lists (JSON keeps them exactly): Exudyn's system state
         (coordinates, rates, algebraic and data coordinates) and accelerations in the current and start-of-step
-        configurations, the solver's time and step count, the brake's lock, the payload's mass, the inputs and
-        the plant's own bookkeeping."""
-        data, it = self.mbs.systemData, self.solver.it
+        configurations, the solver's time and step count, the brake's lock, the payload's mass, the inputs, the
+        plant's own bookkeeping, and where the Newton matrix in use was built (the start of an earlier step)."""
+        data, it = self.mbs.systemData, self._it
         system = {name: {"state": [np.asarray(x, dtype=float).tolist() for x in data.GetSystemState(configuration=c)],
                          "accelerations": np.asarray(data.GetODE2Coordinates_tt(configuration=c), dtype=float).tolist()}
                   for name, c in self._configurations().items()}
+        matrix = None
+        if self.matrix is not None:
+            matrix = dict(self.matrix, state=[np.asarray(x, dtype=float).tolist() for x in self.matrix["state"]],
+                          accelerations=np.asarray(self.matrix["accelerations"], dtype=float).tolist())
         return {"system": system, "solver": [it.currentTime, it.startTime, it.currentStepIndex],
                 "brake": [float(self.mbs.GetObjectParameter(self.brake, "offset")),
                           bool(self.mbs.GetObjectParameter(self.brake, "activeConnector"))],
-                "inputs": dict(self.inputs), "own": {k: getattr(self, k) for k in self._OWN_STATE}}
+                "inputs": dict(self.inputs), "own": {k: getattr(self, k) for k in self._OWN_STATE},
+                "newton_matrix": matrix}
 
     def set_state(self, state: dict) -> None:
-        """Restore a get_state() of this plant (the same parameters): the next steps repeat the saved run's."""
-        data, it = self.mbs.systemData, self.solver.it
-        for name, c in self._configurations().items():
-            saved = state["system"][name]
-            data.SetSystemState([np.array(x, dtype=float) for x in saved["state"]], configuration=c)
-            data.SetODE2Coordinates_tt(np.array(saved["accelerations"], dtype=float), configuration=c)
-        it.currentTime, it.startTime, it.currentStepIndex = state["solver"]
+        """Restore a get_state() of this plant (the same parameters): the next steps repeat the saved run's. The
+        Newton matrix cannot be saved; it is rebuilt where it was, by repeating the step that built it."""
         offset, locked = state["brake"]
         self.mbs.SetObjectParameter(self.brake, "offset", offset)
         self.mbs.SetObjectParameter(self.brake, "activeConnector", locked)
@@ -304,6 +316,20 @@ class ExudynShovel:
         for key, value in state["own"].items():
             setattr(self, key, value)
         self._set_payload(self.payload_set)
+        matrix = state.get("newton_matrix")
+        if matrix is not None:  # the brake and the payload are as they were then: a change builds a new matrix
+            self._set_configuration(matrix["state"], matrix["accelerations"], matrix["time"], start_of_step=True)
+            for name, value in matrix["symbols"].items():
+                self._set_symbol(name, value)
+            if not self._newton(matrix["dt"], fresh=True)[0]:
+                raise RuntimeError("the saved state's Newton matrix could not be rebuilt")
+        data, it = self.mbs.systemData, self._it
+        for name, c in self._configurations().items():
+            saved = state["system"][name]
+            data.SetSystemState([np.array(x, dtype=float) for x in saved["state"]], configuration=c)
+            data.SetODE2Coordinates_tt(np.array(saved["accelerations"], dtype=float), configuration=c)
+        it.currentTime, it.startTime, it.currentStepIndex = state["solver"]
+        self.matrix = matrix
 
     # -- connector laws, recorded once as symbolic expressions (a connector's force opposes its coordinate) --
     def _swing_torque(self, rotation, angular_velocity):
@@ -348,15 +374,10 @@ class ExudynShovel:
         d3 = symbols["d3"]
         return symbols["dig_resistance"] * d3 * self.exu.symbolic.tanh(d3 * minus_theta2_dot / self.p["dig_speed"])
 
-    def _tree(self):
-        """The tree's coordinates (theta1, -theta2, d3) and their rates."""
-        out = self.exu.OutputVariableType
-        return (self.mbs.GetNodeOutput(self.nTree, out.Coordinates), self.mbs.GetNodeOutput(self.nTree, out.Coordinates_t))
-
-    def _winch(self):
-        out = self.exu.OutputVariableType
-        return (float(self.mbs.GetNodeOutput(self.nWinch, out.Coordinates)),
-                float(self.mbs.GetNodeOutput(self.nWinch, out.Coordinates_t)))
+    def _coordinates(self):
+        """The system's coordinates and their rates: the tree's (theta1, -theta2, d3) first, then the winch's."""
+        data, current = self.mbs.systemData, self._configuration[0]
+        return data.GetODE2Coordinates(current), data.GetODE2Coordinates_t(current)
 
     # -- stepping ---------------------------------------------------------------------------------------
     def set_inputs(self, **values):
@@ -365,11 +386,14 @@ class ExudynShovel:
                 raise KeyError(key)
             self.inputs[key] = bool(value) if key == "hoist_brake" else (float(value) if math.isfinite(value) else 0.0)
 
+    def _set_symbol(self, name: str, value: float) -> None:
+        if self._symbol_values.get(name) != value:
+            self._symbols[name].SetValue(value)
+            self._symbol_values[name] = value
+
     def step(self, h: float) -> None:
-        """Advance by h [s] in internal steps: the inputs, the payload and the brake are set between steps.
-        While the brake slips, one internal step at a time (the lock is decided after each); otherwise all of
-        them in one ``SolveSteps`` call (a call costs about as much as three steps: the solver sets up the
-        Newton iteration at the start of each)."""
+        """Advance by h [s] in internal steps: the inputs, the payload and the brake are set between steps
+        (the lock is decided after each step while the brake slips)."""
         n = max(1, int(math.ceil(h / self.h - 1e-9)))
         dt = h / n
         mbs = self.mbs
@@ -381,32 +405,90 @@ class ExudynShovel:
             if self.locked:
                 mbs.SetObjectParameter(self.brake, "activeConnector", False)
                 self.locked = False
-        symbols = self._symbols
+                self.matrix = None
         for name in ("swing_torque", "crowd_torque", "hoist_torque", "dig_resistance"):
-            symbols[name].SetValue(self.inputs[name])
-        symbols["d3"].SetValue(float(self._tree()[0][2]))  # moves a few mm in a step: < 0.1 % of the dig torque
-        done = 0
-        while done < n:
+            self._set_symbol(name, self.inputs[name])
+        # d3 as at the step's start: it moves a few mm in a step, < 0.1 % of the dig torque
+        self._set_symbol("d3", float(mbs.systemData.GetODE2Coordinates(self._configuration[0])[HANDLE_EXTENSION]))
+        for _ in range(n):
             slipping = self.inputs["hoist_brake"] and not self.locked
-            symbols["braking"].SetValue(1.0 if slipping else 0.0)
-            steps = 1 if slipping else n - done
-            self._solve(steps, dt)
-            done += steps
+            self._set_symbol("braking", 1.0 if slipping else 0.0)
+            self._advance(dt)
             if slipping:
                 self._lock_when_stopped()
 
-    def _solve(self, steps: int, dt: float) -> None:
+    def _set_configuration(self, state, accelerations, time: float, start_of_step: bool = False) -> None:
+        """The current configuration (and the start of step's as well) and the solver's time: a step's start, to
+        repeat it."""
+        data = self.mbs.systemData
+        for configuration in self._configuration[:2 if start_of_step else 1]:
+            data.SetSystemState([np.array(x, dtype=float) for x in state], configuration=configuration)
+            data.SetODE2Coordinates_tt(np.array(accelerations, dtype=float), configuration=configuration)
+        self._it.currentTime = time
+
+    def _newton(self, dt: float, fresh: bool):
+        """One internal step's Newton iteration from the current configuration, as Exudyn's ``SolveSteps`` does it
+        (its loop body, less the output), with the Newton matrix kept from the step before unless fresh. Returns
+        whether it converged and how many matrices it built."""
+        it = self._it
+        if self._step_size_set != dt:
+            it.currentStepSize = self._step_size_set = dt
+            it.endTime = math.inf  # the solver's end time would shorten the last step: the plant's steps end
+        self.solver.InitializeStep(self.mbs, self.settings)  # the time to time + dt
+        if fresh:
+            self._conv.jacobianUpdateRequested = True
+        converged = self.solver.DiscontinuousIteration(self.mbs, self.settings)
+        count = it.newtonJacobiCount
+        built, self._jacobians = count - self._jacobians, count
+        return converged, built
+
+    def _advance(self, dt: float) -> None:
+        """One internal step of dt [s]. The Newton matrix (modified Newton) is kept from step to step: built
+        afresh every NEWTON_MATRIX_STEPS steps, after a discrete change (self.matrix None) and when the step
+        size changes. ``self.matrix`` records the start of the step that built the matrix in use (state, time,
+        step size, inputs), so that a restored state rebuilds the same one (set_state). A step in which Exudyn
+        built one itself (slow convergence: it may restart from the start-of-step configuration, which is set
+        only then) is repeated with a fresh one; one that does not converge then is Exudyn's ``SolveSteps``
+        (with its step-size reduction)."""
+        data, current = self.mbs.systemData, self._configuration[0]
+        state, accelerations = data.GetSystemState(configuration=current), data.GetODE2Coordinates_tt(configuration=current)
+        matrix = self.matrix
+        fresh = matrix is None or matrix["dt"] != dt or matrix["age"] >= NEWTON_MATRIX_STEPS
+        converged, built = self._newton(dt, fresh)
+        if not converged or built > (1 if fresh else 0):
+            self._set_configuration(state, accelerations, self.time, start_of_step=True)
+            fresh = True
+            converged, built = self._newton(dt, fresh)
+            if not converged:
+                self._set_configuration(state, accelerations, self.time, start_of_step=True)
+                self._solve_steps(1, dt)
+                self.matrix = None
+                return
+        if built > 1:
+            self.matrix = None
+        elif fresh:
+            self.matrix = {"state": state, "accelerations": accelerations, "time": self.time, "dt": dt,
+                           "symbols": dict(self._symbol_values), "age": 1}
+        else:
+            matrix["age"] += 1
+        self.time += dt
+
+    def _solve_steps(self, steps: int, dt: float) -> None:
+        """Exudyn's SolveSteps over steps of dt from self.time (a new Newton matrix, step-size reduction)."""
         ti = self.settings.timeIntegration
         ti.numberOfSteps = steps
-        ti.endTime = self.solver.it.endTime = self.time + steps * dt
-        self.solver.it.currentStepSize = dt
+        ti.endTime = self._it.endTime = self.time + steps * dt
+        self._it.currentStepSize = dt
+        self._step_size_set = None  # SolveSteps sets its own
         if not self.solver.SolveSteps(self.mbs, self.settings):
             raise RuntimeError(f"Exudyn did not converge at t = {self.time:.6g} s")
+        self._jacobians = self._it.newtonJacobiCount
         self.time += steps * dt
 
     def _lock_when_stopped(self) -> None:
         """The brake locks the drum once it has stopped: its speed is small or has just changed sign."""
-        w, w_dot = self._winch()
+        q, q_dot = self._coordinates()
+        w, w_dot = float(q[WINCH]), float(q_dot[WINCH])
         speed = self.p["hoist_ratio"] * w_dot
         stopped = abs(speed) < self.p["brake_lock_speed"] or speed * self.last_drum_speed < 0.0
         self.last_drum_speed = speed
@@ -414,17 +496,19 @@ class ExudynShovel:
             self.mbs.SetObjectParameter(self.brake, "offset", w)
             self.mbs.SetObjectParameter(self.brake, "activeConnector", True)
             self.locked = True
+            self.matrix = None
 
     def outputs(self) -> dict:
         """The plant's outputs; positions in the boom plane (the house's x-z plane)."""
         p = self.p
-        (theta1, minus_theta2, d3), (theta1_dot, minus_theta2_dot, d3_dot) = (q.tolist() for q in self._tree())
+        q, q_dot = (x.tolist() for x in self._coordinates())
+        (theta1, minus_theta2, d3), (theta1_dot, minus_theta2_dot, d3_dot) = q[:3], q_dot[:3]
+        w, w_dot = q[WINCH], q_dot[WINCH]
         theta2 = -minus_theta2
         along, normal = (math.cos(theta2), math.sin(theta2)), (-math.sin(theta2), math.cos(theta2))
         bail = (p["saddle_x"] + d3 * along[0], p["saddle_z"] + d3 * along[1])
         tension = float(self.mbs.GetObjectOutput(self.rope, self.exu.OutputVariableType.ForceLocal))
         pin_x, pin_y = self._pin_force(tension, bail, theta1_dot)
-        w, w_dot = self._winch()
         k = p["hoist_ratio"]
         return {
             "swing_motor_angle": p["swing_ratio"] * theta1, "crowd_motor_angle": p["crowd_ratio"] * d3,
