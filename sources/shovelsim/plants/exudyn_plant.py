@@ -160,7 +160,7 @@ class ExudynShovel:
         for name, value in self._link_parameters().items():
             self.mbs.SetObjectParameter(self.tree, name, value)
         self.payload_set = payload_mass
-        self.matrix = None  # the mass matrix changed
+        self.matrix = None  # the mass matrix changed (kept, even 1 % off would cost more Newton iterations than it saves)
 
     def _link_marker(self, link: int, local=(0.0, 0.0, 0.0)):
         return self.mbs.AddMarker(self._utilities().MarkerKinematicTreeRigid(objectNumber=self.tree, linkNumber=link,
@@ -274,6 +274,7 @@ class ExudynShovel:
         self._jacobians = self._it.newtonJacobiCount
         self._step_size_set = None  # the step size last given to the solver
         self.matrix = None  # where the Newton matrix in use was built (_advance); None: build one at the next step
+        self._state = None  # the system state and accelerations now (read once after a step), None: read them
         self.time = 0.0
         self.last_drum_speed = 0.0
         self.hoist_offset = k * (p["rope_reference"] - p["rope_variable_length_start"])
@@ -330,6 +331,7 @@ class ExudynShovel:
             data.SetODE2Coordinates_tt(np.array(saved["accelerations"], dtype=float), configuration=c)
         it.currentTime, it.startTime, it.currentStepIndex = state["solver"]
         self.matrix = matrix
+        self._state = None
 
     # -- connector laws, recorded once as symbolic expressions (a connector's force opposes its coordinate) --
     def _swing_torque(self, rotation, angular_velocity):
@@ -374,10 +376,18 @@ class ExudynShovel:
         d3 = symbols["d3"]
         return symbols["dig_resistance"] * d3 * self.exu.symbolic.tanh(d3 * minus_theta2_dot / self.p["dig_speed"])
 
+    def _current_state(self):
+        """Exudyn's system state now (coordinates, rates, ODE1, algebraic and data coordinates) and the
+        accelerations, read once after a step: the outputs, the next step's start and the inputs use them."""
+        if self._state is None:
+            data, current = self.mbs.systemData, self._configuration[0]
+            self._state = (data.GetSystemState(configuration=current), data.GetODE2Coordinates_tt(configuration=current))
+        return self._state
+
     def _coordinates(self):
         """The system's coordinates and their rates: the tree's (theta1, -theta2, d3) first, then the winch's."""
-        data, current = self.mbs.systemData, self._configuration[0]
-        return data.GetODE2Coordinates(current), data.GetODE2Coordinates_t(current)
+        state = self._current_state()[0]
+        return state[0], state[1]
 
     # -- stepping ---------------------------------------------------------------------------------------
     def set_inputs(self, **values):
@@ -409,7 +419,7 @@ class ExudynShovel:
         for name in ("swing_torque", "crowd_torque", "hoist_torque", "dig_resistance"):
             self._set_symbol(name, self.inputs[name])
         # d3 as at the step's start: it moves a few mm in a step, < 0.1 % of the dig torque
-        self._set_symbol("d3", float(mbs.systemData.GetODE2Coordinates(self._configuration[0])[HANDLE_EXTENSION]))
+        self._set_symbol("d3", float(self._coordinates()[0][HANDLE_EXTENSION]))
         for _ in range(n):
             slipping = self.inputs["hoist_brake"] and not self.locked
             self._set_symbol("braking", 1.0 if slipping else 0.0)
@@ -425,6 +435,7 @@ class ExudynShovel:
             data.SetSystemState([np.array(x, dtype=float) for x in state], configuration=configuration)
             data.SetODE2Coordinates_tt(np.array(accelerations, dtype=float), configuration=configuration)
         self._it.currentTime = time
+        self._state = None
 
     def _newton(self, dt: float, fresh: bool):
         """One internal step's Newton iteration from the current configuration, as Exudyn's ``SolveSteps`` does it
@@ -450,8 +461,8 @@ class ExudynShovel:
         built one itself (slow convergence: it may restart from the start-of-step configuration, which is set
         only then) is repeated with a fresh one; one that does not converge then is Exudyn's ``SolveSteps``
         (with its step-size reduction)."""
-        data, current = self.mbs.systemData, self._configuration[0]
-        state, accelerations = data.GetSystemState(configuration=current), data.GetODE2Coordinates_tt(configuration=current)
+        state, accelerations = self._current_state()
+        self._state = None  # the step moves it
         matrix = self.matrix
         fresh = matrix is None or matrix["dt"] != dt or matrix["age"] >= NEWTON_MATRIX_STEPS
         converged, built = self._newton(dt, fresh)
@@ -480,6 +491,7 @@ class ExudynShovel:
         ti.endTime = self._it.endTime = self.time + steps * dt
         self._it.currentStepSize = dt
         self._step_size_set = None  # SolveSteps sets its own
+        self._state = None
         if not self.solver.SolveSteps(self.mbs, self.settings):
             raise RuntimeError(f"Exudyn did not converge at t = {self.time:.6g} s")
         self._jacobians = self._it.newtonJacobiCount
