@@ -375,6 +375,25 @@ def test_the_fmu_state_get_set_and_serialize_continue_to_the_bit(version):
         assert np.array_equal(run(other, 55, 100), first)
 
 
+@pytest.mark.parametrize("version", [2, 3])
+def test_values_by_value_reference_round_trip_and_a_wrong_type_is_an_error(version):
+    """The plant's own get/set of Real (Float64) values, faster than pythonfmu's: what is set is read back, an
+    output reads the plant's value, and a Boolean's value reference is an error, as with pythonfmu."""
+    from fmpy.fmi1 import FMICallException
+    from conftest import fmu
+    with fmu("ShovelPlantExudyn", version) as s:
+        vr = {v.name: v.valueReference for v in s.model_description.modelVariables}
+        get, set_ = (s.slave.getReal, s.slave.setReal) if version == 2 else (s.slave.getFloat64, s.slave.setFloat64)
+        set_([vr["swing_torque"], vr["crowd_torque"]], [1234.5, -20.25])
+        assert list(get([vr["crowd_torque"], vr["swing_torque"]])) == [-20.25, 1234.5]
+        s.set(swing_torque=4e4)
+        s.step(0.05)
+        assert get([vr["theta1_dot"]])[0] == s.get("theta1_dot") > 0.0  # it swung
+        for call in (lambda: get([vr["hoist_brake"]]), lambda: set_([vr["hoist_brake"]], [1.0])):
+            with pytest.raises(FMICallException):
+                call()
+
+
 def test_scenarios_differ_only_in_the_plant():
     from shovelsim.sim.scenario import default_scenario, read_document
     rigid = read_document(default_scenario())

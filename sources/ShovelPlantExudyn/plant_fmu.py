@@ -43,6 +43,33 @@ class PlantCore:
 
     PLANT_STATE = "_plant_state"  # the FMU state's entry for the plant (not a variable's name)
 
+    def _attributes(self, kind) -> tuple:
+        """(readable, writable): value reference -> attribute, the variables of type ``kind``, which pythonfmu's
+        getters and setters read and write. Looked up once: pythonfmu resolves each variable's getter or setter
+        on every call, and the importer gets and sets every step."""
+        cache = self.__dict__.setdefault("_attribute_cache", {})
+        if kind not in cache:
+            typed = [(vr, var) for vr, var in self.vars.items() if isinstance(var, kind)]
+            cache[kind] = ({vr: var.local_name for vr, var in typed if var.getter is not None},
+                           {vr: var.local_name for vr, var in typed if var.setter is not None})
+        return cache[kind]
+
+    def get_values(self, kind, vrs, convert) -> list:
+        """The values of variables of type ``kind`` (pythonfmu's get_real and the like, faster)."""
+        readable = self._attributes(kind)[0]
+        try:
+            return [convert(getattr(self, readable[vr])) for vr in vrs]
+        except KeyError as err:
+            raise TypeError(f"Variable with valueReference={err.args[0]} is not of type {kind.__name__}!") from None
+
+    def set_values(self, kind, vrs, values) -> None:
+        """Set variables of type ``kind`` (pythonfmu's set_real and the like, faster)."""
+        writable = self._attributes(kind)[1]
+        for vr, value in zip(vrs, values):
+            if vr not in writable:
+                raise TypeError(f"Variable with valueReference={vr} is not of type {kind.__name__} or cannot be set!")
+            setattr(self, writable[vr], value)
+
     def _get_fmu_state(self):
         """The FMU state: the variables (pythonfmu's part) and the plant's, as JSON-exact numbers and lists."""
         state = super()._get_fmu_state()

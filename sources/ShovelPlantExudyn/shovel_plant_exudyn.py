@@ -42,6 +42,12 @@ class ShovelPlantExudyn(PlantCore, Fmi2Slave):
         self.setup(self.resources)
         self.copyright, self.license = self.tool["copyright"], self.tool["license"]
 
+    def get_real(self, vrs):
+        return self.get_values(Real, vrs, float)
+
+    def set_real(self, vrs, values):
+        self.set_values(Real, vrs, values)
+
     def declare(self, name, kind, causality, item):
         if kind == "Boolean":
             self.register_variable(Boolean(name, causality=CAUSALITY[causality], variability=Fmi2Variability.discrete,

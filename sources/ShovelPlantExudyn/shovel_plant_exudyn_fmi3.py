@@ -39,6 +39,12 @@ class ShovelPlantExudyn(PlantCore, Fmi3Slave):
         self.setup(self.resources)
         self.copyright, self.license = self.tool["copyright"], self.tool["license"]
 
+    def get_float64(self, vrs):
+        return self.get_values(Float64, vrs, float)  # (every Float64 here is a scalar)
+
+    def set_float64(self, vrs, values):
+        self.set_values(Float64, vrs, values)
+
     def declare(self, name, kind, causality, item):
         if kind == "Boolean":
             self.register_variable(Boolean(name, causality=CAUSALITY[causality], variability=Fmi3Variability.discrete,

@@ -198,8 +198,8 @@ class ExudynShovel:
 
     def _add_drives(self, p: dict, mWinch, mFixed) -> None:
         """The drives, frictions, brake, end stops and dig resistance as coordinate connectors whose forces are
-        symbolic user functions: expression trees Exudyn evaluates in C++, so no Python runs inside
-        ``SolveSteps`` (a C host's thread need not hold the interpreter). The inputs are symbolic variables
+        symbolic user functions: expression trees Exudyn evaluates in C++, so no Python runs inside the solver's
+        Newton iteration (a C host's thread need not hold the interpreter). The inputs are symbolic variables
         set between steps (``_symbols``)."""
         u = self._utilities()
         mbs, esym = self.mbs, self.exu.symbolic

@@ -142,9 +142,12 @@ print(time.perf_counter() - t0)
 """
 
 
-def engines(scenario_file: str = "truck-loading.toml", stop_time: float = 30.0) -> dict:
+ENGINES = ("python master", "FMU container (fmpy)", "libcosim (SSP)")
+
+
+def engines(scenario_file: str = "truck-loading.toml", stop_time: float = 30.0, hosts=ENGINES) -> dict:
     """Wall time of the same scenario under the Python master, as one FMU container in fmpy, and as SSP in
-    libcosim, run one after the other (each host in a process of its own but the master)."""
+    libcosim (those of ``hosts``), run one after the other (each host in a process of its own but the master)."""
     import subprocess
     import sys
     import tempfile
@@ -155,7 +158,7 @@ def engines(scenario_file: str = "truck-loading.toml", stop_time: float = 30.0) 
     from shovelsim.sim import ssp
     sc = scenario.load(scenario.default_scenario().parent / scenario_file)
     sc.stop_time = stop_time
-    walls = {"python master": master.run(sc, progress=False).wall_time}
+    walls = {"python master": master.run(sc, progress=False).wall_time} if "python master" in hosts else {}
     with tempfile.TemporaryDirectory(prefix="shovelsim-bench-") as folder:
         container = export_fmu.export(sc, Path(folder) / "system.fmu")
         archive = ssp.export(sc, Path(folder) / "system.ssp")
@@ -163,6 +166,8 @@ def engines(scenario_file: str = "truck-loading.toml", stop_time: float = 30.0) 
         runs = {"FMU container (fmpy)": [_CONTAINER_RUN, str(container), str(stop_time), str(sc.record_interval), names],
                 "libcosim (SSP)": [_LIBCOSIM_RUN, str(archive), str(stop_time)]}
         for name, (script, *args) in runs.items():
+            if name not in hosts:
+                continue
             done = subprocess.run([sys.executable, "-c", script, *args], capture_output=True, text=True, timeout=1800)
             walls[name] = float(done.stdout.split()[-1]) if done.returncode == 0 else math.nan
     return {"stop_time": stop_time, "wall_time": walls}
@@ -215,6 +220,7 @@ def main() -> None:
         table.append((f"estimator, Method {name}, n = 64: numpy reference / C (same step)", f"{numpy_cost / cost[64]:.0f}x"))
     print("\nclosed loop, 30 s of truck loading (fmpy master, 1 ms base step), where the wall time goes, "
           "and each FMU's cost per doStep")
+    plant_time = {}
     for scenario_file in ("truck-loading.toml", "truck-loading-exudyn.toml"):
         from shovelsim.sim import scenario
         sc = scenario.load(scenario.default_scenario().parent / scenario_file)
@@ -228,6 +234,15 @@ def main() -> None:
         print("    us per doStep: " + ", ".join(f"{n} {c * 1e6:.1f}" for n, c in sorted(per_step.items(), key=lambda x: -x[1])))
         table.append((f"closed loop, {r['plant']}: real-time factor", f"{r['real_time_factor']:.1f}"))
         table.append((f"closed loop, {r['plant']}: plant us per 1 ms doStep", f"{per_step['plant'] * 1e6:.1f}"))
+        plant_time[scenario_file] = steps["plant"]
+    exudyn = engines("truck-loading-exudyn.toml", hosts=("FMU container (fmpy)",))
+    wall = exudyn["wall_time"]["FMU container (fmpy)"]
+    share = plant_time["truck-loading-exudyn.toml"] / wall
+    print(f"  ShovelPlantExudyn in the FMU container (fmpy, the engine of runs and campaigns): real-time factor "
+          f"{exudyn['stop_time'] / wall:.1f} ({wall:.1f} s); the plant's own doSteps (timed in the master's run above) "
+          f"{share:.0%} of it, the rest (the other FMUs, the exchange) {1 - share:.0%}")
+    table.append(("closed loop, ShovelPlantExudyn, FMU container: real-time factor (the plant's share)",
+                  f"{exudyn['stop_time'] / wall:.1f} ({share:.0%})"))
     e = engines()
     walls = e["wall_time"]
     print(f"\nengines, the rigid truck-loading scenario, {e['stop_time']:g} s, same run: real-time factor")
