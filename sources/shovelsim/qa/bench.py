@@ -73,6 +73,32 @@ def closed_loop_real_time_factor(scenario_file: str = "truck-loading.toml", stop
             "step_time": result.step_time}
 
 
+def plant_cost(name: str, stop_time: float = 10.0, payload: float = 60000.0) -> float:
+    """Wall time [s] of one 1 ms doStep of a plant FMU alone (fmpy), the median over stop_time of hoisting about
+    the holding torque, swinging to and fro and crowding, the brake released, its outputs read after each step:
+    the plants side by side on the same inputs, without the other FMUs and the master between their steps (in
+    the closed loop they evict the plant's code and data from the caches)."""
+    from shovelsim import machine
+    from shovelsim.machine import shovel_model_generated as model
+    from shovelsim.plants import exudyn_parameters, exudyn_plant
+    p = exudyn_parameters.exudyn_parameters({"payload_start": payload})
+    holding = exudyn_plant.start_state(p, model)["start_tension"] / p["hoist_ratio"]
+    with Fmu(fmu_path(name, 2)) as plant:
+        outputs = [v.valueReference for v in plant.model_description.modelVariables
+                   if v.causality == "output" and v.type == "Real"]
+        plant.set(payload_mass=payload, hoist_brake=False, crowd_torque=1e3)
+        elapsed = []
+        for k in range(int(round(stop_time / 1e-3))):
+            t = k * 1e-3
+            plant.set(hoist_torque=holding * (1.0 + 0.05 * math.sin(math.pi * t)),
+                      swing_torque=3e4 * math.sin(0.4 * math.pi * t))
+            t0 = time.perf_counter()
+            plant.step(1e-3)
+            elapsed.append(time.perf_counter() - t0)
+            plant.get_values("Real", outputs)
+    return float(np.median(elapsed))
+
+
 def estimator_cost(n_filters: int, samples: int = 200, method: int = 3, covariance_groups: int = 0) -> dict:
     """Wall time of one estimator sample with n filters (the median over samples), inside a loaded swing (the bank
     running), with covariance_groups covariances (the estimator's parameter; n_filters: every filter its own; 0 its
@@ -235,6 +261,13 @@ def main() -> None:
         table.append((f"closed loop, {r['plant']}: real-time factor", f"{r['real_time_factor']:.1f}"))
         table.append((f"closed loop, {r['plant']}: plant us per 1 ms doStep", f"{per_step['plant'] * 1e6:.1f}"))
         plant_time[scenario_file] = steps["plant"]
+    alone = {name: plant_cost(name) for name in ("ShovelPlantRigid", "ShovelPlantExudyn")}
+    print("  each plant alone (fmpy, 10 s of the same hoisting, swinging and crowding, 1 ms doSteps, the median): "
+          + ", ".join(f"{name} {cost * 1e6:.1f} us" for name, cost in alone.items())
+          + f": {alone['ShovelPlantExudyn'] / alone['ShovelPlantRigid']:.1f}x")
+    table.append(("each plant alone: us per 1 ms doStep, rigid / Exudyn (ratio)",
+                  f"{alone['ShovelPlantRigid'] * 1e6:.1f} / {alone['ShovelPlantExudyn'] * 1e6:.1f} "
+                  f"({alone['ShovelPlantExudyn'] / alone['ShovelPlantRigid']:.1f}x)"))
     exudyn = engines("truck-loading-exudyn.toml", hosts=("FMU container (fmpy)",))
     wall = exudyn["wall_time"]["FMU container (fmpy)"]
     share = plant_time["truck-loading-exudyn.toml"] / wall
