@@ -220,6 +220,24 @@ def test_brake_set_while_hoisting_stops_and_holds_the_drum():
     assert out["rope_tension"] > 0.5e6  # the rope carries the load on the brake
 
 
+def test_a_brake_slipping_steadily_for_seconds_does_not_stop_the_solver():
+    """The empty dipper held only by a slipping brake creeps down at a steady speed (the brake's torque balances
+    the load short of the lock speed): quiet steps whose Newton iteration starts from a small residual. With
+    Exudyn's default absolute tolerance (1e-10, below the residual's rounding with the stiff rack) the solver gave
+    up after 6.3 s of this (checked); 10 s go through, creeping as they began."""
+    plant = ExudynShovel(exudyn_parameters({"theta2_start": -0.15, "d3_start": 6.6, "payload_start": 0.0}))
+    plant.set_inputs(hoist_brake=False, payload_mass=0.0, crowd_torque=-1739.0)
+    plant.step(0.2)
+    plant.set_inputs(hoist_brake=True)
+    plant.step(2.0)
+    creep = plant.outputs()["hoist_motor_speed"]
+    assert -0.2 < creep < -0.05  # slipping, slower than the lock speed's sign change needs, faster than the lock speed
+    for _ in range(100):
+        plant.step(0.1)
+    out = plant.outputs()
+    assert not out["brake_holding"] and out["hoist_motor_speed"] == pytest.approx(creep, rel=0.02)
+
+
 def test_a_rope_paid_out_faster_than_the_dipper_falls_goes_slack_and_never_pushes():
     """As the rigid plant's test: 5 g worth of lowering torque; Exudyn's rope carries at most its 0.1 N
     regularisation in compression, so the rope goes slack and the drum spins up freely (J w' = T)."""

@@ -41,6 +41,11 @@ ROPE_REGULARIZATION = 0.1  # [N] positive: the hoist rope cannot push (at most 0
 # and whenever the system changes discretely (payload, brake, step size). Building it is three quarters of a step
 # with a fresh one; kept over 20 ms the Newton iterations stay at about two a step (docs/plant-exudyn.md).
 NEWTON_MATRIX_STEPS = 20
+# [N, the residual's unit] Newton converges at this residual whatever the relative reduction. Exudyn's default,
+# 1e-10, lies below this system's rounding: the rack's stiffness times the rounding of d3 (5e9 N/m x 1e-15 m) leaves
+# residuals of about 6e-6 that no iteration removes, so a step that starts quiet (initial residual below about
+# 600, e.g. the brake slipping steadily) could never converge. 1e-4 N against forces of MN: nothing in the motion.
+NEWTON_ABSOLUTE_TOLERANCE = 1e-4
 
 
 def _friction(speed, coulomb, viscous, smoothing, tanh=math.tanh):
@@ -253,6 +258,7 @@ class ExudynShovel:
         ti.numberOfSteps = 1
         ti.endTime = internal_step
         ti.newton.useModifiedNewton = True
+        ti.newton.absoluteTolerance = NEWTON_ABSOLUTE_TOLERANCE
         # The trapezoidal rule (Newmark, beta 1/4, gamma 1/2) with index-2 constraints, not the generalized-alpha
         # method: it has no algorithmic accelerations beside the system's, so the system state (coordinates,
         # rates, accelerations) is all there is to save and restore (get_state); second order as well, and the
