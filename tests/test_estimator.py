@@ -56,20 +56,21 @@ def inputs_for(x_true, swing_current, crowd_current, tension):
     return fmu_inputs, counts, speeds
 
 
-def test_the_prediction_is_as_close_to_the_exact_flow_as_rk4_over_the_operating_range():
-    """The prediction's integrator (Ralston's third-order Runge-Kutta, three model evaluations) against scipy's
-    DOP853 at 1e-12 over one 10 ms sample, in units of the process noise's standard deviation a sample: 300 states
-    over the operating range (swing -1..2 rad, handle 0..0.6 rad, crowd 9..13 m, speeds to 0.4 rad/s and 0.5 m/s,
-    payloads 0..150 t, rope tensions 0.8..2.5 MN, both methods). RK4 (four evaluations) reaches at most 5.3 %;
-    Heun's second-order method (two) 39 %, which this bound fails."""
+PREDICTION_DT = 0.01
+# the process noise's standard deviation a sample (Qd's diagonal): q, then q'
+PREDICTION_SIGMA = np.concatenate([np.array(reference.ACCEL_NOISE) * math.sqrt(PREDICTION_DT ** 3 / 3),
+                                   np.array(reference.ACCEL_NOISE) * math.sqrt(PREDICTION_DT)])
+
+
+def exact_flows(count: int = 300, seed: int = 11):
+    """(method, f, x, u, M, exact): states over the operating range (swing -1..2 rad, handle 0..0.6 rad, crowd
+    9..13 m, speeds to 0.4 rad/s and 0.5 m/s, payloads 0..150 t, rope tensions 0.8..2.5 MN, Methods II and III in
+    turn) and the exact flow from each over one sample, scipy's DOP853 at 1e-12."""
     from scipy.integrate import solve_ivp
-    rng = np.random.default_rng(11)
-    dt = 0.01
-    sigma = np.concatenate([np.array(reference.ACCEL_NOISE) * math.sqrt(dt ** 3 / 3),  # q, then q' (Qd's diagonal)
-                            np.array(reference.ACCEL_NOISE) * math.sqrt(dt)])
-    errors, rk4_errors = [], []
-    while len(errors) < 300:
-        method = 2 + len(errors) % 2
+    rng = np.random.default_rng(seed)
+    done = 0
+    while done < count:
+        method = 2 + done % 2
         f = reference.dynamics_of(method)
         x = np.array([rng.uniform(-1, 2), rng.uniform(0.0, 0.6), rng.uniform(9, 13),
                       rng.uniform(-0.4, 0.4), rng.uniform(-0.2, 0.2), rng.uniform(-0.5, 0.5)])
@@ -77,14 +78,46 @@ def test_the_prediction_is_as_close_to_the_exact_flow_as_rk4_over_the_operating_
              "hoist": 2.0e4}
         M = rng.uniform(0.0, 150e3)
         try:
-            exact = solve_ivp(lambda t, y: f(y, u, M), (0, dt), x, method="DOP853", rtol=1e-12, atol=1e-14).y[:, -1]
+            exact = solve_ivp(lambda t, y: f(y, u, M), (0, PREDICTION_DT), x, method="DOP853", rtol=1e-12,
+                              atol=1e-14).y[:, -1]
         except ValueError:  # outside the linkage's reach
             continue
-        errors.append(np.abs(reference.rk3(f, x, u, M, dt) - exact) / sigma)
-        rk4_errors.append(np.abs(reference.rk4(f, x, u, M, dt) - exact) / sigma)
+        done += 1
+        yield method, f, x, u, M, exact
+
+
+def test_the_prediction_is_as_close_to_the_exact_flow_as_rk4_over_the_operating_range():
+    """The prediction's integrator where filters share a covariance (Ralston's third-order Runge-Kutta, three model
+    evaluations) against the exact flow over one 10 ms sample, in units of the process noise's standard deviation
+    a sample, on 300 states over the operating range (exact_flows). RK4 (four evaluations) reaches at most 5.3 %;
+    Heun's second-order method (two) 39 %, which this bound fails."""
+    errors, rk4_errors = [], []
+    for method, f, x, u, M, exact in exact_flows():
+        errors.append(np.abs(reference.rk3(f, x, u, M, PREDICTION_DT) - exact) / PREDICTION_SIGMA)
+        rk4_errors.append(np.abs(reference.rk4(f, x, u, M, PREDICTION_DT) - exact) / PREDICTION_SIGMA)
     errors = np.array(errors)
     assert errors.max() <= 0.08 and errors.max() <= 1.2 * np.max(rk4_errors)
     assert np.percentile(errors, 95, axis=0).max() <= 1e-3
+
+
+def test_the_linearised_prediction_of_a_filter_with_its_own_covariance_is_near_the_exact_flow():
+    """A filter with its own covariance predicts by its linearisation at x, the one its covariance is propagated
+    with: x- = x + phi1(F dt) dt f(x), and Method III's tension T(x) + dT/dx (x- - x). Against the exact flow on the
+    RK3 test's 300 states: 95 % of the states within 0.25 % of the process noise's sigma (RK3 0.08 %), and at most
+    35 % where the crowd reverses within the sample (measured 30 %; RK3 6 %): the smoothed Coulomb friction's
+    slope at x, steep about zero speed, does not hold across the reversal. The tension within 2 % of its noise's
+    sigma (measured 1.1 %), 95 % within 0.1 %."""
+    errors, tension_errors = [], []
+    for method, f, x, u, M, exact in exact_flows():
+        _, H, x_pred = reference.linearised(x, u, M, method, PREDICTION_DT, with_step=True)
+        errors.append(np.abs(x_pred - exact) / PREDICTION_SIGMA)
+        if method == 3:
+            tension = reference.method_iii(exact, u, M)[1]
+            predicted = reference.method_iii(x, u, M)[1] + H[6] @ (x_pred - x)
+            tension_errors.append(abs(predicted - tension) / (0.035 * tension))
+    errors, tension_errors = np.array(errors), np.array(tension_errors)
+    assert errors.max() <= 0.35 and np.percentile(errors, 95, axis=0).max() <= 2.5e-3
+    assert tension_errors.max() <= 0.02 and np.percentile(tension_errors, 95) <= 1e-3
 
 
 @pytest.mark.parametrize("groups", [2, 1, 0])

@@ -19,7 +19,7 @@ def lib(tmp_path_factory):
                     "-I", str(SOURCES), str(SOURCES / "lib" / "linalg.c"), "-o", str(so), "-lm"], check=True)
     dll = ctypes.CDLL(str(so))
     dp = ctypes.POINTER(ctypes.c_double)
-    dll.mat_expm_second_order.argtypes = [ctypes.c_int, dp, ctypes.c_double, ctypes.c_double, dp]
+    dll.mat_expm_second_order.argtypes = [ctypes.c_int, dp, dp, ctypes.c_double, ctypes.c_double, dp, dp]
     dll.mat_expm_second_order.restype = ctypes.c_bool
     return dll
 
@@ -32,8 +32,17 @@ def expm_second_order(lib, lower, dt, tol):
     """The C kernel's expm(dt [[0, I], [a, b]]) from lower = [a b]."""
     m = lower.shape[0]
     e = np.zeros((2 * m, 2 * m))
-    assert lib.mat_expm_second_order(m, ptr(np.ascontiguousarray(lower, dtype=float)), dt, tol, ptr(e))
+    assert lib.mat_expm_second_order(m, ptr(np.ascontiguousarray(lower, dtype=float)), None, dt, tol, ptr(e), None)
     return e
+
+
+def expm_and_step(lib, lower, f, dt, tol):
+    """The C kernel's expm(dt F) and phi1(dt F) dt f, the step of x' = F x + f over dt from 0."""
+    m = lower.shape[0]
+    e, v = np.zeros((2 * m, 2 * m)), np.zeros(2 * m)
+    assert lib.mat_expm_second_order(m, ptr(np.ascontiguousarray(lower, dtype=float)),
+                                     ptr(np.ascontiguousarray(f, dtype=float)), dt, tol, ptr(e), ptr(v))
+    return e, v
 
 
 def first_order_form(lower):
@@ -57,6 +66,22 @@ def test_second_order_expm_meets_its_tolerance_against_scipy(lib, norm, tol):
     assert error <= tol + rounding
     if norm >= 0.01 and tol == 1e-13:
         assert np.abs(expm_second_order(lib, lower, dt, 1e-6) - ref).max() / np.abs(ref).max() > 10 * error
+
+
+@pytest.mark.parametrize("norm", [1e-4, 0.05, 0.3, 0.51, 2.0, 40.0])
+def test_the_linearised_step_is_the_augmented_matrix_exponentials_last_column(lib, norm):
+    """With f, the kernel also returns phi1(dt F) dt f: against scipy, the last column of expm(dt [[F, f], [0, 0]])
+    (the exact step of x' = F x + f), with and without squarings, to the tolerance; and Phi as without f."""
+    rng = np.random.default_rng(int(norm * 1e4) + 1)
+    lower, f = rng.normal(size=(3, 6)), rng.normal(size=6)
+    F = first_order_form(lower)
+    dt = norm / np.abs(F).sum(axis=0).max()
+    augmented = np.zeros((7, 7))
+    augmented[:6, :6], augmented[:6, 6] = F, f
+    ref = expm(augmented * dt)[:6, 6]
+    e, v = expm_and_step(lib, lower, f, dt, 1e-12)
+    assert np.abs(v - ref).max() <= (1e-12 + 1e-15 * max(1.0, norm) ** 2) * np.abs(ref).max()
+    assert np.abs(e - expm(F * dt)).max() <= (1e-12 + 1e-15 * max(1.0, norm) ** 2) * np.abs(expm(F * dt)).max()
 
 
 def test_second_order_expm_of_a_stiff_shovel_like_jacobian(lib):

@@ -7,7 +7,10 @@
  * tension acting directly on the links (Method II). Method III adds the rope tension as a measurement
  * of k (T_h - f_h - J_h theta_h'').
  *
- * Per filter and sample: x- by Ralston's third-order Runge-Kutta method over the sample, x+ = x- + W^T L^-1 r. Per
+ * Per filter and sample: x- by Ralston's third-order Runge-Kutta method over the sample where filters share a
+ * covariance; a filter with its own is linearised where its covariance is, x- = x + phi1(F dt) dt f(x) (and Method
+ * III's predicted tension T(x) + dT/dx (x- - x)), one model evaluation a sample instead of three or four;
+ * x+ = x- + W^T L^-1 r. Per
  * covariance (each filter its own, or one per group of hypotheses: covariance_groups): P- = Phi P Phi^T + Qd with
  * Phi = expm(F dt) (Taylor to a 1e-12 bound, from F's block structure), F = df/dx exact from the generated
  * partial derivatives at the group's reference filter, Qd the exact white-noise-acceleration covariance (plus
@@ -373,14 +376,22 @@ static bool process_noise(const Instance *inst, const double x[NX], const Inputs
  * expm over the operating range the error is at most 4e-13 (tests/test_linalg.py). */
 #define PHI_TOLERANCE 1e-12
 
-/* F = df/dx at x (and Method III's tension row dT/dx where tension_row is not NULL) and Phi = expm(F dt):
- * F = [[0, I], [d q''/dq, d q''/dq']], Phi from its lower block row. f0: f(x). */
-static bool transition(const Instance *inst, const double x[NX], const Inputs *u, double M, double dt, double f0[NX],
-                       double Phi[NX * NX], double *tension_row)
+/* A group's reference filter linearised at its state x: f(x), the model's rope tension there and its row dT/dx
+ * (Method III), and, where every filter has its own covariance (``linearised``), the step of the linearised
+ * dynamics over the sample, x- - x = phi1(F dt) dt f(x), and the tension predicted with it. */
+typedef struct {
+    bool linearised;
+    double f0[NX], tension, tension_row[NX], step[NX];
+} Reference;
+
+/* F = df/dx at x and Phi = expm(F dt), F = [[0, I], [d q''/dq, d q''/dq']], Phi (and the linearised step) from its
+ * lower block row; Method III's (m == 7) tension row. */
+static bool transition(const Instance *inst, const double x[NX], const Inputs *u, double M, double dt, int m,
+                       Reference *ref, double Phi[NX * NX])
 {
     double F[NX * NX];
-    return dynamics(inst, x, u, M, f0, NULL, F, tension_row) &&
-           mat_expm_second_order(3, F + 3 * NX, dt, PHI_TOLERANCE, Phi);
+    return dynamics(inst, x, u, M, ref->f0, &ref->tension, F, m == 7 ? ref->tension_row : NULL) &&
+           mat_expm_second_order(3, F + 3 * NX, ref->linearised ? ref->f0 : NULL, dt, PHI_TOLERANCE, Phi, ref->step);
 }
 
 /* P- = Phi P Phi^T + Qd */
@@ -471,29 +482,42 @@ static bool apply_gain(const Gain *g, const double x_pred[NX], const double r[7]
 /* Group g's gain: its P- = Phi P Phi^T + Qd with Phi = expm(F dt), F exact at the state of its reference filter
  * (the group's likeliest at the previous sample; its middle after a reset) for that filter's payload, and
  * Method III's tension row of H there too, where the partials are evaluated anyway (the dynamics move the state
- * by one sample's motion before the update, docs/estimator.md); P updated. f0: f(x) of the reference filter. */
+ * by one sample's motion before the update, docs/estimator.md); P updated; ref: the reference's linearisation. */
 static bool group_gain(Instance *inst, int g, const Inputs *u, const double r_diag[7], int m, double dt,
-                       const double Qd[NX * NX], Gain *gain, double f0[NX])
+                       const double Qd[NX * NX], Gain *gain, Reference *ref)
 {
     ModelState *s = &inst->d.s;
-    const int ref = s->group_reference[g];
-    double Phi[NX * NX], P_pred[NX * NX], tension_row[NX];
-    if (!transition(inst, s->filter[ref].x, u, s->bank_hypothesis[ref], dt, f0, Phi, m == 7 ? tension_row : NULL))
-        return false;
+    const int j = s->group_reference[g];
+    double Phi[NX * NX], P_pred[NX * NX];
+    if (!transition(inst, s->filter[j].x, u, s->bank_hypothesis[j], dt, m, ref, Phi)) return false;
     propagate(Phi, s->group_P[g], Qd, P_pred);
-    return make_gain(P_pred, tension_row, r_diag, m, gain, s->group_P[g]);
+    return make_gain(P_pred, ref->tension_row, r_diag, m, gain, s->group_P[g]);
 }
 
-/* Filter j with its group's gain: the prediction (rk3) of the non-linear dynamics from x (f0: f(x) where the
- * caller has it), the innovation, the state's update and the log-likelihood. False on a numerical failure. */
+/* Filter j with its group's gain: the prediction, the innovation, the state's update and the log-likelihood;
+ * ref: its linearisation where it is its group's reference, else NULL. A filter with a covariance of its own is
+ * linearised where its F is taken, as its covariance is: x- = x + phi1(F dt) dt f(x), and Method III's predicted
+ * tension T(x) + dT/dx (x- - x): one model evaluation a sample where RK3 and the tension at x- take three more.
+ * Against the exact flow over the operating range, 95 % of states within 0.25 % of the process noise's sigma, at
+ * most 30 % where the crowd reverses within the sample (RK3: 6 %), the tension within 1.1 % of its noise's
+ * (docs/estimator.md). A filter sharing its group's covariance is predicted by RK3 from x (f(x): the reference's
+ * where it is one) and its tension evaluated at x-. False on a numerical failure. */
 static bool filter_step(Instance *inst, int j, const Inputs *u, const double z[7], int m, double dt,
-                        const Gain *gain, const double *f0, double *loglik)
+                        const Gain *gain, const Reference *ref, double *loglik)
 {
     ModelState *s = &inst->d.s;
     Filter *f = &s->filter[j];
     const double M = s->bank_hypothesis[j];
     double k1[NX], x_pred[NX], r[7];
-    if (f0) memcpy(k1, f0, sizeof k1);
+    if (ref && ref->linearised) {
+        for (int i = 0; i < NX; i++) {
+            x_pred[i] = f->x[i] + ref->step[i];
+            r[i] = z[i] - x_pred[i];
+        }
+        if (m == 7) r[6] = z[6] - (ref->tension + dot3(ref->tension_row, ref->step) + dot3(ref->tension_row + 3, ref->step + 3));
+        return apply_gain(gain, x_pred, r, f->x, &f->nis, loglik);
+    }
+    if (ref) memcpy(k1, ref->f0, sizeof k1);
     else if (!dynamics(inst, f->x, u, M, k1, NULL, NULL, NULL)) return false;
     return rk3(inst, f->x, k1, u, M, dt, x_pred) && innovation(inst, u, M, x_pred, z, m, r) &&
            apply_gain(gain, x_pred, r, f->x, &f->nis, loglik);
@@ -570,14 +594,15 @@ static void update_bank(Instance *inst, const Inputs *u, const double z[7], cons
     ModelState *s = &inst->d.s;
     double max_log = -INFINITY, Qd[NX * NX];
     const bool noise_ok = process_noise(inst, z, u, dt, Qd); /* at the measured state: the same for every filter */
+    const bool linearised = groups(inst) == s->n; /* every filter its own covariance, its own linearisation */
     for (int g = 0; g < groups(inst); g++) {
         Gain gain;
-        double f0[NX];
-        const bool gain_ok = noise_ok && group_gain(inst, g, u, r_diag, m, dt, Qd, &gain, f0);
+        Reference ref = {.linearised = linearised};
+        const bool gain_ok = noise_ok && group_gain(inst, g, u, r_diag, m, dt, Qd, &gain, &ref);
         if (!gain_ok) reset_covariance(s->group_P[g], r_diag);
         for (int j = group_start(inst, g); j < group_start(inst, g + 1); j++) {
             double ll;
-            if (!gain_ok || !filter_step(inst, j, u, z, m, dt, &gain, j == s->group_reference[g] ? f0 : NULL, &ll)) {
+            if (!gain_ok || !filter_step(inst, j, u, z, m, dt, &gain, j == s->group_reference[g] ? &ref : NULL, &ll)) {
                 /* A failed filter restarts from the measurement, with the lowest probability. */
                 memcpy(s->filter[j].x, z, sizeof s->filter[j].x);
                 ll = -1e6;

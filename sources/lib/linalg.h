@@ -88,8 +88,12 @@ inline void mat_cholesky_solve(int n, int k, const double *l, const double *b, d
  * (q, q'), a = d q''/dq, b = d q''/dq'), from its lower block row lower = [a b] (m-by-2m): the Taylor series to
  * the lowest degree K whose remainder bound nu^(K+1) / (K+1)! / (1 - nu / (K+2)) is below tol, nu the 1-norm
  * of dt F scaled by 2^-s to at most 1/2, summed by Horner with each product by dt F taken from its blocks
- * (2m^3 multiplications, not 8m^3), then squared s times. False if F is not finite. */
-inline bool mat_expm_second_order(int m, const double *lower, double dt, double tol, double *e)
+ * (2m^3 multiplications, not 8m^3), then squared s times. With f (2m, else NULL) also v = phi1(dt F) dt f =
+ * sum_k dt^k F^(k-1) f / k!, the last column of expm(dt [[F, f], [0, 0]]): the step of the linear system
+ * x' = F x + f from x = 0 over dt, at one term more (its series has one power of F fewer) and 2m^2 more
+ * multiplications a term. False if F or f is not finite. */
+inline bool mat_expm_second_order(int m, const double *lower, const double *f, double dt, double tol, double *e,
+                                  double *v)
 {
     const int n = 2 * m, nn = n * n;
     if (n > LINALG_MAX) return false;
@@ -100,19 +104,25 @@ inline bool mat_expm_second_order(int m, const double *lower, double dt, double 
         norm = fmax(norm, s * fabs(dt));
     }
     if (!isfinite(norm)) return false;
+    if (f)
+        for (int i = 0; i < n; i++)
+            if (!isfinite(f[i])) return false;
     const int squarings = norm > 0.5 ? (int)ceil(log2(norm / 0.5)) : 0;
     const double h = ldexp(dt, -squarings), nu = ldexp(norm, -squarings);
     int degree = 1;
     for (double remainder = nu * nu / 2.0; degree < 30 && remainder / (1.0 - nu / (degree + 2)) > tol; degree++)
         remainder *= nu / (degree + 2);
-    /* E = I + h F / K, then E = I + h F E / k for k = K-1 .. 1 */
-    double E[LINALG_MAX * LINALG_MAX], T[LINALG_MAX * LINALG_MAX];
+    if (f) degree++;
+    /* E = I + h F / K, then E = I + h F E / k for k = K-1 .. 1; with f, V = h f / K, then V = h (F V + f) / k */
+    double E[LINALG_MAX * LINALG_MAX], T[LINALG_MAX * LINALG_MAX], V[LINALG_MAX], W[LINALG_MAX];
     memset(E, 0, sizeof(double) * nn);
     for (int i = 0; i < m; i++) {
         E[i * n + m + i] = h / degree;
         for (int j = 0; j < n; j++) E[(m + i) * n + j] = h / degree * lower[i * n + j];
     }
     for (int i = 0; i < n; i++) E[i * n + i] += 1.0;
+    if (f)
+        for (int i = 0; i < n; i++) V[i] = h / degree * f[i];
     for (int k = degree - 1; k >= 1; k--) {
         const double c = h / k;
         for (int i = 0; i < m; i++)
@@ -123,13 +133,27 @@ inline bool mat_expm_second_order(int m, const double *lower, double dt, double 
                 T[(m + i) * n + j] = c * s;
             }
         for (int i = 0; i < n; i++) T[i * n + i] += 1.0;
+        if (f) {
+            for (int i = 0; i < m; i++) {
+                double s = 0.0;
+                for (int l = 0; l < n; l++) s += lower[i * n + l] * V[l];
+                W[i] = c * (V[m + i] + f[i]);
+                W[m + i] = c * (s + f[m + i]);
+            }
+            memcpy(V, W, sizeof(double) * n);
+        }
         memcpy(E, T, sizeof(double) * nn);
     }
-    for (int s = 0; s < squarings; s++) {
+    for (int s = 0; s < squarings; s++) { /* [[E, V], [0, 1]]^2 = [[E E, E V + V], [0, 1]] */
+        if (f) {
+            mat_mul(n, n, 1, E, V, W);
+            for (int i = 0; i < n; i++) V[i] += W[i];
+        }
         mat_mul(n, n, n, E, E, T);
         memcpy(E, T, sizeof(double) * nn);
     }
     memcpy(e, E, sizeof(double) * nn);
+    if (f) memcpy(v, V, sizeof(double) * n);
     return true;
 }
 

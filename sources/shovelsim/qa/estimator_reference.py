@@ -2,8 +2,10 @@
 independently of the C FMU: its test oracle (tests/test_estimator.py) and, in ``make bench``, the
 reference its cost is compared with.
 
-One continuous-discrete EKF step for payload hypothesis M: Ralston's third-order Runge-Kutta method over dt,
-Phi = scipy's expm(F dt) with F by Richardson-extrapolated central differences (not the generated partial
+One continuous-discrete EKF step for payload hypothesis M: with a covariance of its own, the dynamics linearised
+at the state, x- = x + phi1(F dt) dt f(x) (the last column of scipy's expm of the augmented matrix) and Method III's
+predicted tension T(x) + dT/dx (x- - x); sharing one, Ralston's third-order Runge-Kutta method over dt and the
+tension at x-; Phi = scipy's expm(F dt) with F by Richardson-extrapolated central differences (not the generated partial
 derivatives the FMU uses, nor its Taylor series for Phi), the exact white-noise-acceleration Qd plus the input
 noise through A^-1 at a reference mass and the measured state, the Kalman update with the Joseph form (Method III:
 the tension's row of H at the state before the prediction). SI units throughout.
@@ -88,6 +90,16 @@ def rk3(f, x, u, M, dt):
     return x + dt / 9 * (2 * k1 + 3 * k2 + 4 * k3)
 
 
+def linearised_step(F, f0, x, dt):
+    """x(t + dt) of the dynamics linearised at x, y' = f0 + F (y - x) with f0 = f(x) and F = df/dx there:
+    x + phi1(F dt) dt f0, from the matrix exponential of the augmented system [[F, f0], [0, 0]] dt (the FMU's
+    prediction for a filter with its own covariance)."""
+    n = len(x)
+    augmented = np.zeros((n + 1, n + 1))
+    augmented[:n, :n], augmented[:n, n] = F, f0
+    return x + expm(augmented * dt)[:n, n]
+
+
 def rk4(f, x, u, M, dt):
     """x(t + dt) by the classical fourth-order Runge-Kutta method (what the prediction was: its test compares)."""
     k1 = f(x, u, M)
@@ -133,13 +145,16 @@ def process_noise(z, u, method, dt, reference_mass, hoist_gain=0.0, tension_nois
     return np.block([[Qc * dt ** 3 / 3, Qc * dt ** 2 / 2], [Qc * dt ** 2 / 2, Qc * dt]])
 
 
-def linearised(x, u, M, method, dt):
-    """Phi = expm(F dt) and H at x (Method III: the tension's row, at the state before the prediction)."""
-    Phi = expm(jacobian(lambda y: dynamics_of(method)(y, u, M), x) * dt)
+def linearised(x, u, M, method, dt, with_step=False):
+    """Phi = expm(F dt) and H at x (Method III: the tension's row, at the state before the prediction); with_step:
+    also the linearised dynamics' x(t + dt) (linearised_step)."""
+    F = jacobian(lambda y: dynamics_of(method)(y, u, M), x)
     H = np.eye(6)
     if method == 3:
         H = np.vstack([H, jacobian(lambda y: [method_iii(y, u, M)[1]], x)])
-    return Phi, H
+    if with_step:
+        return expm(F * dt), H, linearised_step(F, np.asarray(dynamics_of(method)(x, u, M)), x, dt)
+    return expm(F * dt), H
 
 
 def predicted_measurement(x_pred, u, M, method):
@@ -161,10 +176,10 @@ def cdekf_step(x, Pcov, z, R, u, M, method, dt, reference_mass, **noise):
     """One predict-update of the filter for payload M [kg] with its own covariance (the FMU's covariance_groups =
     n_filters) from state x, covariance Pcov to measurement z (q, q', and for Method III the rope tension) with noise
     variances R; the process noise as process_noise (its keywords in noise). Returns (x, P, log-likelihood)."""
-    Phi, H = linearised(x, u, M, method, dt)
-    x_pred = rk3(dynamics_of(method), x, u, M, dt)
+    Phi, H, x_pred = linearised(x, u, M, method, dt, with_step=True)
     P_pred = Phi @ Pcov @ Phi.T + process_noise(z, u, method, dt, reference_mass, **noise)
-    return kalman_update(x_pred, P_pred, H, predicted_measurement(x_pred, u, M, method), z, R)
+    hx = x_pred if method == 2 else np.append(x_pred, method_iii(x, u, M)[1] + H[6] @ (x_pred - x))
+    return kalman_update(x_pred, P_pred, H, hx, z, R)
 
 
 def shared_bank_step(states, Pcov, z, R, u, hypotheses, reference, method, dt, reference_mass, **noise):
