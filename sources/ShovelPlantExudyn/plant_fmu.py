@@ -7,7 +7,8 @@ from sources/ShovelPlantRigid/interface.toml at build time), so names, units and
 construction. Parameters: the Exudyn-specific ones below, defaults from the machine file (parameters.json, written
 at build time). One persistent Exudyn solver is advanced per doStep. The FMU state (get, set, serialize) is the
 variables' values and the plant's state (exudyn_plant.ExudynShovel.get_state: Exudyn's system state with its
-accelerations, which is all the trapezoidal integrator carries), so a restored run continues as the saved one did.
+accelerations, which is all the trapezoidal integrator carries, and where the Newton matrix in use was built, which
+a restore rebuilds), so a restored run continues as the saved one did.
 """
 
 import json
