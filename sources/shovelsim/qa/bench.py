@@ -78,7 +78,6 @@ def plant_cost(name: str, stop_time: float = 10.0, payload: float = 60000.0) -> 
     the holding torque, swinging to and fro and crowding, the brake released, its outputs read after each step:
     the plants side by side on the same inputs, without the other FMUs and the master between their steps (in
     the closed loop they evict the plant's code and data from the caches)."""
-    from shovelsim import machine
     from shovelsim.machine import shovel_model_generated as model
     from shovelsim.plants import exudyn_parameters, exudyn_plant
     p = exudyn_parameters.exudyn_parameters({"payload_start": payload})
@@ -186,14 +185,14 @@ def engines(scenario_file: str = "truck-loading.toml", stop_time: float = 30.0, 
     sc.stop_time = stop_time
     walls = {"python master": master.run(sc, progress=False).wall_time} if "python master" in hosts else {}
     with tempfile.TemporaryDirectory(prefix="shovelsim-bench-") as folder:
-        container = export_fmu.export(sc, Path(folder) / "system.fmu")
-        archive = ssp.export(sc, Path(folder) / "system.ssp")
         names = ",".join(f"{i}.{v}" for i, v in sc.record)
-        runs = {"FMU container (fmpy)": [_CONTAINER_RUN, str(container), str(stop_time), str(sc.record_interval), names],
-                "libcosim (SSP)": [_LIBCOSIM_RUN, str(archive), str(stop_time)]}
-        for name, (script, *args) in runs.items():
+        runs = {"FMU container (fmpy)": lambda: [_CONTAINER_RUN, str(export_fmu.export(sc, Path(folder) / "system.fmu")),
+                                                 str(stop_time), str(sc.record_interval), names],
+                "libcosim (SSP)": lambda: [_LIBCOSIM_RUN, str(ssp.export(sc, Path(folder) / "system.ssp")), str(stop_time)]}
+        for name, exported in runs.items():  # each exported only where its host runs
             if name not in hosts:
                 continue
+            script, *args = exported()
             done = subprocess.run([sys.executable, "-c", script, *args], capture_output=True, text=True, timeout=1800)
             walls[name] = float(done.stdout.split()[-1]) if done.returncode == 0 else math.nan
     return {"stop_time": stop_time, "wall_time": walls}
