@@ -116,3 +116,47 @@ def test_kinematics_round_trip():
         assert np.allclose(back, q, atol=1e-9, rtol=0)
         again = kinematics.motors_from_q(P, back, HOIST_RATIO)
         assert np.allclose(again, psi, atol=1e-9 * max(1.0, np.max(np.abs(psi))), rtol=0)
+
+
+def test_the_c_lanes_terms_are_the_models_lane_by_lane_and_their_partials_its_derivatives(tmp_path):
+    """The estimator's C terms for LANES states at once (generated with the libm calls hoisted out of the vectorised
+    loop) against the Python model at each lane's own state and payload, and the partial derivatives against
+    central differences of the Python terms."""
+    import ctypes
+    import subprocess
+    from shovelsim.codegen.build import SOURCES
+    lanes = int(__import__("re").search(r"#define LANES (\d+)", (SOURCES / "lib" / "lanes.h").read_text()).group(1))
+    so = tmp_path / "libshovel.so"
+    subprocess.run(["gcc", "-std=c99", "-O3", "-fno-math-errno", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror",
+                    "-DFMU_INTERNAL=", "-I", str(SOURCES), str(SOURCES / "lib" / "shovel_model.c"), "-o", str(so),
+                    "-lm"], check=True)
+    lib = ctypes.CDLL(str(so))
+    params = (ctypes.c_double * len(shovel_model.PARAMETERS))(*[P[name] for name in shovel_model.PARAMETERS])
+    rng = np.random.default_rng(8)
+    q = np.ascontiguousarray([rng.uniform(-1, 2, lanes), rng.uniform(0, 0.6, lanes), rng.uniform(9, 13, lanes)])
+    qd = np.ascontiguousarray(rng.uniform(-0.4, 0.4, (3, lanes)))
+    payload = np.ascontiguousarray(rng.uniform(0, 150e3, lanes))
+    n_terms, n_partials = (sum(n for _, n in outputs) for outputs in (shovel_model.TERM_OUTPUTS,
+                                                                      shovel_model.PARTIAL_OUTPUTS))
+    terms, partials = np.zeros((n_terms, lanes)), np.zeros((n_partials, lanes))
+    dp = ctypes.POINTER(ctypes.c_double)
+    for name, out in (("shovel_dynamics_terms_lanes", terms), ("shovel_dynamics_partials_lanes", partials)):
+        getattr(lib, name)(params, *(a.ctypes.data_as(dp) for a in (q, qd, payload, out)))
+    h, at = 1e-6, dict(shovel_model._offsets(shovel_model.PARTIAL_OUTPUTS))
+    for lane in range(lanes):
+        ql, qdl, M = q[:, lane], qd[:, lane], payload[lane]
+        expected = np.array(model.dynamics_partials(P, ql, qdl, M))
+        assert np.allclose(partials[:, lane], expected, rtol=1e-13, atol=1e-9 * np.abs(expected).max())
+        assert np.allclose(terms[:, lane], expected[:n_terms], rtol=1e-13, atol=1e-9 * np.abs(expected).max())
+        # dA/dq_k and dh/dq_k, dh/dq'_k against central differences of A and h
+        for k in range(3):
+            dq = np.eye(3)[k] * h
+            diff_q = (np.array(model.dynamics_terms(P, ql + dq, qdl, M)) -
+                      np.array(model.dynamics_terms(P, ql - dq, qdl, M))) / (2 * h)
+            diff_qd = (np.array(model.dynamics_terms(P, ql, qdl + dq, M)) -
+                       np.array(model.dynamics_terms(P, ql, qdl - dq, M))) / (2 * h)
+            scale = np.abs(diff_q[:12]).max()
+            dA, dh, dh_qd = at["dA_dq"] + 9 * k, at["dh_dq"] + k, at["dh_dqd"] + k
+            assert np.allclose(partials[dA:dA + 9, lane], diff_q[:9], rtol=1e-6, atol=1e-7 * scale)
+            assert np.allclose(partials[dh:dh + 9:3, lane], diff_q[9:12], rtol=1e-6, atol=1e-7 * scale)
+            assert np.allclose(partials[dh_qd:dh_qd + 9:3, lane], diff_qd[9:12], rtol=1e-6, atol=1e-7 * scale)

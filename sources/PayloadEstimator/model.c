@@ -55,124 +55,154 @@ typedef struct {
     int method;
 } Inputs;
 
+/* A drive's friction [N m] at speed, its smoothed Coulomb part coulomb tanh(speed / smoothing) from t, that tanh
+ * (libm's tanh does not vectorise: the lanes take it in a loop of their own), and its slope d friction / d speed. */
+static double friction_at(double speed, double t, double coulomb, double viscous) { return coulomb * t + viscous * speed; }
+
 static double friction(double speed, double coulomb, double viscous, double smoothing)
 {
-    return coulomb * tanh(speed / smoothing) + viscous * speed;
+    return friction_at(speed, tanh(speed / smoothing), coulomb, viscous);
 }
 
-/* d friction / d speed */
-static double friction_slope(double speed, double coulomb, double viscous, double smoothing)
+static double friction_slope(double t, double coulomb, double viscous, double smoothing)
 {
-    double t = tanh(speed / smoothing);
     return coulomb * (1.0 - t * t) / smoothing + viscous;
 }
 
-static double dot3(const double *a, const double *b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+/* A filter-state-sized block of lanes: NX rows. */
+typedef Lanes LaneState[NX];
 
-/* xdot = f(x, u) for payload M, from the generated terms A q'' + h = tau; *tension: the model's rope tension
- * (Method III's measurement). With jacobian (NX x NX, row-major) also F = df/dx, exact from the generated
- * partial derivatives (the chain rule through A^-1: d q''/dx = A^-1 (d tau/dx - dh/dx - dA/dx q'')), and
- * with dtension (NX) dT/dx. */
-static bool dynamics(const Instance *inst, const double x[NX], const Inputs *u, double payload, double xdot[NX],
-                     double *tension, double *jacobian, double *dtension)
+/* xdot = f(x, u), lane by lane for each lane's payload (lib/lanes.h), from the generated terms A q'' + h = tau;
+ * tension (unless NULL): the model's rope tension (Method III's measurement). With lower (3 x NX, row-major) also
+ * the lower block row of F = df/dx, d q''/dx, exact from the generated partial derivatives (the chain rule through
+ * A^-1: d q''/dx = A^-1 (d tau/dx - dh/dx - dA/dx q'')), and with dtension (NX) dT/dx. A lane whose A is not
+ * positive definite (a state the model cannot be in) gets NaN. */
+static void dynamics(const Instance *inst, LaneState x, const Inputs *u, double payload[LANES], LaneState xdot,
+                     double tension[LANES], Lanes lower[3 * NX], LaneState dtension)
 {
     const Variables *v = &inst->d.v;
     const ModelState *s = &inst->d.s;
-    const double *q = x, *qd = x + 3;
-    const bool partials = jacobian || dtension;
-    double t[SHOVEL_PARTIALS];
-    if (partials) shovel_dynamics_partials(&s->p, q, qd, payload, t);
-    else shovel_dynamics_terms(&s->p, q, qd, payload, t);
-    const double *grad = t + SHOVEL_TERM_GRAD, *h = t + SHOVEL_TERM_H;
-    const double *dgrad = t + SHOVEL_TERM_DGRAD_DQ; /* dgrad[3 i + k] = d grad_i / d q_k */
-    const double curvature = t[SHOVEL_TERM_CURVATURE];
+    Lanes *q = x, *qd = x + 3;
+    const bool partials = lower || dtension;
+    Lanes t[SHOVEL_PARTIALS];
+    if (partials) shovel_dynamics_partials_lanes(&s->p, q, qd, payload, t);
+    else shovel_dynamics_terms_lanes(&s->p, q, qd, payload, t);
+    Lanes *grad = t + SHOVEL_TERM_GRAD, *h = t + SHOVEL_TERM_H, *dgrad = t + SHOVEL_TERM_DGRAD_DQ;
+    double *curvature = t[SHOVEL_TERM_CURVATURE]; /* dgrad[3 i + k] = d grad_i / d q_k */
     const double k = v->hoist_ratio, jh = v->hoist_inertia, sr = v->swing_ratio, cr = v->crowd_ratio;
+    const double smoothing = v->friction_speed;
     const bool rope_force = u->method == METHOD_II; /* else the hoist drive through the drum's inertia */
-    double A[9], rhs[3];
+    double swing_tanh[LANES], crowd_tanh[LANES], drum_tanh[LANES] = {0}, drum_speed[LANES], fh[LANES] = {0};
+    EACH_LANE {
+        swing_tanh[lane] = tanh(sr * qd[0][lane] / smoothing);
+        crowd_tanh[lane] = tanh(cr * qd[2][lane] / smoothing);
+    }
+    Lanes A[9], rhs[3], chol[9], qdd[3];
     memcpy(A, t + SHOVEL_TERM_A, sizeof A);
-    rhs[0] = sr * (u->swing - friction(sr * qd[0], v->swing_coulomb, v->swing_viscous, v->friction_speed)) - h[0];
-    rhs[1] = -h[1];
-    rhs[2] = cr * (u->crowd - friction(cr * qd[2], v->crowd_coulomb, v->crowd_viscous, v->friction_speed)) - h[2];
-    const double drum_speed = -k * dot3(grad, qd);
-    double fh = 0.0;
+    EACH_LANE {
+        rhs[0][lane] = sr * (u->swing - friction_at(sr * qd[0][lane], swing_tanh[lane], v->swing_coulomb,
+                                                 v->swing_viscous)) - h[0][lane];
+        rhs[1][lane] = -h[1][lane];
+        rhs[2][lane] = cr * (u->crowd - friction_at(cr * qd[2][lane], crowd_tanh[lane], v->crowd_coulomb,
+                                                 v->crowd_viscous)) - h[2][lane];
+        drum_speed[lane] = -k * (grad[0][lane] * qd[0][lane] + grad[1][lane] * qd[1][lane] +
+                                 grad[2][lane] * qd[2][lane]);
+    }
     if (rope_force) {
-        for (int i = 0; i < 3; i++) rhs[i] -= u->tension * grad[i];
+        for (int i = 0; i < 3; i++) EACH_LANE rhs[i][lane] -= u->tension * grad[i][lane];
     } else {
-        fh = friction(drum_speed, v->hoist_coulomb, v->hoist_viscous, v->friction_speed);
+        EACH_LANE drum_tanh[lane] = tanh(drum_speed[lane] / smoothing);
+        EACH_LANE fh[lane] = friction_at(drum_speed[lane], drum_tanh[lane], v->hoist_coulomb, v->hoist_viscous);
         for (int i = 0; i < 3; i++) {
-            for (int j = 0; j < 3; j++) A[3 * i + j] += jh * k * k * grad[i] * grad[j];
-            rhs[i] += -k * grad[i] * (u->hoist - fh) - jh * k * k * grad[i] * curvature;
+            for (int j = 0; j < 3; j++) EACH_LANE A[3 * i + j][lane] += jh * k * k * grad[i][lane] * grad[j][lane];
+            EACH_LANE rhs[i][lane] += -k * grad[i][lane] * (u->hoist - fh[lane]) -
+                                      jh * k * k * grad[i][lane] * curvature[lane];
         }
     }
-    double chol[9], qdd[3]; /* A is symmetric positive definite: Cholesky */
-    if (!mat_cholesky(3, A, chol, NULL)) return false;
-    mat_cholesky_solve(3, 1, chol, rhs, qdd);
-    if (!(isfinite(qdd[0]) && isfinite(qdd[1]) && isfinite(qdd[2]))) return false;
-    for (int i = 0; i < 3; i++) {
-        xdot[i] = qd[i];
-        xdot[3 + i] = qdd[i];
-    }
-    if (tension) *tension = k * (u->hoist - fh + jh * k * (dot3(grad, qdd) + curvature));
-    if (!partials) return true;
+    double det[LANES]; /* A is symmetric positive definite: Cholesky */
+    lanes_cholesky(3, A, chol, det);
+    lanes_cholesky_solve(3, 1, chol, rhs, qdd);
+    for (int i = 0; i < 3; i++)
+        EACH_LANE {
+            xdot[i][lane] = qd[i][lane];
+            xdot[3 + i][lane] = qdd[i][lane];
+        }
+    double grad_qdd[LANES];
+    EACH_LANE grad_qdd[lane] = grad[0][lane] * qdd[0][lane] + grad[1][lane] * qdd[1][lane] +
+                               grad[2][lane] * qdd[2][lane];
+    if (tension) EACH_LANE tension[lane] = k * (u->hoist - fh[lane] + jh * k * (grad_qdd[lane] + curvature[lane]));
+    if (!partials) return;
     /* B[i][c] = d rhs_i / d x_c - sum_j dA_ij / dx_c qdd_j; then d qdd / dx = A^-1 B. */
-    double B[3 * NX], dfh[NX] = {0};
-    const double fh_slope = rope_force ? 0.0 : friction_slope(drum_speed, v->hoist_coulomb, v->hoist_viscous,
-                                                              v->friction_speed);
+    Lanes B[3 * NX], dqdd[3 * NX], dfh[NX];
+    double fh_slope[LANES] = {0};
+    if (!rope_force)
+        EACH_LANE fh_slope[lane] = friction_slope(drum_tanh[lane], v->hoist_coulomb, v->hoist_viscous, smoothing);
     for (int c = 0; c < 3; c++) {
-        const double *dA = t + SHOVEL_TERM_DA_DQ + 9 * c;
-        const double dgrad_c[3] = {dgrad[c], dgrad[3 + c], dgrad[6 + c]}; /* d grad / d q_c */
-        dfh[c] = fh_slope * -k * dot3(dgrad_c, qd);
-        dfh[3 + c] = fh_slope * -k * grad[c];
+        Lanes *dA = t + SHOVEL_TERM_DA_DQ + 9 * c;
+        double dgrad_qd[LANES], dgrad_c_qdd[LANES]; /* (d grad / d q_c) . q', . q'' */
+        EACH_LANE {
+            dgrad_qd[lane] = dgrad[c][lane] * qd[0][lane] + dgrad[3 + c][lane] * qd[1][lane] +
+                             dgrad[6 + c][lane] * qd[2][lane];
+            dgrad_c_qdd[lane] = dgrad[c][lane] * qdd[0][lane] + dgrad[3 + c][lane] * qdd[1][lane] +
+                                dgrad[6 + c][lane] * qdd[2][lane];
+            dfh[c][lane] = fh_slope[lane] * -k * dgrad_qd[lane];
+            dfh[3 + c][lane] = fh_slope[lane] * -k * grad[c][lane];
+        }
         for (int i = 0; i < 3; i++) {
-            double dq = -t[SHOVEL_TERM_DH_DQ + 3 * i + c], dqd = -t[SHOVEL_TERM_DH_DQD + 3 * i + c];
-            if (rope_force) {
-                dq -= u->tension * dgrad_c[i];
-            } else {
-                dq += -k * dgrad_c[i] * (u->hoist - fh) + k * grad[i] * dfh[c] -
-                      jh * k * k * (dgrad_c[i] * curvature + grad[i] * t[SHOVEL_TERM_DCURVATURE_DQ + c]);
-                dqd += k * grad[i] * dfh[3 + c] - jh * k * k * grad[i] * t[SHOVEL_TERM_DCURVATURE_DQD + c];
+            Lanes *dgrad_ic = &dgrad[3 * i + c]; /* d grad_i / d q_c */
+            EACH_LANE {
+                double dq = -t[SHOVEL_TERM_DH_DQ + 3 * i + c][lane], dqd = -t[SHOVEL_TERM_DH_DQD + 3 * i + c][lane];
+                double dA_qdd = dA[3 * i][lane] * qdd[0][lane] + dA[3 * i + 1][lane] * qdd[1][lane] +
+                                dA[3 * i + 2][lane] * qdd[2][lane];
+                if (rope_force) {
+                    dq -= u->tension * (*dgrad_ic)[lane];
+                } else {
+                    dq += -k * (*dgrad_ic)[lane] * (u->hoist - fh[lane]) + k * grad[i][lane] * dfh[c][lane] -
+                          jh * k * k * ((*dgrad_ic)[lane] * curvature[lane] +
+                                        grad[i][lane] * t[SHOVEL_TERM_DCURVATURE_DQ + c][lane]);
+                    dqd += k * grad[i][lane] * dfh[3 + c][lane] -
+                           jh * k * k * grad[i][lane] * t[SHOVEL_TERM_DCURVATURE_DQD + c][lane];
+                    /* d (jh k^2 grad grad^T) / d q_c */
+                    dA_qdd += jh * k * k * ((*dgrad_ic)[lane] * grad_qdd[lane] + grad[i][lane] * dgrad_c_qdd[lane]);
+                }
+                B[i * NX + c][lane] = dq - dA_qdd;
+                B[i * NX + 3 + c][lane] = dqd;
             }
-            double dA_qdd = dot3(dA + 3 * i, qdd);
-            if (!rope_force) /* d (jh k^2 grad grad^T) / d q_c */
-                dA_qdd += jh * k * k * (dgrad_c[i] * dot3(grad, qdd) + grad[i] * dot3(dgrad_c, qdd));
-            B[i * NX + c] = dq - dA_qdd;
-            B[i * NX + 3 + c] = dqd;
         }
     }
-    B[0 * NX + 3] -= sr * sr * friction_slope(sr * qd[0], v->swing_coulomb, v->swing_viscous, v->friction_speed);
-    B[2 * NX + 5] -= cr * cr * friction_slope(cr * qd[2], v->crowd_coulomb, v->crowd_viscous, v->friction_speed);
-    double dqdd[3 * NX];
-    mat_cholesky_solve(3, NX, chol, B, dqdd);
-    if (jacobian) {
-        memset(jacobian, 0, sizeof(double) * NX * NX);
-        for (int i = 0; i < 3; i++) {
-            jacobian[i * NX + 3 + i] = 1.0;
-            memcpy(jacobian + (3 + i) * NX, dqdd + i * NX, sizeof(double) * NX);
-        }
+    EACH_LANE {
+        B[0 * NX + 3][lane] -= sr * sr * friction_slope(swing_tanh[lane], v->swing_coulomb, v->swing_viscous, smoothing);
+        B[2 * NX + 5][lane] -= cr * cr * friction_slope(crowd_tanh[lane], v->crowd_coulomb, v->crowd_viscous, smoothing);
     }
+    lanes_cholesky_solve(3, NX, chol, B, dqdd);
+    if (lower) memcpy(lower, dqdd, sizeof dqdd);
     if (dtension)
         for (int c = 0; c < NX; c++) {
-            double dgrad_qdd = c < 3 ? dgrad[c] * qdd[0] + dgrad[3 + c] * qdd[1] + dgrad[6 + c] * qdd[2] : 0.0;
-            double dcurvature = t[c < 3 ? SHOVEL_TERM_DCURVATURE_DQ + c : SHOVEL_TERM_DCURVATURE_DQD + c - 3];
-            double grad_dqdd = grad[0] * dqdd[c] + grad[1] * dqdd[NX + c] + grad[2] * dqdd[2 * NX + c];
-            dtension[c] = k * (-dfh[c] + jh * k * (dgrad_qdd + grad_dqdd + dcurvature));
+            Lanes *dcurvature = &t[c < 3 ? SHOVEL_TERM_DCURVATURE_DQ + c : SHOVEL_TERM_DCURVATURE_DQD + c - 3];
+            EACH_LANE {
+                double dgrad_qdd = c < 3 ? dgrad[c][lane] * qdd[0][lane] + dgrad[3 + c][lane] * qdd[1][lane] +
+                                               dgrad[6 + c][lane] * qdd[2][lane]
+                                         : 0.0;
+                double grad_dqdd = grad[0][lane] * dqdd[c][lane] + grad[1][lane] * dqdd[NX + c][lane] +
+                                   grad[2][lane] * dqdd[2 * NX + c][lane];
+                dtension[c][lane] = k * (-dfh[c][lane] + jh * k * (dgrad_qdd + grad_dqdd + (*dcurvature)[lane]));
+            }
         }
-    return true;
 }
 
-/* x(t + dt) by Ralston's third-order Runge-Kutta method from x, whose derivative k1 the caller has: three model
- * evaluations, not RK4's four, and over the operating range as close to the exact flow as RK4 (at most 6 % of the
- * process noise's standard deviation a sample, like RK4; docs/estimator.md, tests/test_estimator.py). */
-static bool rk3(const Instance *inst, const double x[NX], const double k1[NX], const Inputs *u, double payload,
-                double dt, double out[NX])
+/* x(t + dt) by Ralston's third-order Runge-Kutta method from x, lane by lane: three model evaluations, not RK4's
+ * four, and over the operating range as close to the exact flow as RK4 (at most 6 % of the process noise's standard
+ * deviation a sample, like RK4; docs/estimator.md, tests/test_estimator.py). */
+static void rk3(const Instance *inst, LaneState x, const Inputs *u, double payload[LANES], double dt, LaneState out)
 {
-    double k2[NX], k3[NX], y[NX];
-    for (int i = 0; i < NX; i++) y[i] = x[i] + 0.5 * dt * k1[i];
-    if (!dynamics(inst, y, u, payload, k2, NULL, NULL, NULL)) return false;
-    for (int i = 0; i < NX; i++) y[i] = x[i] + 0.75 * dt * k2[i];
-    if (!dynamics(inst, y, u, payload, k3, NULL, NULL, NULL)) return false;
-    for (int i = 0; i < NX; i++) out[i] = x[i] + dt / 9.0 * (2.0 * k1[i] + 3.0 * k2[i] + 4.0 * k3[i]);
-    return true;
+    LaneState k1, k2, k3, y;
+    dynamics(inst, x, u, payload, k1, NULL, NULL, NULL);
+    for (int i = 0; i < NX; i++) EACH_LANE y[i][lane] = x[i][lane] + 0.5 * dt * k1[i][lane];
+    dynamics(inst, y, u, payload, k2, NULL, NULL, NULL);
+    for (int i = 0; i < NX; i++) EACH_LANE y[i][lane] = x[i][lane] + 0.75 * dt * k2[i][lane];
+    dynamics(inst, y, u, payload, k3, NULL, NULL, NULL);
+    for (int i = 0; i < NX; i++)
+        EACH_LANE out[i][lane] = x[i][lane] + dt / 9.0 * (2.0 * k1[i][lane] + 3.0 * k2[i][lane] + 4.0 * k3[i][lane]);
 }
 
 /* Bounce frequency [rad/s] of the suspended mass (what the mean tension holds) on the rope's spring EA / L. */
@@ -287,26 +317,25 @@ static int groups(const Instance *inst)
 
 static int group_start(const Instance *inst, int g) { return g * inst->d.s.n / groups(inst); }
 
-/* A bank's covariance at its start (and a failed group's): four times the measurement's. */
-static void reset_covariance(double P[NX * NX], const double r_diag[7])
+/* A bank's covariance at its start (and a failed group's): four times the measurement's; group g's. */
+static void reset_covariance(Bank *bank, int g, const double r_diag[7])
 {
-    memset(P, 0, sizeof(double) * NX * NX);
-    for (int i = 0; i < NX; i++) P[i * NX + i] = 4.0 * r_diag[i];
+    for (int i = 0; i < NX * NX; i++) bank->P[i][g] = i % (NX + 1) == 0 ? 4.0 * r_diag[i / (NX + 1)] : 0.0;
 }
 
 static void reset_bank(Instance *inst, const double z[7], const double r_diag[7], int mode)
 {
     ModelState *s = &inst->d.s;
+    Bank *bank = &s->bank;
     s->bank_mode = mode;
     memcpy(s->bank_hypothesis, mode == BANK_TARE ? s->tare_hypothesis : s->hypothesis, sizeof s->bank_hypothesis);
+    memset(bank, 0, sizeof *bank);
     for (int j = 0; j < s->n; j++) {
-        Filter *f = &s->filter[j];
-        memset(f, 0, sizeof *f);
-        memcpy(f->x, z, sizeof f->x);
-        f->log_mu = -log((double)s->n);
+        for (int i = 0; i < NX; i++) bank->x[i][j] = z[i];
+        bank->log_mu[j] = -log((double)s->n);
     }
     for (int g = 0; g < groups(inst); g++) {
-        reset_covariance(s->group_P[g], r_diag);
+        reset_covariance(bank, g, r_diag);
         s->group_reference[g] = (group_start(inst, g) + group_start(inst, g + 1)) / 2; /* its middle */
     }
     s->bank_running = true;
@@ -376,151 +405,200 @@ static bool process_noise(const Instance *inst, const double x[NX], const Inputs
  * expm over the operating range the error is at most 4e-13 (tests/test_linalg.py). */
 #define PHI_TOLERANCE 1e-12
 
-/* A group's reference filter linearised at its state x: f(x), the model's rope tension there and its row dT/dx
- * (Method III), and, where every filter has its own covariance (``linearised``), the step of the linearised
- * dynamics over the sample, x- - x = phi1(F dt) dt f(x), and the tension predicted with it. */
+/* A block of up to LANES filters (or of groups' reference filters): which filter each lane holds, the last one
+ * repeated into the lanes beyond count (computed, never stored), so every lane holds a state the model is at. */
 typedef struct {
-    bool linearised;
-    double f0[NX], tension, tension_row[NX], step[NX];
-} Reference;
+    int count, filter[LANES];
+} Block;
 
-/* F = df/dx at x and Phi = expm(F dt), F = [[0, I], [d q''/dq, d q''/dq']], Phi (and the linearised step) from its
- * lower block row; Method III's (m == 7) tension row. */
-static bool transition(const Instance *inst, const double x[NX], const Inputs *u, double M, double dt, int m,
-                       Reference *ref, double Phi[NX * NX])
+static void gather_state(const Bank *bank, const Block *b, LaneState x)
 {
-    double F[NX * NX];
-    return dynamics(inst, x, u, M, ref->f0, &ref->tension, F, m == 7 ? ref->tension_row : NULL) &&
-           mat_expm_second_order(3, F + 3 * NX, ref->linearised ? ref->f0 : NULL, dt, PHI_TOLERANCE, Phi, ref->step);
+    for (int i = 0; i < NX; i++) EACH_LANE x[i][lane] = bank->x[i][b->filter[lane]];
 }
 
-/* P- = Phi P Phi^T + Qd */
-static void propagate(const double Phi[NX * NX], const double P[NX * NX], const double Qd[NX * NX],
-                      double P_pred[NX * NX])
+static void gather_payload(const ModelState *s, const Block *b, double payload[LANES])
 {
-    double T1[NX * NX];
-    mat_mul(NX, NX, NX, Phi, P, T1);
-    mat_mul_bt_symmetric(NX, NX, T1, Phi, P_pred); /* Phi P Phi^T is symmetric */
-    for (int i = 0; i < NX * NX; i++) P_pred[i] += Qd[i];
+    EACH_LANE payload[lane] = s->bank_hypothesis[b->filter[lane]];
 }
 
-/* The innovation r = z - h(x-) for payload M: the state itself, and (Method III, m == 7) the rope tension
- * against the model's at x- (z[6] the measured one, held on a short dropout). */
-static bool innovation(const Instance *inst, const Inputs *u, double M, const double x_pred[NX], const double z[7],
-                       int m, double r[7])
-{
-    for (int i = 0; i < NX; i++) r[i] = z[i] - x_pred[i];
-    if (m == 7) {
-        double xdot[NX], tension;
-        if (!dynamics(inst, x_pred, u, M, xdot, &tension, NULL, NULL)) return false;
-        r[6] = z[6] - tension;
-    }
-    return true;
-}
-
-/* The update's gain from P- for H = [I; h] (h: Method III's tension row dT/dx, m == 7): S = H P- H^T + R = L L^T
- * (Cholesky), W = L^-1 H P-, and P = P- - W^T W (the optimal gain's covariance, symmetric and computed as
- * such). P H^T = [P | P h^T] and S are written out rather than multiplied by the identity; each size its own
- * call, so the inline kernels unroll for it. */
+/* The gains of a block of covariance groups, lane by lane: S = H P- H^T + R = L L^T (Cholesky) for H = [I; h] (h:
+ * Method III's tension row dT/dx, m == 7), W = L^-1 H P-; logdet = log det S. */
 typedef struct {
     int m;
-    double chol[49], W[7 * NX], logdet;
-} Gain;
+    Lanes chol[49], W[7 * NX];
+    double logdet[LANES];
+} Gains;
 
-static bool make_gain(const double P_pred[NX * NX], const double h[NX], const double r_diag[7], int m, Gain *g,
-                      double P[NX * NX])
+/* Each lane's group's reference filter linearised at its state x: f(x), the model's rope tension there and its row
+ * dT/dx (Method III), and, where every filter has its own covariance (``linearised``), the step of the linearised
+ * dynamics over the sample, x- - x = phi1(F dt) dt f(x). */
+typedef struct {
+    bool linearised;
+    LaneState f0, tension_row, step;
+    double tension[LANES];
+} References;
+
+/* The gain from P- (P_pred) and the updated covariance P = P- - W^T W (the optimal gain's, symmetric and computed as
+ * such). P- H^T = [P- | P- h^T] and S are written out rather than multiplied by the identity; each size its own
+ * call, so the inline kernels unroll for it. */
+static void make_gain(Lanes P_pred[NX * NX], LaneState h, const double r_diag[7], int m, Gains *g,
+                      Lanes P[NX * NX])
 {
-    double Ph[NX] = {0}, HP[7 * NX], S[49]; /* H P- (m x NX) and S */
-    if (m == 7)
-        for (int a = 0; a < NX; a++) Ph[a] = dot3(P_pred + a * NX, h) + dot3(P_pred + a * NX + 3, h + 3);
-    memcpy(HP, P_pred, sizeof(double) * NX * NX);
-    if (m == 7) memcpy(HP + 6 * NX, Ph, sizeof Ph); /* h P- = (P- h^T)^T, P- symmetric */
-    for (int a = 0; a < NX; a++) {
-        for (int b = 0; b < NX; b++) S[a * m + b] = P_pred[a * NX + b];
-        if (m == 7) S[a * m + 6] = S[6 * m + a] = Ph[a];
+    Lanes HP[7 * NX], S[49]; /* H P- (m x NX) and S */
+    double det[LANES];
+    memcpy(HP, P_pred, sizeof(Lanes) * NX * NX);
+    for (int a = 0; a < NX; a++)
+        for (int b = 0; b < NX; b++) EACH_LANE S[a * m + b][lane] = P_pred[a * NX + b][lane];
+    if (m == 7) {
+        Lanes *Ph = HP + 6 * NX; /* h P- = (P- h^T)^T, P- symmetric */
+        for (int a = 0; a < NX; a++) {
+            EACH_LANE {
+                const double *row[NX];
+                (void)row;
+                Ph[a][lane] = P_pred[a * NX][lane] * h[0][lane] + P_pred[a * NX + 1][lane] * h[1][lane] +
+                              P_pred[a * NX + 2][lane] * h[2][lane] +
+                              (P_pred[a * NX + 3][lane] * h[3][lane] + P_pred[a * NX + 4][lane] * h[4][lane] +
+                               P_pred[a * NX + 5][lane] * h[5][lane]);
+                S[a * m + 6][lane] = S[6 * m + a][lane] = Ph[a][lane];
+            }
+        }
+        EACH_LANE S[48][lane] = h[0][lane] * Ph[0][lane] + h[1][lane] * Ph[1][lane] + h[2][lane] * Ph[2][lane] +
+                                (h[3][lane] * Ph[3][lane] + h[4][lane] * Ph[4][lane] + h[5][lane] * Ph[5][lane]);
     }
-    if (m == 7) S[48] = dot3(h, Ph) + dot3(h + 3, Ph + 3);
-    for (int i = 0; i < m; i++) S[i * m + i] += r_diag[i];
+    for (int i = 0; i < m; i++) EACH_LANE S[i * m + i][lane] += r_diag[i];
     g->m = m;
     if (m == 7) {
-        if (!mat_cholesky(7, S, g->chol, &g->logdet)) return false;
-        mat_forward_solve(7, NX, g->chol, HP, g->W);
+        lanes_cholesky(7, S, g->chol, det);
+        lanes_log_det(7, g->chol, det, g->logdet);
+        lanes_forward_solve(7, NX, g->chol, HP, g->W);
     } else {
-        if (!mat_cholesky(6, S, g->chol, &g->logdet)) return false;
-        mat_forward_solve(6, NX, g->chol, HP, g->W);
+        lanes_cholesky(6, S, g->chol, det);
+        lanes_log_det(6, g->chol, det, g->logdet);
+        lanes_forward_solve(6, NX, g->chol, HP, g->W);
     }
     for (int a = 0; a < NX; a++)
         for (int b = a; b < NX; b++) {
-            double sum = P_pred[a * NX + b];
-            for (int c = 0; c < m; c++) sum -= g->W[c * NX + a] * g->W[c * NX + b];
-            P[a * NX + b] = P[b * NX + a] = sum;
+            double sum[LANES];
+            EACH_LANE sum[lane] = P_pred[a * NX + b][lane];
+            for (int c = 0; c < m; c++) EACH_LANE sum[lane] -= g->W[c * NX + a][lane] * g->W[c * NX + b][lane];
+            EACH_LANE P[a * NX + b][lane] = P[b * NX + a][lane] = sum[lane];
         }
-    return true;
 }
 
-/* The state's update for innovation r: with w = L^-1 r, x = x- + W^T w (the gain P- H^T S^-1 applied to r),
- * the NIS r^T S^-1 r = |w|^2 and the log-likelihood of r. */
-static bool apply_gain(const Gain *g, const double x_pred[NX], const double r[7], double x[NX], double *nis,
-                       double *loglik)
+/* The groups g0 .. g0 + count - 1 (at most LANES): each one's gain from its P- = Phi P Phi^T + Qd with
+ * Phi = expm(F dt), F exact at the state of its reference filter (the group's likeliest at the previous sample; its
+ * middle after a reset) for that filter's payload, and Method III's tension row of H there too, where the partials
+ * are evaluated anyway (the dynamics move the state by one sample's motion before the update, docs/estimator.md);
+ * each P updated, or reset where its gain is not finite (ok[lane] false then). */
+static void group_gains(Instance *inst, int g0, int count, const Inputs *u, const double r_diag[7], int m, double dt,
+                        const double Qd[NX * NX], Gains *gain, References *ref, bool ok[LANES])
 {
-    const int m = g->m;
-    double w[7];
-    if (m == 7) mat_forward_solve(7, 1, g->chol, r, w);
-    else mat_forward_solve(6, 1, g->chol, r, w);
+    ModelState *s = &inst->d.s;
+    Bank *bank = &s->bank;
+    Block b = {.count = count};
+    int group[LANES];
+    EACH_LANE {
+        group[lane] = g0 + (lane < count ? lane : count - 1);
+        b.filter[lane] = s->group_reference[group[lane]];
+    }
+    LaneState x;
+    Lanes lower[3 * NX], Phi[NX * NX], P[NX * NX], T[NX * NX], P_pred[NX * NX];
+    double payload[LANES];
+    gather_state(bank, &b, x);
+    gather_payload(s, &b, payload);
+    dynamics(inst, x, u, payload, ref->f0, ref->tension, lower, m == 7 ? ref->tension_row : NULL);
+    lanes_expm_second_order(3, lower, ref->linearised ? ref->f0 : NULL, dt, PHI_TOLERANCE, Phi, ref->step);
+    for (int i = 0; i < NX * NX; i++) EACH_LANE P[i][lane] = bank->P[i][group[lane]];
+    lanes_mat_mul(NX, NX, NX, Phi, P, T);
+    lanes_mat_mul_bt_symmetric(NX, NX, T, Phi, P_pred); /* Phi P Phi^T is symmetric */
+    for (int i = 0; i < NX * NX; i++) EACH_LANE P_pred[i][lane] += Qd[i];
+    make_gain(P_pred, ref->tension_row, r_diag, m, gain, P);
+    for (int lane = 0; lane < count; lane++) {
+        ok[lane] = isfinite(gain->logdet[lane]);
+        for (int i = 0; i < NX * NX; i++) ok[lane] = ok[lane] && isfinite(P[i][lane]);
+        if (ok[lane])
+            for (int i = 0; i < NX * NX; i++) bank->P[i][group[lane]] = P[i][lane];
+        else
+            reset_covariance(bank, group[lane], r_diag);
+    }
+}
+
+/* Each lane's update for innovation r with its gain (gain lane gain_lane[lane]): with w = L^-1 r, x = x- + W^T w (the
+ * gain P- H^T S^-1 applied to r), the NIS r^T S^-1 r = |w|^2 and the log-likelihood of r. */
+static void apply_gain(const Gains *all, const int gain_lane[LANES], LaneState x_pred, Lanes r[7], LaneState x,
+                       double nis[LANES], double loglik[LANES])
+{
+    Gains g; /* each lane's group's gain in its lane */
+    const int m = all->m;
+    for (int i = 0; i < m * m; i++) EACH_LANE g.chol[i][lane] = all->chol[i][gain_lane[lane]];
+    for (int i = 0; i < m * NX; i++) EACH_LANE g.W[i][lane] = all->W[i][gain_lane[lane]];
+    EACH_LANE g.logdet[lane] = all->logdet[gain_lane[lane]];
+    Lanes w[7];
+    if (m == 7) lanes_forward_solve(7, 1, g.chol, r, w);
+    else lanes_forward_solve(6, 1, g.chol, r, w);
     for (int i = 0; i < NX; i++) {
-        double dx = 0.0;
-        for (int c = 0; c < m; c++) dx += g->W[c * NX + i] * w[c];
-        x[i] = x_pred[i] + dx;
+        double dx[LANES] = {0};
+        for (int c = 0; c < m; c++) EACH_LANE dx[lane] += g.W[c * NX + i][lane] * w[c][lane];
+        EACH_LANE x[i][lane] = x_pred[i][lane] + dx[lane];
     }
-    *nis = 0.0;
-    for (int i = 0; i < m; i++) *nis += w[i] * w[i];
-    *loglik = -0.5 * (*nis + g->logdet + m * log(2.0 * M_PI));
-    return isfinite(*loglik);
+    EACH_LANE nis[lane] = 0.0;
+    for (int i = 0; i < m; i++) EACH_LANE nis[lane] += w[i][lane] * w[i][lane];
+    EACH_LANE loglik[lane] = -0.5 * (nis[lane] + g.logdet[lane] + m * log(2.0 * M_PI));
 }
 
-
-/* Group g's gain: its P- = Phi P Phi^T + Qd with Phi = expm(F dt), F exact at the state of its reference filter
- * (the group's likeliest at the previous sample; its middle after a reset) for that filter's payload, and
- * Method III's tension row of H there too, where the partials are evaluated anyway (the dynamics move the state
- * by one sample's motion before the update, docs/estimator.md); P updated; ref: the reference's linearisation. */
-static bool group_gain(Instance *inst, int g, const Inputs *u, const double r_diag[7], int m, double dt,
-                       const double Qd[NX * NX], Gain *gain, Reference *ref)
+/* The block's filters, each with its group's gain (gain lane gain_lane[lane]): the prediction, the innovation, the
+ * state's update and the log-likelihood (ll, -1e6 for a failed filter, which restarts from the measurement). A
+ * filter with a covariance of its own is linearised where its F is taken, as its covariance is (ref, the block's
+ * lanes its own): x- = x + phi1(F dt) dt f(x), and Method III's predicted tension T(x) + dT/dx (x- - x), one model
+ * evaluation a sample where RK3 and the tension at x- take three more. Against the exact flow over the operating
+ * range, 95 % of states within 0.25 % of the process noise's sigma, at most 30 % where the crowd reverses within
+ * the sample (RK3: 6 %), the tension within 1.1 % of its noise's (docs/estimator.md). A filter sharing its group's
+ * covariance is predicted by RK3 and its tension evaluated at x-. */
+static void filter_steps(Instance *inst, const Block *b, const Inputs *u, const double z[7], int m, double dt,
+                         const Gains *gain, const int gain_lane[LANES], const bool gain_ok[LANES],
+                         const References *ref, double ll[LANES])
 {
     ModelState *s = &inst->d.s;
-    const int j = s->group_reference[g];
-    double Phi[NX * NX], P_pred[NX * NX];
-    if (!transition(inst, s->filter[j].x, u, s->bank_hypothesis[j], dt, m, ref, Phi)) return false;
-    propagate(Phi, s->group_P[g], Qd, P_pred);
-    return make_gain(P_pred, ref->tension_row, r_diag, m, gain, s->group_P[g]);
-}
-
-/* Filter j with its group's gain: the prediction, the innovation, the state's update and the log-likelihood;
- * ref: its linearisation where it is its group's reference, else NULL. A filter with a covariance of its own is
- * linearised where its F is taken, as its covariance is: x- = x + phi1(F dt) dt f(x), and Method III's predicted
- * tension T(x) + dT/dx (x- - x): one model evaluation a sample where RK3 and the tension at x- take three more.
- * Against the exact flow over the operating range, 95 % of states within 0.25 % of the process noise's sigma, at
- * most 30 % where the crowd reverses within the sample (RK3: 6 %), the tension within 1.1 % of its noise's
- * (docs/estimator.md). A filter sharing its group's covariance is predicted by RK3 from x (f(x): the reference's
- * where it is one) and its tension evaluated at x-. False on a numerical failure. */
-static bool filter_step(Instance *inst, int j, const Inputs *u, const double z[7], int m, double dt,
-                        const Gain *gain, const Reference *ref, double *loglik)
-{
-    ModelState *s = &inst->d.s;
-    Filter *f = &s->filter[j];
-    const double M = s->bank_hypothesis[j];
-    double k1[NX], x_pred[NX], r[7];
-    if (ref && ref->linearised) {
-        for (int i = 0; i < NX; i++) {
-            x_pred[i] = f->x[i] + ref->step[i];
-            r[i] = z[i] - x_pred[i];
+    Bank *bank = &s->bank;
+    LaneState x, x_pred, x_new;
+    Lanes r[7];
+    double payload[LANES], nis[LANES], loglik[LANES];
+    gather_state(bank, b, x);
+    if (ref) {
+        for (int i = 0; i < NX; i++) EACH_LANE x_pred[i][lane] = x[i][lane] + ref->step[i][lane];
+        if (m == 7)
+            EACH_LANE r[6][lane] = z[6] - (ref->tension[lane] +
+                                          (ref->tension_row[0][lane] * ref->step[0][lane] +
+                                           ref->tension_row[1][lane] * ref->step[1][lane] +
+                                           ref->tension_row[2][lane] * ref->step[2][lane]) +
+                                          (ref->tension_row[3][lane] * ref->step[3][lane] +
+                                           ref->tension_row[4][lane] * ref->step[4][lane] +
+                                           ref->tension_row[5][lane] * ref->step[5][lane]));
+    } else {
+        gather_payload(s, b, payload);
+        rk3(inst, x, u, payload, dt, x_pred);
+        if (m == 7) {
+            LaneState xdot;
+            double tension[LANES];
+            dynamics(inst, x_pred, u, payload, xdot, tension, NULL, NULL);
+            EACH_LANE r[6][lane] = z[6] - tension[lane];
         }
-        if (m == 7) r[6] = z[6] - (ref->tension + dot3(ref->tension_row, ref->step) + dot3(ref->tension_row + 3, ref->step + 3));
-        return apply_gain(gain, x_pred, r, f->x, &f->nis, loglik);
     }
-    if (ref) memcpy(k1, ref->f0, sizeof k1);
-    else if (!dynamics(inst, f->x, u, M, k1, NULL, NULL, NULL)) return false;
-    return rk3(inst, f->x, k1, u, M, dt, x_pred) && innovation(inst, u, M, x_pred, z, m, r) &&
-           apply_gain(gain, x_pred, r, f->x, &f->nis, loglik);
+    for (int i = 0; i < NX; i++) EACH_LANE r[i][lane] = z[i] - x_pred[i][lane];
+    apply_gain(gain, gain_lane, x_pred, r, x_new, nis, loglik);
+    for (int lane = 0; lane < b->count; lane++) {
+        const int j = b->filter[lane];
+        bool ok = gain_ok[gain_lane[lane]] && isfinite(loglik[lane]);
+        for (int i = 0; i < NX; i++) ok = ok && isfinite(x_new[i][lane]);
+        for (int i = 0; i < NX; i++) bank->x[i][j] = ok ? x_new[i][lane] : z[i];
+        if (ok) {
+            bank->nis[j] = nis[lane];
+            ll[lane] = loglik[lane];
+        } else {
+            ll[lane] = -1e6;
+            set_status(inst, STATUS_NUMERIC);
+        }
+    }
 }
 
 /* Probabilities, the weighted mean and the refined (log-likelihood vertex) estimate. */
@@ -528,19 +606,20 @@ static void estimate(Instance *inst)
 {
     Variables *v = &inst->d.v;
     ModelState *s = &inst->d.s;
+    const Bank *bank = &s->bank;
     int n = s->n, best = 0;
     double mean = 0.0, spread = 0.0;
     for (int j = 0; j < n; j++) {
-        double mu = exp(s->filter[j].log_mu);
+        double mu = exp(bank->log_mu[j]);
         mean += s->bank_hypothesis[j] * mu;
-        if (s->filter[j].loglik > s->filter[best].loglik) best = j;
+        if (bank->loglik[j] > bank->loglik[best]) best = j;
     }
-    for (int j = 0; j < n; j++) spread += exp(s->filter[j].log_mu) * pow(s->bank_hypothesis[j] - mean, 2);
+    for (int j = 0; j < n; j++) spread += exp(bank->log_mu[j]) * pow(s->bank_hypothesis[j] - mean, 2);
     spread = sqrt(spread);
     double payload = s->bank_hypothesis[best], sigma = spread;
     if (best > 0 && best < n - 1) {
         double m1 = s->bank_hypothesis[best - 1], m2 = s->bank_hypothesis[best], m3 = s->bank_hypothesis[best + 1];
-        double l1 = s->filter[best - 1].loglik, l2 = s->filter[best].loglik, l3 = s->filter[best + 1].loglik;
+        double l1 = bank->loglik[best - 1], l2 = bank->loglik[best], l3 = bank->loglik[best + 1];
         double a = ((l3 - l2) / (m3 - m2) - (l2 - l1) / (m2 - m1)) / (m3 - m1);
         double b = (l2 - l1) / (m2 - m1) - a * (m1 + m2);
         if (a < 0.0) {
@@ -551,19 +630,20 @@ static void estimate(Instance *inst)
     double nis = 0.0;
     int likeliest = 0;
     for (int j = 0; j < n; j++) {
-        v->probability[j] = exp(s->filter[j].log_mu);
-        nis += v->probability[j] * s->filter[j].nis;
-        if (s->filter[j].log_mu > s->filter[likeliest].log_mu) likeliest = j;
+        v->probability[j] = exp(bank->log_mu[j]);
+        nis += v->probability[j] * bank->nis[j];
+        if (bank->log_mu[j] > bank->log_mu[likeliest]) likeliest = j;
     }
     if (s->bank_mode == BANK_PASS) v->nis = nis;
     s->nis_sum += nis;
     s->nis_count++;
-    memcpy(v->state, s->filter[likeliest].x, sizeof v->state);
+    double likeliest_x[NX];
+    for (int i = 0; i < NX; i++) likeliest_x[i] = v->state[i] = bank->x[i][likeliest];
     /* The equivalent attachment mass: gravity on the handle is affine in the payload, h2(M) = h2(0) + M dh2/dM,
      * and the rope tension holds it, so T is proportional to M + M0 with M0 = h2(0) / (dh2/dM). */
     double zero[3] = {0, 0, 0}, h0[3], h1[3], probe = 1000.0;
-    shovel_bias(&s->p, s->filter[likeliest].x, zero, 0.0, h0);
-    shovel_bias(&s->p, s->filter[likeliest].x, zero, probe, h1);
+    shovel_bias(&s->p, likeliest_x, zero, 0.0, h0);
+    shovel_bias(&s->p, likeliest_x, zero, probe, h1);
     s->attachment_mass = fabs(h1[1] - h0[1]) > 0.0 ? h0[1] / ((h1[1] - h0[1]) / probe) : 0.0;
     /* The statistical spread, widened when the innovations are larger than the filters expect (NIS above
      * its expectation m), and the systematic errors on the equivalent suspended mass. */
@@ -592,41 +672,60 @@ static void update_bank(Instance *inst, const Inputs *u, const double z[7], cons
 {
     Variables *v = &inst->d.v;
     ModelState *s = &inst->d.s;
+    Bank *bank = &s->bank;
     double max_log = -INFINITY, Qd[NX * NX];
     const bool noise_ok = process_noise(inst, z, u, dt, Qd); /* at the measured state: the same for every filter */
-    const bool linearised = groups(inst) == s->n; /* every filter its own covariance, its own linearisation */
-    for (int g = 0; g < groups(inst); g++) {
-        Gain gain;
-        Reference ref = {.linearised = linearised};
-        const bool gain_ok = noise_ok && group_gain(inst, g, u, r_diag, m, dt, Qd, &gain, &ref);
-        if (!gain_ok) reset_covariance(s->group_P[g], r_diag);
-        for (int j = group_start(inst, g); j < group_start(inst, g + 1); j++) {
-            double ll;
-            if (!gain_ok || !filter_step(inst, j, u, z, m, dt, &gain, j == s->group_reference[g] ? &ref : NULL, &ll)) {
-                /* A failed filter restarts from the measurement, with the lowest probability. */
-                memcpy(s->filter[j].x, z, sizeof s->filter[j].x);
-                ll = -1e6;
+    const int n_groups = groups(inst);
+    const bool linearised = n_groups == s->n; /* every filter its own covariance, its own linearisation */
+    for (int g0 = 0; g0 < n_groups; g0 += LANES) { /* LANES groups' gains at a time, then their filters */
+        const int count = n_groups - g0 < LANES ? n_groups - g0 : LANES;
+        Gains gain;
+        References ref = {.linearised = linearised};
+        bool gain_ok[LANES] = {false};
+        if (noise_ok) group_gains(inst, g0, count, u, r_diag, m, dt, Qd, &gain, &ref, gain_ok);
+        else
+            for (int lane = 0; lane < count; lane++) reset_covariance(bank, g0 + lane, r_diag);
+        const int first = group_start(inst, g0), end = group_start(inst, g0 + count);
+        for (int j0 = first; j0 < end; j0 += LANES) {
+            Block b = {.count = end - j0 < LANES ? end - j0 : LANES};
+            int gain_lane[LANES], g = g0;
+            EACH_LANE {
+                b.filter[lane] = j0 + (lane < b.count ? lane : b.count - 1);
+                while (group_start(inst, g + 1) <= b.filter[lane]) g++;
+                gain_lane[lane] = g - g0;
+            }
+            double ll[LANES];
+            if (noise_ok) {
+                filter_steps(inst, &b, u, z, m, dt, &gain, gain_lane, gain_ok, linearised ? &ref : NULL, ll);
+            } else { /* A failed filter restarts from the measurement, with the lowest probability. */
+                for (int lane = 0; lane < b.count; lane++) {
+                    for (int i = 0; i < NX; i++) bank->x[i][b.filter[lane]] = z[i];
+                    ll[lane] = -1e6;
+                }
                 set_status(inst, STATUS_NUMERIC);
             }
-            s->filter[j].loglik += ll;
-            s->filter[j].log_mu += ll;
-            max_log = fmax(max_log, s->filter[j].log_mu);
+            for (int lane = 0; lane < b.count; lane++) {
+                const int j = b.filter[lane];
+                bank->loglik[j] += ll[lane];
+                bank->log_mu[j] += ll[lane];
+                max_log = fmax(max_log, bank->log_mu[j]);
+            }
         }
     }
     /* Normalise in the log domain, floor, renormalise. */
     double sum = 0.0;
-    for (int j = 0; j < s->n; j++) sum += exp(s->filter[j].log_mu - max_log);
+    for (int j = 0; j < s->n; j++) sum += exp(bank->log_mu[j] - max_log);
     double log_floor = log(fmax(v->probability_floor, 1e-300)), total = 0.0;
     for (int j = 0; j < s->n; j++) {
-        s->filter[j].log_mu = fmax(s->filter[j].log_mu - max_log - log(sum), log_floor);
-        total += exp(s->filter[j].log_mu);
+        bank->log_mu[j] = fmax(bank->log_mu[j] - max_log - log(sum), log_floor);
+        total += exp(bank->log_mu[j]);
     }
-    for (int j = 0; j < s->n; j++) s->filter[j].log_mu -= log(total);
-    for (int g = 0; g < groups(inst); g++) { /* each group's likeliest: its next reference */
+    for (int j = 0; j < s->n; j++) bank->log_mu[j] -= log(total);
+    for (int g = 0; g < n_groups; g++) { /* each group's likeliest: its next reference */
         int *ref = &s->group_reference[g];
         *ref = group_start(inst, g);
         for (int j = *ref + 1; j < group_start(inst, g + 1); j++)
-            if (s->filter[j].log_mu > s->filter[*ref].log_mu) *ref = j;
+            if (bank->log_mu[j] > bank->log_mu[*ref]) *ref = j;
     }
     estimate(inst);
 }

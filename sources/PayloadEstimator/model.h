@@ -10,12 +10,15 @@
 #define MAX_FILTERS 128
 #define NX 6 /* state: q = (theta1, theta2, d3), q' */
 
+/* The filters' states over the hypotheses, each quantity one row of MAX_FILTERS (the estimator's lanes read
+ * consecutive filters: lib/lanes.h). */
 typedef struct {
-    double x[NX];
-    double log_mu;   /* log of the hypothesis probability (floored) */
-    double loglik;   /* accumulated log-likelihood since the bank's reset (not floored) */
-    double nis;      /* normalised innovation squared of the latest update */
-} Filter;
+    double x[NX][MAX_FILTERS];
+    double log_mu[MAX_FILTERS]; /* log of the hypothesis probability (floored) */
+    double loglik[MAX_FILTERS]; /* accumulated log-likelihood since the bank's reset (not floored) */
+    double nis[MAX_FILTERS];    /* normalised innovation squared of the latest update */
+    double P[NX * NX][MAX_FILTERS]; /* each covariance group's P (covariance_groups of them) */
+} Bank;
 
 enum { DETECT_WAITING = 0, DETECT_LOADED_SWING = 1, DETECT_AT_TRUCK = 2, DETECT_RETURNING = 3 };
 
@@ -32,8 +35,7 @@ typedef struct {
     double tare_estimate, tare_estimate_sigma; /* the latest empty swing's [kg] */
     bool tare_edge, at_edge;              /* the latest estimate lies on its hypotheses' edge */
     int tare_count, tare_status;
-    Filter filter[MAX_FILTERS];
-    double group_P[MAX_FILTERS][NX * NX]; /* each covariance group's P (covariance_groups of them) */
+    Bank bank;
     int group_reference[MAX_FILTERS];     /* the filter whose Phi propagates it: the group's likeliest */
     double tension_mean;     /* the rope tension's running mean [N] */
     double bounce_in[2], bounce_out[2]; /* the bounce band-pass's last inputs and outputs [N] */

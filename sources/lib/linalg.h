@@ -4,35 +4,15 @@
 #ifndef LIB_LINALG_H
 #define LIB_LINALG_H
 
+#include <float.h>
 #include <math.h>
 #include <stdbool.h>
 #include <string.h>
 
 #include "fmi/fmu_defs.h"
+#include "lib/lanes.h"
 
 #define LINALG_MAX 8
-
-/* c(n,p) = a(n,m) b(m,p) */
-inline void mat_mul(int n, int m, int p, const double *a, const double *b, double *c)
-{
-    for (int i = 0; i < n; i++)
-        for (int j = 0; j < p; j++) {
-            double s = 0.0;
-            for (int k = 0; k < m; k++) s += a[i * m + k] * b[k * p + j];
-            c[i * p + j] = s;
-        }
-}
-
-/* c = a b^T for a product known to be symmetric (n-by-n; a and b n-by-m): the upper triangle, mirrored. */
-inline void mat_mul_bt_symmetric(int n, int m, const double *a, const double *b, double *c)
-{
-    for (int i = 0; i < n; i++)
-        for (int j = i; j < n; j++) {
-            double s = 0.0;
-            for (int k = 0; k < m; k++) s += a[i * m + k] * b[j * m + k];
-            c[i * n + j] = c[j * n + i] = s;
-        }
-}
 
 /* Cholesky factor l (lower, row-major) of a symmetric positive definite a; log det a in logdet unless NULL;
  * false if a is not positive definite. */
@@ -84,6 +64,104 @@ inline void mat_cholesky_solve(int n, int k, const double *l, const double *b, d
     }
 }
 
+/* The same kernels lane by lane (lib/lanes.h): every array [element][lane], each lane an independent problem with
+ * the scalar kernel's operations in its order; the innermost loops run over the lanes and vectorise. (No const on
+ * the Lanes arguments: C99 does not convert a pointer to an array to one to const elements implicitly.) */
+#define EACH_LANE for (int lane = 0; lane < LANES; lane++)
+
+/* c(n,p) = a(n,m) b(m,p) */
+inline void lanes_mat_mul(int n, int m, int p, Lanes *a, Lanes *b, Lanes *restrict c)
+{
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < p; j++) {
+            double s[LANES] = {0};
+            for (int k = 0; k < m; k++) EACH_LANE s[lane] += a[i * m + k][lane] * b[k * p + j][lane];
+            EACH_LANE c[i * p + j][lane] = s[lane];
+        }
+}
+
+/* c = a b^T for a product known to be symmetric (n-by-n; a and b n-by-m): the upper triangle, mirrored. */
+inline void lanes_mat_mul_bt_symmetric(int n, int m, Lanes *restrict a, Lanes *restrict b, Lanes *restrict c)
+{
+    for (int i = 0; i < n; i++)
+        for (int j = i; j < n; j++) {
+            double s[LANES] = {0};
+            for (int k = 0; k < m; k++) EACH_LANE s[lane] += a[i * m + k][lane] * b[j * m + k][lane];
+            EACH_LANE c[i * n + j][lane] = c[j * n + i][lane] = s[lane];
+        }
+}
+
+/* Cholesky factor l (lower, row-major) of a symmetric a and det a (the pivots' product) in det; where a lane's a
+ * is not positive definite its pivot is NaN, and so is everything computed from its factor: the callers test the
+ * results' finiteness, not each kernel's. */
+inline void lanes_cholesky(int n, Lanes *restrict a, Lanes *restrict l, double *restrict det)
+{
+    EACH_LANE det[lane] = 1.0;
+    for (int i = 0; i < n; i++) {
+        for (int j = 0; j < i; j++) {
+            double s[LANES];
+            EACH_LANE s[lane] = a[i * n + j][lane];
+            for (int c = 0; c < j; c++) EACH_LANE s[lane] -= l[i * n + c][lane] * l[j * n + c][lane];
+            EACH_LANE {
+                l[i * n + j][lane] = s[lane] / l[j * n + j][lane];
+                l[j * n + i][lane] = 0.0;
+            }
+        }
+        double s[LANES];
+        EACH_LANE s[lane] = a[i * n + i][lane];
+        for (int c = 0; c < i; c++) EACH_LANE s[lane] -= l[i * n + c][lane] * l[i * n + c][lane];
+        EACH_LANE {
+            const double pivot = s[lane] > 0.0 ? s[lane] : NAN;
+            l[i * n + i][lane] = sqrt(pivot);
+            det[lane] *= pivot;
+        }
+    }
+}
+
+/* log det a from lanes_cholesky's factor and det: one log a lane, the pivots' logs where det is out of range. */
+inline void lanes_log_det(int n, Lanes *restrict l, const double *restrict det, double *restrict logdet)
+{
+    EACH_LANE {
+        if (det[lane] > 1e-300 && det[lane] < 1e300) {
+            logdet[lane] = log(det[lane]);
+        } else {
+            logdet[lane] = 0.0;
+            for (int i = 0; i < n; i++) logdet[lane] += 2.0 * log(l[i * n + i][lane]);
+        }
+    }
+}
+
+/* Solve l x = b for k right-hand sides (b and x n-by-k), l lower triangular (lanes_cholesky's factor). */
+inline void lanes_forward_solve(int n, int k, Lanes *restrict l, Lanes *restrict b, Lanes *restrict x)
+{
+    for (int i = 0; i < n; i++) {
+        double inverse[LANES];
+        EACH_LANE inverse[lane] = 1.0 / l[i * n + i][lane];
+        for (int c = 0; c < k; c++) {
+            double s[LANES];
+            EACH_LANE s[lane] = b[i * k + c][lane];
+            for (int j = 0; j < i; j++) EACH_LANE s[lane] -= l[i * n + j][lane] * x[j * k + c][lane];
+            EACH_LANE x[i * k + c][lane] = s[lane] * inverse[lane];
+        }
+    }
+}
+
+/* Solve a x = b for k right-hand sides (b and x n-by-k) from lanes_cholesky's factor. */
+inline void lanes_cholesky_solve(int n, int k, Lanes *restrict l, Lanes *restrict b, Lanes *restrict x)
+{
+    lanes_forward_solve(n, k, l, b, x);
+    for (int i = n - 1; i >= 0; i--) {
+        double inverse[LANES];
+        EACH_LANE inverse[lane] = 1.0 / l[i * n + i][lane];
+        for (int c = 0; c < k; c++) {
+            double s[LANES];
+            EACH_LANE s[lane] = x[i * k + c][lane];
+            for (int j = i + 1; j < n; j++) EACH_LANE s[lane] -= l[j * n + i][lane] * x[j * k + c][lane];
+            EACH_LANE x[i * k + c][lane] = s[lane] * inverse[lane];
+        }
+    }
+}
+
 /* e = expm(dt F) for a second-order system in first-order form, F = [[0, I], [a, b]] (2m-by-2m, the state
  * (q, q'), a = d q''/dq, b = d q''/dq'), from its lower block row lower = [a b] (m-by-2m): the Taylor series to
  * the lowest degree K whose remainder bound nu^(K+1) / (K+1)! / (1 - nu / (K+2)) is below tol, nu the 1-norm
@@ -91,22 +169,23 @@ inline void mat_cholesky_solve(int n, int k, const double *l, const double *b, d
  * (2m^3 multiplications, not 8m^3), then squared s times. With f (2m, else NULL) also v = phi1(dt F) dt f =
  * sum_k dt^k F^(k-1) f / k!, the last column of expm(dt [[F, f], [0, 0]]): the step of the linear system
  * x' = F x + f from x = 0 over dt, at one term more (its series has one power of F fewer) and 2m^2 more
- * multiplications a term. False if F or f is not finite. */
-inline bool mat_expm_second_order(int m, const double *lower, const double *f, double dt, double tol, double *e,
-                                  double *v)
+ * multiplications a term. The lanes share K and s, from the largest finite 1-norm among them (a lane's error
+ * bound holds at a larger norm: its series is only summed further); a lane whose F or f is not finite gets
+ * non-finite results. False if m is too large. */
+inline bool lanes_expm_second_order(int m, Lanes *restrict lower, Lanes *restrict f, double dt, double tol,
+                                    Lanes *restrict e, Lanes *restrict v)
 {
     const int n = 2 * m, nn = n * n;
     if (n > LINALG_MAX) return false;
-    double norm = 0.0; /* 1-norm of dt F: column j sums |lower[., j]|, plus the identity's 1 for j >= m */
+    double norms[LANES] = {0}; /* 1-norm of dt F: column j sums |lower[., j]|, plus the identity's 1 for j >= m */
     for (int j = 0; j < n; j++) {
-        double s = j >= m ? 1.0 : 0.0;
-        for (int i = 0; i < m; i++) s += fabs(lower[i * n + j]);
-        norm = fmax(norm, s * fabs(dt));
+        double s[LANES];
+        EACH_LANE s[lane] = j >= m ? 1.0 : 0.0;
+        for (int i = 0; i < m; i++) EACH_LANE s[lane] += fabs(lower[i * n + j][lane]);
+        EACH_LANE norms[lane] = s[lane] * fabs(dt) > norms[lane] ? s[lane] * fabs(dt) : norms[lane];
     }
-    if (!isfinite(norm)) return false;
-    if (f)
-        for (int i = 0; i < n; i++)
-            if (!isfinite(f[i])) return false;
+    double norm = 0.0;
+    EACH_LANE if (norms[lane] <= DBL_MAX && norms[lane] > norm) norm = norms[lane];
     const int squarings = norm > 0.5 ? (int)ceil(log2(norm / 0.5)) : 0;
     const double h = ldexp(dt, -squarings), nu = ldexp(norm, -squarings);
     int degree = 1;
@@ -114,46 +193,50 @@ inline bool mat_expm_second_order(int m, const double *lower, const double *f, d
         remainder *= nu / (degree + 2);
     if (f) degree++;
     /* E = I + h F / K, then E = I + h F E / k for k = K-1 .. 1; with f, V = h f / K, then V = h (F V + f) / k */
-    double E[LINALG_MAX * LINALG_MAX], T[LINALG_MAX * LINALG_MAX], V[LINALG_MAX], W[LINALG_MAX];
-    memset(E, 0, sizeof(double) * nn);
+    Lanes E[LINALG_MAX * LINALG_MAX], T[LINALG_MAX * LINALG_MAX], V[LINALG_MAX], W[LINALG_MAX];
+    memset(E, 0, sizeof(Lanes) * nn);
     for (int i = 0; i < m; i++) {
-        E[i * n + m + i] = h / degree;
-        for (int j = 0; j < n; j++) E[(m + i) * n + j] = h / degree * lower[i * n + j];
+        EACH_LANE E[i * n + m + i][lane] = h / degree;
+        for (int j = 0; j < n; j++) EACH_LANE E[(m + i) * n + j][lane] = h / degree * lower[i * n + j][lane];
     }
-    for (int i = 0; i < n; i++) E[i * n + i] += 1.0;
+    for (int i = 0; i < n; i++) EACH_LANE E[i * n + i][lane] += 1.0;
     if (f)
-        for (int i = 0; i < n; i++) V[i] = h / degree * f[i];
+        for (int i = 0; i < n; i++) EACH_LANE V[i][lane] = h / degree * f[i][lane];
     for (int k = degree - 1; k >= 1; k--) {
         const double c = h / k;
         for (int i = 0; i < m; i++)
             for (int j = 0; j < n; j++) {
-                double s = 0.0;
-                for (int l = 0; l < n; l++) s += lower[i * n + l] * E[l * n + j];
-                T[i * n + j] = c * E[(m + i) * n + j];
-                T[(m + i) * n + j] = c * s;
+                double s[LANES] = {0};
+                for (int l = 0; l < n; l++) EACH_LANE s[lane] += lower[i * n + l][lane] * E[l * n + j][lane];
+                EACH_LANE {
+                    T[i * n + j][lane] = c * E[(m + i) * n + j][lane];
+                    T[(m + i) * n + j][lane] = c * s[lane];
+                }
             }
-        for (int i = 0; i < n; i++) T[i * n + i] += 1.0;
+        for (int i = 0; i < n; i++) EACH_LANE T[i * n + i][lane] += 1.0;
         if (f) {
             for (int i = 0; i < m; i++) {
-                double s = 0.0;
-                for (int l = 0; l < n; l++) s += lower[i * n + l] * V[l];
-                W[i] = c * (V[m + i] + f[i]);
-                W[m + i] = c * (s + f[m + i]);
+                double s[LANES] = {0};
+                for (int l = 0; l < n; l++) EACH_LANE s[lane] += lower[i * n + l][lane] * V[l][lane];
+                EACH_LANE {
+                    W[i][lane] = c * (V[m + i][lane] + f[i][lane]);
+                    W[m + i][lane] = c * (s[lane] + f[m + i][lane]);
+                }
             }
-            memcpy(V, W, sizeof(double) * n);
+            memcpy(V, W, sizeof(Lanes) * n);
         }
-        memcpy(E, T, sizeof(double) * nn);
+        memcpy(E, T, sizeof(Lanes) * nn);
     }
     for (int s = 0; s < squarings; s++) { /* [[E, V], [0, 1]]^2 = [[E E, E V + V], [0, 1]] */
         if (f) {
-            mat_mul(n, n, 1, E, V, W);
-            for (int i = 0; i < n; i++) V[i] += W[i];
+            lanes_mat_mul(n, n, 1, E, V, W);
+            for (int i = 0; i < n; i++) EACH_LANE V[i][lane] += W[i][lane];
         }
-        mat_mul(n, n, n, E, E, T);
-        memcpy(E, T, sizeof(double) * nn);
+        lanes_mat_mul(n, n, n, E, E, T);
+        memcpy(E, T, sizeof(Lanes) * nn);
     }
-    memcpy(e, E, sizeof(double) * nn);
-    if (f) memcpy(v, V, sizeof(double) * n);
+    memcpy(e, E, sizeof(Lanes) * nn);
+    if (f) memcpy(v, V, sizeof(Lanes) * n);
     return true;
 }
 

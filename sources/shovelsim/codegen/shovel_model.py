@@ -17,6 +17,10 @@ coordinates as ``-Tp grad l``. ``alpha`` is the included rope angle (docs/theory
 pin force per unit tension, in the boom-plane frame (x to the cabin, y down), is
 ``(cos psi1 + cos(psi1 + alpha), sin psi1 + sin(psi1 + alpha))``.
 
+The estimator's per-filter terms are generated in C for LANES filters at a time (``sources/lib/lanes.h``): arrays
+indexed ``[output][lane]``, the libm calls of the inputs (sin, cos) in a loop before the arithmetic's, so the
+compiler vectorises the lanes' loop; Python gets the one-state version of every function.
+
 ``python -m shovelsim.codegen.shovel_model`` writes ``sources/lib/shovel_model.[ch]`` and
 ``sources/shovelsim/shovel_model_generated.py``; a test regenerates them and fails on drift.
 """
@@ -139,20 +143,21 @@ def derive():
             "points": [points[k] for k in POINT_OUTPUTS], "energy": [energy["kinetic"], energy["potential"]]}
 
 
-# Which arguments each generated function takes, and what it returns.
+# Which arguments each generated function takes, and what it returns; the last field: generated in C for LANES
+# states at a time (the estimator's bank), else for one.
 FUNCTIONS = (
     ("reference_configuration", "reference", (), 3,
-     "the reference configuration q: handle horizontal, bail pin under the sheave's front edge"),
-    ("mass_matrix", "A", ("q", "payload"), 9, "A(q, M), row-major 3x3 [kg, kg m, kg m^2]"),
-    ("bias", "h", ("q", "qd", "payload"), 3, "h(q, q', M): Coriolis/centripetal and gravity, A q'' + h = tau"),
-    ("rope", "rope", ("q", "qd"), len(ROPE_OUTPUTS), "hoist rope: " + ", ".join(ROPE_OUTPUTS)),
-    ("points", "points", ("q",), len(POINT_OUTPUTS), "positions [m]: " + ", ".join(POINT_OUTPUTS)),
-    ("energy", "energy", ("q", "qd", "payload"), 2, "kinetic and potential energy of the links [J]"),
+     "the reference configuration q: handle horizontal, bail pin under the sheave's front edge", False),
+    ("mass_matrix", "A", ("q", "payload"), 9, "A(q, M), row-major 3x3 [kg, kg m, kg m^2]", False),
+    ("bias", "h", ("q", "qd", "payload"), 3, "h(q, q', M): Coriolis/centripetal and gravity, A q'' + h = tau", False),
+    ("rope", "rope", ("q", "qd"), len(ROPE_OUTPUTS), "hoist rope: " + ", ".join(ROPE_OUTPUTS), False),
+    ("points", "points", ("q",), len(POINT_OUTPUTS), "positions [m]: " + ", ".join(POINT_OUTPUTS), False),
+    ("energy", "energy", ("q", "qd", "payload"), 2, "kinetic and potential energy of the links [J]", False),
     ("dynamics_terms", "terms", ("q", "qd", "payload"), sum(n for _, n in TERM_OUTPUTS),
-     "A, h, the rope's grad and curvature in one evaluation, at the SHOVEL_TERM_* offsets"),
+     "A, h, the rope's grad and curvature in one evaluation, at the SHOVEL_TERM_* offsets", True),
     ("dynamics_partials", "partials", ("q", "qd", "payload"), sum(n for _, n in PARTIAL_OUTPUTS),
      "the dynamics terms and their partial derivatives, at the SHOVEL_TERM_* offsets; dA_dq[9 k + 3 i + j] = "
-     "dA_ij/dq_k, dh_dq[3 i + k] = dh_i/dq_k (likewise dh_dqd, dgrad_dq)"),
+     "dA_ij/dq_k, dh_dq[3 i + k] = dh_i/dq_k (likewise dh_dqd, dgrad_dq)", True),
 )
 
 
@@ -210,6 +215,51 @@ def _c_function(sig: str, args, subs, reduced) -> list[str]:
     return lines + ["}", ""]
 
 
+def _c_lanes_signature(fname: str, args, n_out: int) -> str:
+    c_args = ["const ShovelParams *p"] + [
+        {"q": "const Lanes q[3]", "qd": "const Lanes qd[3]", "payload": "const double payload_lanes[LANES]"}[a]
+        for a in args]
+    c_args.append(f"Lanes out[{n_out}]")
+    return f"void shovel_{fname}_lanes({', '.join(c_args)})"
+
+
+def _c_lanes_function(sig: str, args, subs, reduced) -> list[str]:
+    """The C function for LANES states: the libm calls of the inputs (sin, cos: not vectorised) in a loop of their
+    own, then one loop over the lanes with the arithmetic (sqrt and division vectorise), which the compiler
+    vectorises. Any other libm call would keep the loop scalar: refused."""
+    inputs = {f"{a}{i}" for a in ("q", "qd") if a in args for i in range(3)} | set(PARAMETERS) | {"payload"}
+    hoisted = [(sym, expr) for sym, expr in subs
+               if isinstance(expr, sp.Function) and {s.name for s in expr.free_symbols} <= inputs]
+    hoisted_names = {sym for sym, _ in hoisted}
+    rest = [(sym, expr) for sym, expr in subs if sym not in hoisted_names]
+    for _, expr in rest + [(None, e) for e in reduced]:
+        calls = {type(f).__name__ for f in expr.atoms(sp.Function)}
+        if calls:
+            raise ValueError(f"{sig}: libm calls {calls} inside the lanes' loop: it would not vectorise")
+    used = {sym.name for sym in set().union(*(e.free_symbols for e in reduced), *(e.free_symbols for _, e in subs))}
+    lines = [sig, "{"]
+    lines += [f"    const double {name} = p->{name};" for name in PARAMETERS if name in used]
+    lines += [f"    double {sym}_lanes[LANES];" for sym, _ in hoisted]
+    lines.append("    for (int l = 0; l < LANES; l++) {")
+    for a in ("q", "qd"):
+        if a in args:
+            lines += [f"        const double {a}{i} = {a}[{i}][l];" for i in range(3)
+                      if f"{a}{i}" in {s.name for _, e in hoisted for s in e.free_symbols}]
+    lines += [f"        {sym}_lanes[l] = {_ccode(expr)};" for sym, expr in hoisted]
+    lines += ["    }", "    for (int l = 0; l < LANES; l++) {"]
+    in_loop = {sym.name for sym in set().union(*(e.free_symbols for e in reduced), *(e.free_symbols for _, e in rest))}
+    for a in ("q", "qd"):
+        if a in args:
+            lines += [f"        const double {a}{i} = {a}[{i}][l];" for i in range(3) if f"{a}{i}" in in_loop]
+    if "payload" in in_loop:
+        lines.append("        const double payload = payload_lanes[l];")
+    for sym, expr in subs:
+        value = f"{sym}_lanes[l]" if sym in hoisted_names else _ccode(expr)
+        lines.append(f"        const double {sym} = {value};")
+    lines += [f"        out[{i}][l] = {_ccode(expr)};" for i, expr in enumerate(reduced)]
+    return lines + ["    }", "}", ""]
+
+
 def _py_function(fname: str, args, doc: str, subs, reduced) -> list[str]:
     lines = [f"def {fname}({', '.join(['p'] + list(args))}):", f'    """{doc}"""']
     lines += [f"    {name} = p[{name!r}]" for name in PARAMETERS]
@@ -228,7 +278,8 @@ def generate() -> dict[Path, str]:
     header = [
         "/* Generated by shovelsim.codegen.shovel_model (sympy): do not edit. The planar rope-shovel model;",
         " * q = (swing angle, handle angle, crowd extension), SI units. See shovel_model.py. */",
-        "#ifndef LIB_SHOVEL_MODEL_H", "#define LIB_SHOVEL_MODEL_H", "", '#include "fmi/fmu_defs.h"', "",
+        "#ifndef LIB_SHOVEL_MODEL_H", "#define LIB_SHOVEL_MODEL_H", "", '#include "fmi/fmu_defs.h"',
+        '#include "lib/lanes.h"', "",
         "typedef struct {",
         *[f"    double {name}; /* {doc} */" for name, doc in PARAMETERS.items()],
         "} ShovelParams;", "",
@@ -249,12 +300,17 @@ def generate() -> dict[Path, str]:
           "", "from math import acos, atan2, cos, pi, sin, sqrt", "",
           f"PARAMETERS = {tuple(PARAMETERS)!r}", f"ROPE_OUTPUTS = {ROPE_OUTPUTS!r}",
           f"POINT_OUTPUTS = {POINT_OUTPUTS!r}", ""]
-    for fname, key, args, n_out, doc in FUNCTIONS:
+    for fname, key, args, n_out, doc, lanes in FUNCTIONS:
         expressions = exprs[key]
         subs, reduced = sp.cse(expressions, symbols=sp.numbered_symbols("t"), optimizations="basic")
-        sig = _c_signature(fname, args, n_out)
-        header += [f"/* {doc} */", f"FMU_INTERNAL {sig};"]
-        source += _c_function(sig, args, subs, reduced)
+        if lanes:
+            sig = _c_lanes_signature(fname, args, n_out)
+            header += [f"/* {doc}; for LANES states, out[k][lane] */", f"FMU_INTERNAL {sig};"]
+            source += _c_lanes_function(sig, args, subs, reduced)
+        else:
+            sig = _c_signature(fname, args, n_out)
+            header += [f"/* {doc} */", f"FMU_INTERNAL {sig};"]
+            source += _c_function(sig, args, subs, reduced)
         py += _py_function(fname, args, doc, subs, reduced)
     header += ["", "#endif", ""]
     return {C_HEADER: "\n".join(header), C_SOURCE: "\n".join(source), PY_MODULE: "\n".join(py).rstrip() + "\n"}
