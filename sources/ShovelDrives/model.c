@@ -62,10 +62,10 @@ static double motor_torque(const Axis *x, int a, double current)
 
 static double finite_or_zero(double x) { return isfinite(x) ? x : 0.0; }
 
-/* One internal step of one axis at motor speed w [rad/s]. */
-static void axis_step(const Variables *v, const Axis *x, AxisState *s, double current_ref, double w, double dt)
+/* One internal step of one axis at motor speed w [rad/s], its flux constant k [N m/A]. */
+static void axis_step(const Variables *v, const Axis *x, double k, AxisState *s, double current_ref, double w,
+                      double dt)
 {
-    double k = axis_flux(x);
     double wc = v->current_bandwidth;
     double error = current_ref - s->current;
     double voltage = x->inductance * wc * error + s->current_integral + x->resistance * current_ref + k * w;
@@ -141,8 +141,12 @@ FmuStatus model_step(Instance *inst, double t, double h)
     double speed[N_AXES] = {finite_or_zero(v->swing_motor_speed), finite_or_zero(v->crowd_motor_speed),
                             finite_or_zero(v->hoist_motor_speed)};
     Axis x[N_AXES];
-    for (int a = 0; a < N_AXES; a++) x[a] = axis_parameters(v, a);
-    double swing_ref = clamp(finite_or_zero(v->swing_torque_ref) / (x[AXIS_SWING].motors * axis_flux(&x[AXIS_SWING])),
+    double flux[N_AXES]; /* the field is held over the step: its flux constant once, not every internal step */
+    for (int a = 0; a < N_AXES; a++) {
+        x[a] = axis_parameters(v, a);
+        flux[a] = axis_flux(&x[a]);
+    }
+    double swing_ref = clamp(finite_or_zero(v->swing_torque_ref) / (x[AXIS_SWING].motors * flux[AXIS_SWING]),
                              x[AXIS_SWING].current_limit);
     if (v->hoist_brake) s->axis[AXIS_HOIST].speed_integral = 0.0;
     for (int k = 0; k < n; k++) {
@@ -153,7 +157,7 @@ FmuStatus model_step(Instance *inst, double t, double h)
         refs[AXIS_HOIST] = v->hoist_brake ? 0.0
                                           : speed_loop(&x[AXIS_HOIST], &s->axis[AXIS_HOIST],
                                                        finite_or_zero(v->hoist_speed_ref), speed[AXIS_HOIST], dt);
-        for (int a = 0; a < N_AXES; a++) axis_step(v, &x[a], &s->axis[a], refs[a], speed[a], dt);
+        for (int a = 0; a < N_AXES; a++) axis_step(v, &x[a], flux[a], &s->axis[a], refs[a], speed[a], dt);
     }
     update_outputs(inst);
     return FMU_OK;

@@ -27,7 +27,6 @@ typedef struct {
     double drum_speed;   /* [rad/s] */
     double drum_acceleration; /* [rad/s^2] */
     bool slipping;       /* the held drum needs more than the brake's holding torque */
-    double rope[8];
 } Evaluation;
 
 static double friction(double speed, double coulomb, double viscous, double smoothing)
@@ -58,13 +57,11 @@ static bool evaluate(const Instance *inst, const double q[3], const double qd[3]
     const Variables *v = &inst->d.v;
     const ShovelParams *p = &inst->d.s.p;
     double payload = fmax(0.0, isfinite(v->payload_mass) ? v->payload_mass : 0.0);
-    double A[9], h[3];
-    shovel_mass_matrix(p, q, payload, A);
-    shovel_bias(p, q, qd, payload, h);
-    shovel_rope(p, q, qd, e->rope);
-    const double grad[3] = {e->rope[SHOVEL_ROPE_GRAD_THETA1], e->rope[SHOVEL_ROPE_GRAD_THETA2],
-                            e->rope[SHOVEL_ROPE_GRAD_D3]};
-    const double curvature = e->rope[SHOVEL_ROPE_CURVATURE];
+    double terms[SHOVEL_TERMS], A[9]; /* A, h and the rope's grad and curvature in one generated evaluation */
+    shovel_dynamics_terms(p, q, qd, payload, terms);
+    memcpy(A, terms + SHOVEL_TERM_A, sizeof A);
+    const double *h = terms + SHOVEL_TERM_H, *grad = terms + SHOVEL_TERM_GRAD;
+    const double curvature = terms[SHOVEL_TERM_CURVATURE];
     const double k = v->hoist_ratio, jh = v->hoist_inertia;
     if (!slack)
         for (int i = 0; i < 3; i++)
@@ -83,8 +80,10 @@ static bool evaluate(const Instance *inst, const double q[3], const double qd[3]
     rhs[2] = v->crowd_ratio * (tc - friction(w_c, v->crowd_coulomb, v->crowd_viscous, v->friction_speed)) - h[2];
     /* Dig resistance at the bail pin, opposing crowd and handle motion. */
     double dig = isfinite(v->dig_resistance) ? fmax(0.0, v->dig_resistance) : 0.0;
-    rhs[1] -= dig * q[2] * tanh(q[2] * qd[1] / v->dig_speed);
-    rhs[2] -= dig * tanh(qd[2] / v->dig_speed);
+    if (dig > 0.0) { /* not digging, most of the time: its two tanh calls are a tenth of an evaluation */
+        rhs[1] -= dig * q[2] * tanh(q[2] * qd[1] / v->dig_speed);
+        rhs[2] -= dig * tanh(qd[2] / v->dig_speed);
+    }
     /* Crowd end stops. */
     if (q[2] < v->crowd_min) rhs[2] += v->stop_stiffness * (v->crowd_min - q[2]) - v->stop_damping * fmin(qd[2], 0.0);
     if (q[2] > v->crowd_max) rhs[2] -= v->stop_stiffness * (q[2] - v->crowd_max) + v->stop_damping * fmax(qd[2], 0.0);
@@ -134,8 +133,9 @@ static void update_outputs(Instance *inst, const Evaluation *e)
     Variables *v = &inst->d.v;
     ModelState *s = &inst->d.s;
     const double *q = s->q, *qd = s->qd;
-    double points[6];
+    double points[6], rope[8];
     shovel_points(&s->p, q, points);
+    shovel_rope(&s->p, q, qd, rope);
     v->theta1 = q[0];
     v->theta2 = q[1];
     v->d3 = q[2];
@@ -144,18 +144,18 @@ static void update_outputs(Instance *inst, const Evaluation *e)
     v->d3_dot = qd[2];
     v->swing_motor_angle = v->swing_ratio * q[0];
     v->crowd_motor_angle = v->crowd_ratio * q[2];
-    v->hoist_motor_angle = s->slack ? s->drum_angle : v->hoist_ratio * (s->rope_reference - e->rope[SHOVEL_ROPE_LENGTH]);
+    v->hoist_motor_angle = s->slack ? s->drum_angle : v->hoist_ratio * (s->rope_reference - rope[SHOVEL_ROPE_LENGTH]);
     v->swing_motor_speed = v->swing_ratio * qd[0];
     v->crowd_motor_speed = v->crowd_ratio * qd[2];
     v->hoist_motor_speed = e->drum_speed;
     v->dipper_x = points[SHOVEL_POINT_DIPPER_X];
     v->dipper_z = points[SHOVEL_POINT_DIPPER_Z];
     v->rope_tension = e->tension;
-    v->rope_angle = e->rope[SHOVEL_ROPE_ALPHA];
+    v->rope_angle = rope[SHOVEL_ROPE_ALPHA];
     /* The pin also carries the sheave, which turns with the house: it pulls the sheave towards the swing
      * axis (m w^2 r), so it reads that much less towards the cabin (as the Exudyn plant's joint does). */
-    v->pin_force_x = e->tension * e->rope[SHOVEL_ROPE_PIN_X] - v->sheave_mass * qd[0] * qd[0] * v->sheave_x;
-    v->pin_force_y = e->tension * e->rope[SHOVEL_ROPE_PIN_Y];
+    v->pin_force_x = e->tension * rope[SHOVEL_ROPE_PIN_X] - v->sheave_mass * qd[0] * qd[0] * v->sheave_x;
+    v->pin_force_y = e->tension * rope[SHOVEL_ROPE_PIN_Y];
     v->payload_true = isfinite(v->payload_mass) ? fmax(0.0, v->payload_mass) : 0.0;
     v->brake_holding = s->locked;
     v->rope_slack = s->slack;
@@ -198,9 +198,11 @@ FmuStatus model_initialize(Instance *inst)
 
 static double payload_of(const Variables *v) { return fmax(0.0, isfinite(v->payload_mass) ? v->payload_mass : 0.0); }
 
-/* The rope would push: from here the drum turns on its own, from the angle and speed it had. */
-static void go_slack(ModelState *s, const Variables *v, const double rope[8], const double qd[3])
+/* The rope would push at (q, q'): from here the drum turns on its own, from the angle and speed it had. */
+static void go_slack(ModelState *s, const Variables *v, const double q[3], const double qd[3])
 {
+    double rope[8];
+    shovel_rope(&s->p, q, qd, rope);
     s->slack = true;
     s->drum_angle = v->hoist_ratio * (s->rope_reference - rope[SHOVEL_ROPE_LENGTH]);
     s->drum_speed = -v->hoist_ratio * (rope[1] * qd[0] + rope[2] * qd[1] + rope[3] * qd[2]);
@@ -241,7 +243,7 @@ static bool rk4_step(Instance *inst, double dt, double *speed_before, bool *slip
         for (int i = 0; i < 8; i++) x[i] = x0[i] + (stage ? c[stage] * dt * k[stage - 1][i] : 0.0);
         if (!evaluate(inst, x, x + 3, x[7], s->slack, s->locked, &e)) return false;
         if (stage == 0 && !s->slack && e.tension < 0.0) { /* a rope cannot push */
-            go_slack(s, v, e.rope, x + 3);
+            go_slack(s, v, x, x + 3);
             x0[6] = x[6] = s->drum_angle;
             x0[7] = x[7] = s->drum_speed;
             if (!evaluate(inst, x, x + 3, x[7], true, s->locked, &e)) return false;
@@ -317,8 +319,8 @@ FmuStatus model_step(Instance *inst, double t, double h)
             fmu_error(inst, "ShovelPlantRigid: the state diverged at t = %g s.", t);
             return FMU_ERROR;
         }
-        double rope[8];
-        shovel_rope(&s->p, s->q, s->qd, rope);
+        double rope[8]; /* where the slack rope's length or the unlocked brake's drum speed is needed */
+        if (s->slack || (v->hoist_brake && !s->locked)) shovel_rope(&s->p, s->q, s->qd, rope);
         if (s->slack && rope[SHOVEL_ROPE_LENGTH] >= s->rope_reference - s->drum_angle / v->hoist_ratio) snap_taut(s, v);
         update_brake(inst, rope, speed_before, slipping);
     }

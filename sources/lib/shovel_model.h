@@ -94,6 +94,8 @@ FMU_INTERNAL void shovel_rope(const ShovelParams *p, const double q[3], const do
 FMU_INTERNAL void shovel_points(const ShovelParams *p, const double q[3], double out[6]);
 /* kinetic and potential energy of the links [J] */
 FMU_INTERNAL void shovel_energy(const ShovelParams *p, const double q[3], const double qd[3], double payload, double out[2]);
+/* A, h, the rope's grad and curvature in one evaluation, at the SHOVEL_TERM_* offsets */
+FMU_INTERNAL void shovel_dynamics_terms(const ShovelParams *p, const double q[3], const double qd[3], double payload, double out[16]);
 /* A, h, the rope's grad and curvature in one evaluation, at the SHOVEL_TERM_* offsets; for LANES states, out[k][lane] */
 FMU_INTERNAL void shovel_dynamics_terms_lanes(const ShovelParams *p, const Lanes q[3], const Lanes qd[3], const double payload_lanes[LANES], Lanes out[16]);
 /* the dynamics terms and their partial derivatives, at the SHOVEL_TERM_* offsets; dA_dq[9 k + 3 i + j] = dA_ij/dq_k, dh_dq[3 i + k] = dh_i/dq_k (likewise dh_dqd, dgrad_dq); for LANES states, out[k][lane] */

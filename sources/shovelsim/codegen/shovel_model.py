@@ -143,21 +143,21 @@ def derive():
             "points": [points[k] for k in POINT_OUTPUTS], "energy": [energy["kinetic"], energy["potential"]]}
 
 
-# Which arguments each generated function takes, and what it returns; the last field: generated in C for LANES
-# states at a time (the estimator's bank), else for one.
+# Which arguments each generated function takes, and what it returns; the last field: the C forms, for one state
+# ("one") and for LANES states at a time ("lanes": the estimator's bank).
 FUNCTIONS = (
     ("reference_configuration", "reference", (), 3,
-     "the reference configuration q: handle horizontal, bail pin under the sheave's front edge", False),
-    ("mass_matrix", "A", ("q", "payload"), 9, "A(q, M), row-major 3x3 [kg, kg m, kg m^2]", False),
-    ("bias", "h", ("q", "qd", "payload"), 3, "h(q, q', M): Coriolis/centripetal and gravity, A q'' + h = tau", False),
-    ("rope", "rope", ("q", "qd"), len(ROPE_OUTPUTS), "hoist rope: " + ", ".join(ROPE_OUTPUTS), False),
-    ("points", "points", ("q",), len(POINT_OUTPUTS), "positions [m]: " + ", ".join(POINT_OUTPUTS), False),
-    ("energy", "energy", ("q", "qd", "payload"), 2, "kinetic and potential energy of the links [J]", False),
+     "the reference configuration q: handle horizontal, bail pin under the sheave's front edge", ("one",)),
+    ("mass_matrix", "A", ("q", "payload"), 9, "A(q, M), row-major 3x3 [kg, kg m, kg m^2]", ("one",)),
+    ("bias", "h", ("q", "qd", "payload"), 3, "h(q, q', M): Coriolis/centripetal and gravity, A q'' + h = tau", ("one",)),
+    ("rope", "rope", ("q", "qd"), len(ROPE_OUTPUTS), "hoist rope: " + ", ".join(ROPE_OUTPUTS), ("one",)),
+    ("points", "points", ("q",), len(POINT_OUTPUTS), "positions [m]: " + ", ".join(POINT_OUTPUTS), ("one",)),
+    ("energy", "energy", ("q", "qd", "payload"), 2, "kinetic and potential energy of the links [J]", ("one",)),
     ("dynamics_terms", "terms", ("q", "qd", "payload"), sum(n for _, n in TERM_OUTPUTS),
-     "A, h, the rope's grad and curvature in one evaluation, at the SHOVEL_TERM_* offsets", True),
+     "A, h, the rope's grad and curvature in one evaluation, at the SHOVEL_TERM_* offsets", ("one", "lanes")),
     ("dynamics_partials", "partials", ("q", "qd", "payload"), sum(n for _, n in PARTIAL_OUTPUTS),
      "the dynamics terms and their partial derivatives, at the SHOVEL_TERM_* offsets; dA_dq[9 k + 3 i + j] = "
-     "dA_ij/dq_k, dh_dq[3 i + k] = dh_i/dq_k (likewise dh_dqd, dgrad_dq)", True),
+     "dA_ij/dq_k, dh_dq[3 i + k] = dh_i/dq_k (likewise dh_dqd, dgrad_dq)", ("lanes",)),
 )
 
 
@@ -300,17 +300,17 @@ def generate() -> dict[Path, str]:
           "", "from math import acos, atan2, cos, pi, sin, sqrt", "",
           f"PARAMETERS = {tuple(PARAMETERS)!r}", f"ROPE_OUTPUTS = {ROPE_OUTPUTS!r}",
           f"POINT_OUTPUTS = {POINT_OUTPUTS!r}", ""]
-    for fname, key, args, n_out, doc, lanes in FUNCTIONS:
+    for fname, key, args, n_out, doc, c_forms in FUNCTIONS:
         expressions = exprs[key]
         subs, reduced = sp.cse(expressions, symbols=sp.numbered_symbols("t"), optimizations="basic")
-        if lanes:
-            sig = _c_lanes_signature(fname, args, n_out)
-            header += [f"/* {doc}; for LANES states, out[k][lane] */", f"FMU_INTERNAL {sig};"]
-            source += _c_lanes_function(sig, args, subs, reduced)
-        else:
+        if "one" in c_forms:
             sig = _c_signature(fname, args, n_out)
             header += [f"/* {doc} */", f"FMU_INTERNAL {sig};"]
             source += _c_function(sig, args, subs, reduced)
+        if "lanes" in c_forms:
+            sig = _c_lanes_signature(fname, args, n_out)
+            header += [f"/* {doc}; for LANES states, out[k][lane] */", f"FMU_INTERNAL {sig};"]
+            source += _c_lanes_function(sig, args, subs, reduced)
         py += _py_function(fname, args, doc, subs, reduced)
     header += ["", "#endif", ""]
     return {C_HEADER: "\n".join(header), C_SOURCE: "\n".join(source), PY_MODULE: "\n".join(py).rstrip() + "\n"}

@@ -144,15 +144,6 @@ def numpy_bank_cost(n_filters: int = 64, method: int = 2, samples: int = 1) -> f
     return (time.perf_counter() - t0) / samples
 
 
-_CONTAINER_RUN = """
-import sys, time, fmpy
-names = sys.argv[4].split(",")
-t0 = time.perf_counter()
-fmpy.simulate_fmu(sys.argv[1], stop_time=float(sys.argv[2]), step_size=0.01, output_interval=float(sys.argv[3]),
-                  output=names)
-print(time.perf_counter() - t0)
-"""
-
 _LIBCOSIM_RUN = """
 import sys, time, zipfile, tempfile
 from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
@@ -171,12 +162,16 @@ ENGINES = ("python master", "FMU container (fmpy)", "libcosim (SSP)")
 
 
 def engines(scenario_file: str = "truck-loading.toml", stop_time: float = 30.0, hosts=ENGINES) -> dict:
-    """Wall time of the same scenario under the Python master, as one FMU container in fmpy, and as SSP in
-    libcosim (those of ``hosts``), run one after the other (each host in a process of its own but the master)."""
+    """Wall time of the same scenario under the Python master, as one FMU container on fmpy (the container engine's
+    own child process and loop, shovelsim.sim.engine: initialization to the last step), and as SSP in libcosim
+    (simulate_until), those of ``hosts``, run one after the other (each host in a process of its own but the
+    master)."""
+    import json
     import subprocess
     import sys
     import tempfile
     from pathlib import Path
+    from shovelsim.sim import engine
     from shovelsim.sim import export_fmu
     from shovelsim.sim import master
     from shovelsim.sim import scenario
@@ -185,16 +180,28 @@ def engines(scenario_file: str = "truck-loading.toml", stop_time: float = 30.0, 
     sc.stop_time = stop_time
     walls = {"python master": master.run(sc, progress=False).wall_time} if "python master" in hosts else {}
     with tempfile.TemporaryDirectory(prefix="shovelsim-bench-") as folder:
-        names = ",".join(f"{i}.{v}" for i, v in sc.record)
-        runs = {"FMU container (fmpy)": lambda: [_CONTAINER_RUN, str(export_fmu.export(sc, Path(folder) / "system.fmu")),
-                                                 str(stop_time), str(sc.record_interval), names],
+        out = Path(folder) / "record.npz"
+
+        def container_job():
+            job = {"fmu": str(export_fmu.export(sc, Path(folder) / "system.fmu")), "stop_time": stop_time,
+                   "interval": sc.record_interval, "names": [f"{i}.{v}" for i, v in sc.record],
+                   "start_values": engine._start_values(sc), "out": str(out)}
+            return [engine._CHILD, json.dumps(job)]
+
+        runs = {"FMU container (fmpy)": container_job,
                 "libcosim (SSP)": lambda: [_LIBCOSIM_RUN, str(ssp.export(sc, Path(folder) / "system.ssp")), str(stop_time)]}
         for name, exported in runs.items():  # each exported only where its host runs
             if name not in hosts:
                 continue
             script, *args = exported()
             done = subprocess.run([sys.executable, "-c", script, *args], capture_output=True, text=True, timeout=1800)
-            walls[name] = float(done.stdout.split()[-1]) if done.returncode == 0 else math.nan
+            if done.returncode != 0:
+                walls[name] = math.nan
+            elif name == "FMU container (fmpy)":
+                with np.load(out) as data:
+                    walls[name] = float(data["seconds"])
+            else:
+                walls[name] = float(done.stdout.split()[-1])
     return {"stop_time": stop_time, "wall_time": walls}
 
 

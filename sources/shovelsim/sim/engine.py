@@ -38,11 +38,18 @@ CONTAINERS = BUILD / "containers"
 KEEP_CONTAINERS = 20
 
 # The container's run, in a child process: a C host's failure must not take the caller along, and the
-# container's embedded FMUs must not meet FMUs the caller has loaded itself.
+# container's embedded FMUs must not meet FMUs the caller has loaded itself. The loop is fmpy's simulate_fmu's
+# for a co-simulation FMU without inputs (communication points k * interval, the record at each), on fmpy's
+# FMU2Slave, but reads the record with one getReal/getInteger/getBoolean a type into preallocated arrays, where
+# simulate_fmu's recorder builds the value references' array and a Python tuple of the values at every point
+# (most of the host's time: 0.28 M instructions a 10 ms point with the truck-loading scenario's 110 variables).
+# It writes the record and the seconds from the initialization to the last step (libcosim's simulate_until's span).
 _CHILD = """
-import json, sys
+import json, shutil, sys, time
 import numpy as np
 import fmpy
+from fmpy import fmi2
+from fmpy.simulation import apply_start_values, settable_in_initialization_mode, settable_in_instantiated
 job = json.loads(sys.argv[1])
 errors = []  # what the contained FMUs logged at error level ("operator.fmu: ..."), less the container's banner
 
@@ -53,13 +60,53 @@ def log(env, instance, status, category, message):
         errors.append(text)
 
 
+CTYPES = {"Real": fmi2.fmi2Real, "Integer": fmi2.fmi2Integer, "Boolean": fmi2.fmi2Boolean}
+KIND = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean"}
+unzipdir = None
 try:
-    r = fmpy.simulate_fmu(job["fmu"], stop_time=job["stop_time"], step_size=job["step"],
-                          output_interval=job["interval"], output=job["names"], start_values=job["start_values"],
-                          logger=log)
+    md = fmpy.read_model_description(job["fmu"])
+    unzipdir = fmpy.extract(job["fmu"])
+    fmu = fmpy.instantiate_fmu(unzipdir, md, fmi_type="CoSimulation", logger=log)
+    started = time.perf_counter()
+    fmu.setupExperiment(startTime=0.0)
+    start_values = apply_start_values(fmu, md, dict(job["start_values"]), settable=settable_in_instantiated)
+    fmu.enterInitializationMode()
+    start_values = apply_start_values(fmu, md, start_values, settable=settable_in_initialization_mode)
+    fmu.exitInitializationMode()
+    if start_values:
+        raise Exception("the start values of " + ", ".join(start_values) + " could not be set")
+    variables = {v.name: v for v in md.modelVariables}
+    groups = []  # (getter, value references, values, their numpy view, the record's columns) a type
+    for kind in ("Real", "Integer", "Boolean"):
+        columns = [i for i, name in enumerate(job["names"]) if KIND[variables[name].type] == kind]
+        if columns:
+            vrs = (fmi2.fmi2ValueReference * len(columns))(*[variables[job["names"][i]].valueReference
+                                                            for i in columns])
+            values = (CTYPES[kind] * len(columns))()
+            groups.append((getattr(fmu, "fmi2Get" + kind), vrs, values, np.ctypeslib.as_array(values), columns))
+    points = int(round(job["stop_time"] / job["interval"]))
+    record = np.empty((points + 1, len(job["names"])))
+
+    def sample(row):
+        for getter, vrs, values, view, columns in groups:
+            getter(fmu.component, vrs, len(columns), values)
+            record[row, columns] = view
+
+    sample(0)
+    for k in range(points):
+        t, next_point = k * job["interval"], (k + 1) * job["interval"]
+        fmu.doStep(currentCommunicationPoint=t, communicationStepSize=next_point - t)
+        sample(k + 1)
+    seconds = time.perf_counter() - started
+    fmu.terminate()
+    fmu.freeInstance()
 except Exception as err:
     sys.exit(f"{errors[-1] + ' (' if errors else ''}{err}{')' if errors else ''}")
-np.savez(job["out"], time=r["time"], **{n: np.asarray(r[n], dtype=float) for n in job["names"]})
+finally:
+    if unzipdir:
+        shutil.rmtree(unzipdir, ignore_errors=True)
+np.savez(job["out"], time=np.arange(points + 1) * job["interval"], seconds=seconds,
+         **{name: record[:, i] for i, name in enumerate(job["names"])})
 """
 
 
