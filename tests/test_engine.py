@@ -126,3 +126,21 @@ def test_the_cli_takes_the_engine_and_says_which_ran(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert "cannot run it: the FMUs step at" in err and "\n" not in err
     assert not (tmp_path / "x").exists()
+
+
+def test_the_container_engines_own_loop_records_what_fmpys_simulate_fmu_records(tmp_path):
+    """The engine steps the container on fmpy's FMU2Slave and reads the record into preallocated arrays; fmpy's
+    simulate_fmu (the oracle: its own loop and recorder) on the same container, start values and record gives the
+    same record to the bit, with a parameter set and Real, Integer and Boolean variables among the recorded."""
+    import fmpy
+    sc = scenario.load(RIGID, {"method_ii.n_filters": 12})
+    sc.stop_time = 8.0
+    names = [f"{i}.{v}" for i, v in sc.record]
+    ours = engine.run_container(sc)
+    kinds = {v.type for v in fmpy.read_model_description(engine.container_for(sc)).modelVariables if v.name in names}
+    assert {"Real", "Integer", "Boolean"} <= kinds
+    theirs = fmpy.simulate_fmu(engine.container_for(sc), stop_time=sc.stop_time, output_interval=sc.record_interval,
+                               output=names, start_values=engine._start_values(sc))
+    assert np.array_equal(ours.time, theirs["time"])
+    for name in names:
+        assert np.array_equal(ours.columns[name], np.asarray(theirs[name], dtype=float)), name
