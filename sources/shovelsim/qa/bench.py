@@ -252,7 +252,6 @@ def main() -> None:
         table.append((f"estimator, Method {name}, n = 64: numpy reference / C (same step)", f"{numpy_cost / cost[64]:.0f}x"))
     print("\nclosed loop, 30 s of truck loading (fmpy master, 1 ms base step), where the wall time goes, "
           "and each FMU's cost per doStep")
-    plant_time = {}
     for scenario_file in ("truck-loading.toml", "truck-loading-exudyn.toml"):
         from shovelsim.sim import scenario
         sc = scenario.load(scenario.default_scenario().parent / scenario_file)
@@ -266,7 +265,6 @@ def main() -> None:
         print("    us per doStep: " + ", ".join(f"{n} {c * 1e6:.1f}" for n, c in sorted(per_step.items(), key=lambda x: -x[1])))
         table.append((f"closed loop, {r['plant']}: real-time factor", f"{r['real_time_factor']:.1f}"))
         table.append((f"closed loop, {r['plant']}: plant us per 1 ms doStep", f"{per_step['plant'] * 1e6:.1f}"))
-        plant_time[scenario_file] = steps["plant"]
     alone = {name: plant_cost(name) for name in ("ShovelPlantRigid", "ShovelPlantExudyn")}
     print("  each plant alone (fmpy, 10 s of the same hoisting, swinging and crowding, 1 ms doSteps, the median): "
           + ", ".join(f"{name} {cost * 1e6:.1f} us" for name, cost in alone.items())
@@ -275,15 +273,15 @@ def main() -> None:
                   f"{alone['ShovelPlantRigid'] * 1e6:.1f} / {alone['ShovelPlantExudyn'] * 1e6:.1f} "
                   f"({alone['ShovelPlantExudyn'] / alone['ShovelPlantRigid']:.1f}x)"))
     exudyn = engines("truck-loading-exudyn.toml", hosts=("FMU container (fmpy)",))
-    wall = exudyn["wall_time"]["FMU container (fmpy)"]
-    share = plant_time["truck-loading-exudyn.toml"] / wall
-    print(f"  ShovelPlantExudyn in the FMU container (fmpy, the engine of runs and campaigns): real-time factor "
-          f"{exudyn['stop_time'] / wall:.1f} ({wall:.1f} s); the plant's own doSteps (timed in the master's run above) "
-          f"{share:.0%} of it, the rest (the other FMUs, the exchange) {1 - share:.0%}")
-    table.append(("closed loop, ShovelPlantExudyn, FMU container: real-time factor (the plant's share)",
-                  f"{exudyn['stop_time'] / wall:.1f} ({share:.0%})"))
-    e = engines()
+    e = engines()  # right after: the rest of the Exudyn scenario is the rigid one's but for the plant
     walls = e["wall_time"]
+    wall = exudyn["wall_time"]["FMU container (fmpy)"]
+    rest = walls["FMU container (fmpy)"] - alone["ShovelPlantRigid"] * round(e["stop_time"] / 1e-3)
+    print(f"  ShovelPlantExudyn in the FMU container (fmpy, the engine of runs and campaigns): real-time factor "
+          f"{exudyn['stop_time'] / wall:.1f} ({wall:.1f} s); the rest (the other FMUs and the exchange: the rigid "
+          f"scenario's container less its plant's doSteps alone, the next figures) {rest / wall:.0%} of it")
+    table.append(("closed loop, ShovelPlantExudyn, FMU container: real-time factor (the rest's share)",
+                  f"{exudyn['stop_time'] / wall:.1f} ({rest / wall:.0%})"))
     print(f"\nengines, the rigid truck-loading scenario, {e['stop_time']:g} s, same run: real-time factor")
     for name, wall in walls.items():
         print(f"  {name:<22} {e['stop_time'] / wall:6.1f}  ({wall:.2f} s)")
