@@ -11,6 +11,10 @@ each FMU's cost per doStep. Engines: the same rigid scenario in the same run und
 as one FMU container (``shovelsim export-fmu``, stepped by fmpy) and as SSP in libcosim, as ratios.
 Campaign: single-pass runs per minute per core. The last table collects every figure.
 
+Every figure is measured in each of ROUNDS rounds, one after the other over the run, and reported as its
+fastest: this host's speed varies up to 2x for tens of seconds at a time, which a single measurement (or a
+median within one) takes for the code's. The numpy reference and the campaign are measured once.
+
 LoadPinProcessor: cost per sample [us] for both solvers, Newton iterations (median, max) over
 random points of the working range, and the cost as a fraction of the 10 ms profibus period.
 Each doStep spans 100 sample periods with the input held, so the C work dominates the fmpy
@@ -221,13 +225,46 @@ def campaign_throughput(runs: int = 4) -> dict:
     return {"runs": runs, "runs_per_minute_per_core": runs / elapsed * 60.0}
 
 
-def main() -> None:
+ROUNDS = 3  # every figure measured this many times, spread over the run; each the fastest of them
+
+
+def _measure(first: bool) -> dict:
+    """One round of every figure's raw measurement (seconds; the closed loops' and the processor's as dicts)."""
+    raw = {"processor": {solver: processor_cost(solver) for solver in (1, 2)},
+           "estimator": {n: estimator_cost(n)["us_per_sample"] * 1e-6 for n in (8, 16, 32, 64, 128)},
+           "methods": {(method, g): estimator_cost(64, method=method, covariance_groups=g)["us_per_sample"] * 1e-6
+                       for method in (2, 3) for g in (1, 64)},
+           "loops": {f: closed_loop_real_time_factor(f) for f in ("truck-loading.toml", "truck-loading-exudyn.toml")},
+           "alone": {name: plant_cost(name) for name in ("ShovelPlantRigid", "ShovelPlantExudyn")},
+           "exudyn container": engines("truck-loading-exudyn.toml", hosts=("FMU container (fmpy)",))}
+    raw["engines"] = engines()  # right after: the rest of the Exudyn scenario is the rigid one's but for the plant
+    if first:  # slow and not a ratio: once
+        raw["numpy"] = {method: numpy_bank_cost(64, method=method) for method in (2, 3)}
+        raw["campaign"] = campaign_throughput()
+    return raw
+
+
+def _fastest(rounds: list, pick) -> object:
+    """Of the rounds' values pick(raw) (seconds), the smallest: this host's slow phases (up to 2x, for tens of
+    seconds) do not count; a dict is compared by its "wall_time" or "us_per_sample"."""
+    def key(value):
+        return value if isinstance(value, float) else value.get("wall_time", value.get("us_per_sample"))
+    return min((pick(r) for r in rounds), key=key)
+
+
+def main(rounds: int = ROUNDS) -> None:
     table = []  # (figure, value)
+    measured = []
+    for i in range(rounds):
+        print(f"round {i + 1} of {rounds} ...", flush=True)
+        measured.append(_measure(first=i == 0))
+    first = measured[0]
+    print(f"\nEach figure the fastest of {rounds} rounds, spread over the run.")
     print("LoadPinProcessor (C, FMI 2 via fmpy), random points 0.5..5 MN rope tension, alpha 45..90 deg")
     print(f"{'solver':<28} {'us/sample':>10} {'of 10 ms':>10} {'iter median':>12} {'iter max':>9}")
     names = {1: "1 Algorithm 1 (report)", 2: "2 projected Newton"}
     for solver in (1, 2):
-        r = processor_cost(solver)
+        r = _fastest(measured, lambda raw: raw["processor"][solver])
         print(f"{names[solver]:<28} {r['us_per_sample']:10.2f} {r['fraction_of_period']:10.2e} "
               f"{r['iterations_median']:12.1f} {r['iterations_max']:9d}")
         table.append((f"processor, solver {solver}: us per sample (iterations median/max)",
@@ -235,14 +272,13 @@ def main() -> None:
     print("\nPayloadEstimator (Method III, the costliest; its default: every filter its own covariance), one 10 ms sample inside a loaded swing")
     print(f"{'n':>5} {'us/sample':>10} {'us/filter':>10} {'real-time factor at 100 Hz':>27}")
     for n in (8, 16, 32, 64, 128):
-        r = estimator_cost(n)
-        print(f"{n:>5} {r['us_per_sample']:10.0f} {r['us_per_sample'] / n:10.1f} {r['real_time_factor']:27.1f}")
-        table.append((f"estimator step, n = {n}: us (real-time factor at 100 Hz)",
-                      f"{r['us_per_sample']:.0f} ({r['real_time_factor']:.1f})"))
+        cost = _fastest(measured, lambda raw: raw["estimator"][n])
+        print(f"{n:>5} {cost * 1e6:10.0f} {cost * 1e6 / n:10.1f} {0.01 / cost:27.1f}")
+        table.append((f"estimator step, n = {n}: us (real-time factor at 100 Hz)", f"{cost * 1e6:.0f} ({0.01 / cost:.1f})"))
     for method in (2, 3):
         name = "II" if method == 2 else "III"
-        cost = {g: estimator_cost(64, method=method, covariance_groups=g)["us_per_sample"] * 1e-6 for g in (1, 64)}
-        numpy_cost = numpy_bank_cost(64, method=method)  # every filter its own covariance, as 64 groups
+        cost = {g: _fastest(measured, lambda raw: raw["methods"][(method, g)]) for g in (1, 64)}
+        numpy_cost = first["numpy"][method]  # every filter its own covariance, as 64 groups
         print(f"  Method {name}, n = 64: C {cost[1] * 1e6:.0f} us with one covariance for the bank, "
               f"{cost[64] * 1e6:.0f} us with every filter its own ({cost[64] / cost[1]:.1f}x; the default: "
               f"{'the former' if method == 2 else 'the latter'}); the numpy reference of the latter "
@@ -252,10 +288,10 @@ def main() -> None:
         table.append((f"estimator, Method {name}, n = 64: numpy reference / C (same step)", f"{numpy_cost / cost[64]:.0f}x"))
     print("\nclosed loop, 30 s of truck loading (fmpy master, 1 ms base step), where the wall time goes, "
           "and each FMU's cost per doStep")
+    from shovelsim.sim import scenario
     for scenario_file in ("truck-loading.toml", "truck-loading-exudyn.toml"):
-        from shovelsim.sim import scenario
         sc = scenario.load(scenario.default_scenario().parent / scenario_file)
-        r = closed_loop_real_time_factor(scenario_file)
+        r = _fastest(measured, lambda raw: raw["loops"][scenario_file])
         steps = r["step_time"]
         master_time = r["wall_time"] - sum(steps.values())
         parts = ", ".join(f"{n} {t / r['wall_time']:.0%}" for n, t in sorted(steps.items(), key=lambda x: -x[1]))
@@ -265,30 +301,30 @@ def main() -> None:
         print("    us per doStep: " + ", ".join(f"{n} {c * 1e6:.1f}" for n, c in sorted(per_step.items(), key=lambda x: -x[1])))
         table.append((f"closed loop, {r['plant']}: real-time factor", f"{r['real_time_factor']:.1f}"))
         table.append((f"closed loop, {r['plant']}: plant us per 1 ms doStep", f"{per_step['plant'] * 1e6:.1f}"))
-    alone = {name: plant_cost(name) for name in ("ShovelPlantRigid", "ShovelPlantExudyn")}
+    alone = {name: _fastest(measured, lambda raw: raw["alone"][name]) for name in ("ShovelPlantRigid", "ShovelPlantExudyn")}
     print("  each plant alone (fmpy, 10 s of the same hoisting, swinging and crowding, 1 ms doSteps, the median): "
           + ", ".join(f"{name} {cost * 1e6:.1f} us" for name, cost in alone.items())
           + f": {alone['ShovelPlantExudyn'] / alone['ShovelPlantRigid']:.1f}x")
     table.append(("each plant alone: us per 1 ms doStep, rigid / Exudyn (ratio)",
                   f"{alone['ShovelPlantRigid'] * 1e6:.1f} / {alone['ShovelPlantExudyn'] * 1e6:.1f} "
                   f"({alone['ShovelPlantExudyn'] / alone['ShovelPlantRigid']:.1f}x)"))
-    exudyn = engines("truck-loading-exudyn.toml", hosts=("FMU container (fmpy)",))
-    e = engines()  # right after: the rest of the Exudyn scenario is the rigid one's but for the plant
-    walls = e["wall_time"]
-    wall = exudyn["wall_time"]["FMU container (fmpy)"]
-    rest = walls["FMU container (fmpy)"] - alone["ShovelPlantRigid"] * round(e["stop_time"] / 1e-3)
+    stop_time = first["engines"]["stop_time"]
+    walls = {host: _fastest(measured, lambda raw: raw["engines"]["wall_time"][host]) for host in first["engines"]["wall_time"]}
+    wall = _fastest(measured, lambda raw: raw["exudyn container"]["wall_time"]["FMU container (fmpy)"])
+    rest = walls["FMU container (fmpy)"] - alone["ShovelPlantRigid"] * round(stop_time / 1e-3)
     print(f"  ShovelPlantExudyn in the FMU container (fmpy, the engine of runs and campaigns): real-time factor "
-          f"{exudyn['stop_time'] / wall:.1f} ({wall:.1f} s); the rest (the other FMUs and the exchange: the rigid "
-          f"scenario's container less its plant's doSteps alone, the next figures) {rest / wall:.0%} of it")
+          f"{stop_time / wall:.1f} ({wall:.1f} s); the rest (the other FMUs and the exchange: the rigid "
+          f"scenario's container less its plant's doSteps alone, below) {rest / wall:.0%} of it")
     table.append(("closed loop, ShovelPlantExudyn, FMU container: real-time factor (the rest's share)",
-                  f"{exudyn['stop_time'] / wall:.1f} ({rest / wall:.0%})"))
-    print(f"\nengines, the rigid truck-loading scenario, {e['stop_time']:g} s, same run: real-time factor")
-    for name, wall in walls.items():
-        print(f"  {name:<22} {e['stop_time'] / wall:6.1f}  ({wall:.2f} s)")
+                  f"{stop_time / wall:.1f} ({rest / wall:.0%})"))
+    print(f"\nengines, the rigid truck-loading scenario, {stop_time:g} s: real-time factor")
+    for name, host_wall in walls.items():
+        print(f"  {name:<22} {stop_time / host_wall:6.1f}  ({host_wall:.2f} s)")
     container = walls["FMU container (fmpy)"]
+    table.append(("engines, rigid: FMU container real-time factor", f"{stop_time / container:.1f}"))
     table.append(("engines: FMU container / Python master (speed)", f"{walls['python master'] / container:.1f}x"))
     table.append(("engines: FMU container / libcosim (speed)", f"{walls['libcosim (SSP)'] / container:.1f}x"))
-    c = campaign_throughput()
+    c = first["campaign"]
     table.append(("campaign (rigid plant, single-pass runs): runs per minute per core", f"{c['runs_per_minute_per_core']:.1f}"))
     width = max(len(name) for name, _ in table)
     print("\nSummary")
