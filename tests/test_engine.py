@@ -131,16 +131,26 @@ def test_the_cli_takes_the_engine_and_says_which_ran(tmp_path, capsys):
 def test_the_container_engines_own_loop_records_what_fmpys_simulate_fmu_records(tmp_path):
     """The engine steps the container on fmpy's FMU2Slave and reads the record into preallocated arrays; fmpy's
     simulate_fmu (the oracle: its own loop and recorder) on the same container, start values and record gives the
-    same record to the bit, with a parameter set and Real, Integer and Boolean variables among the recorded."""
+    same record to the bit, with a parameter set and Real, Integer and Boolean variables among the recorded. (In a
+    process of its own, as the engine's: the container's FMUs must not meet those this process has loaded.)"""
+    import subprocess
+    import sys
     import fmpy
     sc = scenario.load(RIGID, {"method_ii.n_filters": 12})
     sc.stop_time = 8.0
     names = [f"{i}.{v}" for i, v in sc.record]
     ours = engine.run_container(sc)
-    kinds = {v.type for v in fmpy.read_model_description(engine.container_for(sc)).modelVariables if v.name in names}
+    container = engine.container_for(sc)
+    kinds = {v.type for v in fmpy.read_model_description(container).modelVariables if v.name in names}
     assert {"Real", "Integer", "Boolean"} <= kinds
-    theirs = fmpy.simulate_fmu(engine.container_for(sc), stop_time=sc.stop_time, output_interval=sc.record_interval,
-                               output=names, start_values=engine._start_values(sc))
-    assert np.array_equal(ours.time, theirs["time"])
-    for name in names:
-        assert np.array_equal(ours.columns[name], np.asarray(theirs[name], dtype=float)), name
+    job = {"fmu": str(container), "stop_time": sc.stop_time, "interval": sc.record_interval, "names": names,
+           "start_values": engine._start_values(sc), "out": str(tmp_path / "theirs.npz")}
+    script = ("import json, sys, numpy as np, fmpy\njob = json.loads(sys.argv[1])\n"
+              "r = fmpy.simulate_fmu(job['fmu'], stop_time=job['stop_time'], output_interval=job['interval'], "
+              "output=job['names'], start_values=job['start_values'])\n"
+              "np.savez(job['out'], time=r['time'], **{n: np.asarray(r[n], dtype=float) for n in job['names']})\n")
+    subprocess.run([sys.executable, "-c", script, json.dumps(job)], check=True, capture_output=True, timeout=600)
+    with np.load(job["out"]) as theirs:
+        assert np.array_equal(ours.time, theirs["time"])
+        for name in names:
+            assert np.array_equal(ours.columns[name], theirs[name]), name

@@ -76,21 +76,20 @@ try:
     if start_values:
         raise Exception("the start values of " + ", ".join(start_values) + " could not be set")
     variables = {v.name: v for v in md.modelVariables}
-    groups = []  # (getter, value references, values, their numpy view, the record's columns) a type
-    for kind in ("Real", "Integer", "Boolean"):
-        columns = [i for i, name in enumerate(job["names"]) if KIND[variables[name].type] == kind]
-        if columns:
-            vrs = (fmi2.fmi2ValueReference * len(columns))(*[variables[job["names"][i]].valueReference
-                                                            for i in columns])
-            values = (CTYPES[kind] * len(columns))()
-            groups.append((getattr(fmu, "fmi2Get" + kind), vrs, values, np.ctypeslib.as_array(values), columns))
     points = int(round(job["stop_time"] / job["interval"]))
-    record = np.empty((points + 1, len(job["names"])))
+    groups = []  # (getter, value references, values, their numpy view, the type's record, its names) a type
+    for kind in ("Real", "Integer", "Boolean"):
+        names = [name for name in job["names"] if KIND[variables[name].type] == kind]
+        if names:
+            vrs = (fmi2.fmi2ValueReference * len(names))(*[variables[name].valueReference for name in names])
+            values = (CTYPES[kind] * len(names))()
+            groups.append((getattr(fmu, "fmi2Get" + kind), vrs, values, np.ctypeslib.as_array(values),
+                           np.empty((points + 1, len(names))), names))
 
     def sample(row):
-        for getter, vrs, values, view, columns in groups:
-            getter(fmu.component, vrs, len(columns), values)
-            record[row, columns] = view
+        for getter, vrs, values, view, record, names in groups:
+            getter(fmu.component, vrs, len(names), values)
+            record[row] = view
 
     sample(0)
     for k in range(points):
@@ -106,7 +105,7 @@ finally:
     if unzipdir:
         shutil.rmtree(unzipdir, ignore_errors=True)
 np.savez(job["out"], time=np.arange(points + 1) * job["interval"], seconds=seconds,
-         **{name: record[:, i] for i, name in enumerate(job["names"])})
+         **{name: record[:, i] for *_, record, names in groups for i, name in enumerate(names)})
 """
 
 
