@@ -47,8 +47,9 @@ class PlantCore:
     def _attributes(self, kind) -> tuple:
         """(readable, writable): value reference -> attribute, the variables of type ``kind``, which pythonfmu's
         getters and setters read and write. Looked up once: pythonfmu resolves each variable's getter or setter
-        on every call, and the importer gets and sets every step."""
-        cache = self.__dict__.setdefault("_attribute_cache", {})
+        on every call, and the importer gets and sets every step (an FMU container one variable a call: each
+        call's Python is on the plant's critical path)."""
+        cache = self._attribute_cache
         if kind not in cache:
             typed = [(vr, var) for vr, var in self.vars.items() if isinstance(var, kind)]
             cache[kind] = ({vr: var.local_name for vr, var in typed if var.getter is not None},
@@ -56,10 +57,11 @@ class PlantCore:
         return cache[kind]
 
     def get_values(self, kind, vrs, convert) -> list:
-        """The values of variables of type ``kind`` (pythonfmu's get_real and the like, faster)."""
-        readable = self._attributes(kind)[0]
+        """The values of variables of type ``kind`` (pythonfmu's get_real and the like, faster): the variables are
+        the instance's own attributes (setup declares them so)."""
+        readable, values = self._attributes(kind)[0], self.__dict__
         try:
-            return [convert(getattr(self, readable[vr])) for vr in vrs]
+            return [convert(values[readable[vr]]) for vr in vrs]
         except KeyError as err:
             raise TypeError(f"Variable with valueReference={err.args[0]} is not of type {kind.__name__}!") from None
 
@@ -98,6 +100,7 @@ class PlantCore:
 
     def setup(self, resources):
         """Read the resources and declare the variables: the rigid plant's inputs and outputs, then PARAMETERS."""
+        self._attribute_cache = {}
         self.folder = Path(resources) if resources else Path(__file__).parent
         if str(self.folder) not in sys.path:
             sys.path.insert(0, str(self.folder))
