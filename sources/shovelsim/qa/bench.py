@@ -77,13 +77,11 @@ def closed_loop_real_time_factor(scenario_file: str = "truck-loading.toml", stop
             "step_time": result.step_time}
 
 
-def plant_cost(name: str, stop_time: float = 10.0, payload: float = 60000.0, per_variable: bool = False) -> float:
+def plant_cost(name: str, stop_time: float = 10.0, payload: float = 60000.0) -> float:
     """Wall time [s] of one 1 ms doStep of a plant FMU alone (fmpy), the median over stop_time of hoisting about
     the holding torque, swinging to and fro and crowding, the brake released, its outputs read after each step:
     the plants side by side on the same inputs, without the other FMUs and the master between their steps (in
-    the closed loop they evict the plant's code and data from the caches). per_variable: the inputs set and the
-    outputs read one variable a call, as the FMU container exchanges (each call into a Python FMU costs it the
-    interpreter's entry and exit), that exchange counted with the step."""
+    the closed loop they evict the plant's code and data from the caches)."""
     from shovelsim.machine import shovel_model_generated as model
     from shovelsim.plants import exudyn_parameters, exudyn_plant
     p = exudyn_parameters.exudyn_parameters({"payload_start": payload})
@@ -95,20 +93,12 @@ def plant_cost(name: str, stop_time: float = 10.0, payload: float = 60000.0, per
         elapsed = []
         for k in range(int(round(stop_time / 1e-3))):
             t = k * 1e-3
-            inputs = {"hoist_torque": holding * (1.0 + 0.05 * math.sin(math.pi * t)),
-                      "swing_torque": 3e4 * math.sin(0.4 * math.pi * t)}
-            if not per_variable:
-                plant.set(**inputs)
+            plant.set(hoist_torque=holding * (1.0 + 0.05 * math.sin(math.pi * t)),
+                      swing_torque=3e4 * math.sin(0.4 * math.pi * t))
             t0 = time.perf_counter()
-            if per_variable:
-                plant.set(**inputs, crowd_torque=1e3, payload_mass=payload, hoist_brake=False, dig_resistance=0.0)
             plant.step(1e-3)
-            if per_variable:
-                for vr in outputs:
-                    plant.get_values("Real", [vr])
             elapsed.append(time.perf_counter() - t0)
-            if not per_variable:
-                plant.get_values("Real", outputs)
+            plant.get_values("Real", outputs)
     return float(np.median(elapsed))
 
 
@@ -246,8 +236,6 @@ def _measure(first: bool) -> dict:
                        for method in (2, 3) for g in (1, 64)},
            "loops": {f: closed_loop_real_time_factor(f) for f in ("truck-loading.toml", "truck-loading-exudyn.toml")},
            "alone": {name: plant_cost(name) for name in ("ShovelPlantRigid", "ShovelPlantExudyn")},
-           "alone, per variable": {name: plant_cost(name, per_variable=True)
-                                   for name in ("ShovelPlantRigid", "ShovelPlantExudyn")},
            "exudyn container": engines("truck-loading-exudyn.toml", hosts=("FMU container (fmpy)",))}
     raw["engines"] = engines()  # right after: the rest of the Exudyn scenario is the rigid one's but for the plant
     if first:  # slow and not a ratio: once
@@ -320,23 +308,16 @@ def main(rounds: int = ROUNDS) -> None:
     table.append(("each plant alone: us per 1 ms doStep, rigid / Exudyn (ratio)",
                   f"{alone['ShovelPlantRigid'] * 1e6:.1f} / {alone['ShovelPlantExudyn'] * 1e6:.1f} "
                   f"({alone['ShovelPlantExudyn'] / alone['ShovelPlantRigid']:.1f}x)"))
-    exchanged = {name: _fastest(measured, lambda raw: raw["alone, per variable"][name]) for name in alone}
-    print("  each plant alone, its inputs set and outputs read one variable a call (as the FMU container does): "
-          + ", ".join(f"{name} {cost * 1e6:.1f} us" for name, cost in exchanged.items()))
-    table.append(("each plant alone, exchanged one variable a call: us per 1 ms doStep, rigid / Exudyn",
-                  f"{exchanged['ShovelPlantRigid'] * 1e6:.1f} / {exchanged['ShovelPlantExudyn'] * 1e6:.1f}"))
     stop_time = first["engines"]["stop_time"]
     walls = {host: _fastest(measured, lambda raw: raw["engines"]["wall_time"][host]) for host in first["engines"]["wall_time"]}
     wall = _fastest(measured, lambda raw: raw["exudyn container"]["wall_time"]["FMU container (fmpy)"])
-    steps = round(stop_time / 1e-3)
-    rest = wall - exchanged["ShovelPlantExudyn"] * steps
-    others = walls["FMU container (fmpy)"] - exchanged["ShovelPlantRigid"] * steps
+    rest = walls["FMU container (fmpy)"] - alone["ShovelPlantRigid"] * round(stop_time / 1e-3)
     print(f"  ShovelPlantExudyn in the FMU container (fmpy, the engine of runs and campaigns): real-time factor "
-          f"{stop_time / wall:.1f} ({wall:.1f} s); the rest (the container less the plant's doSteps and exchange "
-          f"alone, above) {rest / wall:.0%} of it; the other FMUs and the container in the rigid scenario's (below, "
-          f"less its plant) {others / wall:.0%}")
-    table.append(("closed loop, ShovelPlantExudyn, FMU container: real-time factor (the rest's share; the other "
-                  "FMUs' by the rigid container)", f"{stop_time / wall:.1f} ({rest / wall:.0%}; {others / wall:.0%})"))
+          f"{stop_time / wall:.1f} ({wall:.1f} s); the other FMUs and the container's exchange among them (the rigid "
+          f"scenario's container, below, less its plant's doSteps alone) {rest / wall:.0%} of it, the rest the "
+          f"plant's steps and its own exchange (pythonfmu, one variable a call: docs/plant-exudyn.md)")
+    table.append(("closed loop, ShovelPlantExudyn, FMU container: real-time factor (the other FMUs' share)",
+                  f"{stop_time / wall:.1f} ({rest / wall:.0%})"))
     print(f"\nengines, the rigid truck-loading scenario, {stop_time:g} s: real-time factor")
     for name, host_wall in walls.items():
         print(f"  {name:<22} {stop_time / host_wall:6.1f}  ({host_wall:.2f} s)")
