@@ -20,6 +20,8 @@
  * The estimate: sum M_j mu_j (payload_mean), refined by the vertex of the parabola through the
  * accumulated log-likelihoods around their maximum (payload), whose curvature gives payload_sigma.
  * The bank runs during the detected loaded swing and is reset at its start.
+ * The filters are computed LANES at a time, every per-filter quantity an array over them (lib/lanes.h), so the
+ * compiler vectorises across the hypotheses; a numerical failure is NaN in its lane, tested at the filter's end.
  */
 #include <math.h>
 #include <stdio.h>
@@ -507,7 +509,8 @@ static void group_gains(Instance *inst, int g0, int count, const Inputs *u, cons
     gather_state(bank, &b, x);
     gather_payload(s, &b, payload);
     dynamics(inst, x, u, payload, ref->f0, ref->tension, lower, m == 7 ? ref->tension_row : NULL);
-    lanes_expm_second_order(3, lower, ref->linearised ? ref->f0 : NULL, dt, PHI_TOLERANCE, Phi, ref->step);
+    if (!lanes_expm_second_order(3, lower, ref->linearised ? ref->f0 : NULL, dt, PHI_TOLERANCE, Phi, ref->step))
+        for (int i = 0; i < NX * NX; i++) EACH_LANE Phi[i][lane] = NAN; /* (not for these sizes) a failed gain */
     for (int i = 0; i < NX * NX; i++) EACH_LANE P[i][lane] = bank->P[i][group[lane]];
     lanes_mat_mul(NX, NX, NX, Phi, P, T);
     lanes_mat_mul_bt_symmetric(NX, NX, T, Phi, P_pred); /* Phi P Phi^T is symmetric */

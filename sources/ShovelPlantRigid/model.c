@@ -319,7 +319,7 @@ FmuStatus model_step(Instance *inst, double t, double h)
             fmu_error(inst, "ShovelPlantRigid: the state diverged at t = %g s.", t);
             return FMU_ERROR;
         }
-        double rope[8]; /* where the slack rope's length or the unlocked brake's drum speed is needed */
+        double rope[8] = {0}; /* where the slack rope's length or the unlocked brake's drum speed is needed */
         if (s->slack || (v->hoist_brake && !s->locked)) shovel_rope(&s->p, s->q, s->qd, rope);
         if (s->slack && rope[SHOVEL_ROPE_LENGTH] >= s->rope_reference - s->drum_angle / v->hoist_ratio) snap_taut(s, v);
         update_brake(inst, rope, speed_before, slipping);
