@@ -135,18 +135,18 @@ static void dynamics(const Instance *inst, LaneState x, const Inputs *u, double 
     if (tension) EACH_LANE tension[lane] = k * (u->hoist - fh[lane] + jh * k * (grad_qdd[lane] + curvature[lane]));
     if (!partials) return;
     /* B[i][c] = d rhs_i / d x_c - sum_j dA_ij / dx_c qdd_j; then d qdd / dx = A^-1 B. */
-    Lanes B[3 * NX], dqdd[3 * NX], dfh[NX];
+    Lanes B[3 * NX], dqdd[3 * NX], dfh[NX], dgrad_qdd[NX] = {{0}}; /* dgrad_qdd[c] = (d grad / d x_c) . q'' */
     double fh_slope[LANES] = {0};
     if (!rope_force)
         EACH_LANE fh_slope[lane] = friction_slope(drum_tanh[lane], v->hoist_coulomb, v->hoist_viscous, smoothing);
     for (int c = 0; c < 3; c++) {
         Lanes *dA = t + SHOVEL_TERM_DA_DQ + 9 * c;
-        double dgrad_qd[LANES], dgrad_c_qdd[LANES]; /* (d grad / d q_c) . q', . q'' */
+        double dgrad_qd[LANES]; /* (d grad / d q_c) . q' */
         EACH_LANE {
             dgrad_qd[lane] = dgrad[c][lane] * qd[0][lane] + dgrad[3 + c][lane] * qd[1][lane] +
                              dgrad[6 + c][lane] * qd[2][lane];
-            dgrad_c_qdd[lane] = dgrad[c][lane] * qdd[0][lane] + dgrad[3 + c][lane] * qdd[1][lane] +
-                                dgrad[6 + c][lane] * qdd[2][lane];
+            dgrad_qdd[c][lane] = dgrad[c][lane] * qdd[0][lane] + dgrad[3 + c][lane] * qdd[1][lane] +
+                               dgrad[6 + c][lane] * qdd[2][lane];
             dfh[c][lane] = fh_slope[lane] * -k * dgrad_qd[lane];
             dfh[3 + c][lane] = fh_slope[lane] * -k * grad[c][lane];
         }
@@ -165,7 +165,7 @@ static void dynamics(const Instance *inst, LaneState x, const Inputs *u, double 
                     dqd += k * grad[i][lane] * dfh[3 + c][lane] -
                            jh * k * k * grad[i][lane] * t[SHOVEL_TERM_DCURVATURE_DQD + c][lane];
                     /* d (jh k^2 grad grad^T) / d q_c */
-                    dA_qdd += jh * k * k * ((*dgrad_ic)[lane] * grad_qdd[lane] + grad[i][lane] * dgrad_c_qdd[lane]);
+                    dA_qdd += jh * k * k * ((*dgrad_ic)[lane] * grad_qdd[lane] + grad[i][lane] * dgrad_qdd[c][lane]);
                 }
                 B[i * NX + c][lane] = dq - dA_qdd;
                 B[i * NX + 3 + c][lane] = dqd;
@@ -182,12 +182,9 @@ static void dynamics(const Instance *inst, LaneState x, const Inputs *u, double 
         for (int c = 0; c < NX; c++) {
             Lanes *dcurvature = &t[c < 3 ? SHOVEL_TERM_DCURVATURE_DQ + c : SHOVEL_TERM_DCURVATURE_DQD + c - 3];
             EACH_LANE {
-                double dgrad_qdd = c < 3 ? dgrad[c][lane] * qdd[0][lane] + dgrad[3 + c][lane] * qdd[1][lane] +
-                                               dgrad[6 + c][lane] * qdd[2][lane]
-                                         : 0.0;
                 double grad_dqdd = grad[0][lane] * dqdd[c][lane] + grad[1][lane] * dqdd[NX + c][lane] +
                                    grad[2][lane] * dqdd[2 * NX + c][lane];
-                dtension[c][lane] = k * (-dfh[c][lane] + jh * k * (dgrad_qdd + grad_dqdd + (*dcurvature)[lane]));
+                dtension[c][lane] = k * (-dfh[c][lane] + jh * k * (dgrad_qdd[c][lane] + grad_dqdd + (*dcurvature)[lane]));
             }
         }
 }
