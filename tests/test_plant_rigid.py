@@ -145,3 +145,28 @@ def test_a_rope_paid_out_faster_than_the_dipper_falls_goes_slack_and_never_pushe
                 break
         assert taut == 20 and plant.get("rope_tension") > 0.0  # taut again, and it stays taut
         assert min(tensions) == 0.0
+
+
+def test_the_default_internal_step_is_converged_in_the_closed_loop():
+    """The truck-loading loop's first dig and loaded swing (20 s) with the plant at its default internal_step (one
+    RK4 step a 1 ms doStep) and at a sixteenth of it: every plant output within 1e-5 of its range (measured 1.2e-6,
+    the rope tension), every payload estimate within 1e-7 of its range (1.7e-9). Not a fit: RK4's error at the
+    default step is far below anything the estimators resolve."""
+    from shovelsim.sim import engine, scenario
+    iface = fmi_interface.load(SOURCES / "ShovelPlantRigid" / "interface.toml")
+    default = next(v.start for v in iface.variables if v.name == "internal_step")
+
+    def run(step):
+        sc = scenario.load(scenario.default_scenario().parent / "truck-loading.toml", {"plant.internal_step": step})
+        sc.stop_time = 20.0
+        return engine.run(sc).columns
+
+    coarse, fine = run(default), run(default / 16)
+    checked = 0
+    for name, values in fine.items():
+        bound = 1e-5 if name.startswith("plant.") else (1e-7 if name.endswith((".payload", ".payload_mean")) else None)
+        if bound is None or np.ptp(values) == 0.0:
+            continue
+        assert np.max(np.abs(coarse[name] - values)) <= bound * np.ptp(values), name
+        checked += 1
+    assert checked >= 12
