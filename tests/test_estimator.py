@@ -473,3 +473,43 @@ def test_a_dipper_changed_beyond_the_plausible_envelope_raises_the_drift_flag(tm
     status, tare = result["method_ii.tare_status"], result["method_ii.tare"]
     assert status[-1] == 3 and abs(tare[-1]) > 2500.0
     assert not np.any(status[np.abs(tare) < 2500.0 * 0.99] == 3)  # raised only past the limit
+
+
+def _host_runs_avx2() -> bool:
+    try:
+        return " avx2" in open("/proc/cpuinfo").read()
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not _host_runs_avx2(), reason="this host cannot run the AVX2 clone: the baseline is all it has")
+def test_the_bank_s_avx2_clone_gives_the_baseline_s_bits(tmp_path):
+    """The shipped FMU runs the bank's AVX2 clone on this host (lanes.h: LANES_DISPATCH); built with
+    -DLANES_NO_DISPATCH it has the baseline alone. Over 60 samples of a loaded swing, every method with its default
+    covariances and Method III with 4 groups, 20 filters (two full blocks of lanes and a part one): every output the
+    same bits."""
+    import zipfile
+    from shovelsim.codegen import build
+    from shovelsim.sim.fmu import Fmu
+    tree = build.stage("PayloadEstimator", 2)
+    build.compile_tree(tree, "PayloadEstimator", 2, extra_flags=["-DLANES_NO_DISPATCH"])
+    baseline = build.zip_tree(tree, tmp_path / "PayloadEstimator.fmu")
+    shipped = build.fmu_path("PayloadEstimator", 2)
+    with zipfile.ZipFile(shipped) as zf:  # the clones are there: the comparison is not of two baseline builds
+        assert b"avx2" in zf.read("binaries/linux64/PayloadEstimator.so")
+    x0, velocity = np.array([0.3, 0.25, 10.5, 0.2, 0.01, -0.02]), np.array([0.2, 0.01, -0.02, 0.0, 0.0, 0.0])
+    outputs = ["payload", "payload_sigma", "payload_mean", "nis"] + [f"state[{i}]" for i in range(1, 7)] + \
+        [f"probability[{j}]" for j in range(1, 21)]
+    for parameters in ({"method": 1}, {"method": 2}, {"method": 3}, {"method": 3, "covariance_groups": 4}):
+        records = []
+        for path in (shipped, baseline):
+            rows = []
+            with Fmu(path, parameters={"n_filters": 20, **parameters}) as est:
+                for i in range(60):
+                    x = x0 + i * 0.01 * velocity
+                    est.set(**inputs_for(x, 1200.0, 300.0, 1.7e6)[0], hoist_current=1800.0)
+                    est.step(0.01)
+                    rows.append(est.get(*outputs))
+            records.append(np.array(rows))
+        assert np.ptp(records[0][:, 0]) > 0.0  # the bank ran
+        assert np.array_equal(records[0], records[1]), parameters

@@ -79,6 +79,7 @@ typedef Lanes LaneState[NX];
  * the lower block row of F = df/dx, d q''/dx, exact from the generated partial derivatives (the chain rule through
  * A^-1: d q''/dx = A^-1 (d tau/dx - dh/dx - dA/dx q'')), and with dtension (NX) dT/dx. A lane whose A is not
  * positive definite (a state the model cannot be in) gets NaN. */
+LANES_DISPATCH
 static void dynamics(const Instance *inst, LaneState x, const Inputs *u, double payload[LANES], LaneState xdot,
                      double tension[LANES], Lanes lower[3 * NX], LaneState dtension)
 {
@@ -192,6 +193,7 @@ static void dynamics(const Instance *inst, LaneState x, const Inputs *u, double 
 /* x(t + dt) by Ralston's third-order Runge-Kutta method from x, lane by lane: three model evaluations, not RK4's
  * four, and over the operating range as close to the exact flow as RK4 (at most 6 % of the process noise's standard
  * deviation a sample, like RK4; docs/estimator.md, tests/test_estimator.py). */
+LANES_DISPATCH
 static void rk3(const Instance *inst, LaneState x, const Inputs *u, double payload[LANES], double dt, LaneState out)
 {
     LaneState k1, k2, k3, y;
@@ -440,6 +442,7 @@ typedef struct {
 /* The gain from P- (P_pred) and the updated covariance P = P- - W^T W (the optimal gain's, symmetric and computed as
  * such). P- H^T = [P- | P- h^T] and S are written out rather than multiplied by the identity; each size its own
  * call, so the inline kernels unroll for it. */
+LANES_DISPATCH
 static void make_gain(Lanes P_pred[NX * NX], LaneState h, const double r_diag[7], int m, Gains *g,
                       Lanes P[NX * NX])
 {
@@ -489,6 +492,7 @@ static void make_gain(Lanes P_pred[NX * NX], LaneState h, const double r_diag[7]
  * middle after a reset) for that filter's payload, and Method III's tension row of H there too, where the partials
  * are evaluated anyway (the dynamics move the state by one sample's motion before the update, docs/estimator.md);
  * each P updated, or reset where its gain is not finite (ok[lane] false then). */
+LANES_DISPATCH
 static void group_gains(Instance *inst, int g0, int count, const Inputs *u, const double r_diag[7], int m, double dt,
                         const double Qd[NX * NX], Gains *gain, References *ref, bool ok[LANES])
 {
@@ -525,6 +529,7 @@ static void group_gains(Instance *inst, int g0, int count, const Inputs *u, cons
 
 /* Each lane's update for innovation r with its gain (gain lane gain_lane[lane]): with w = L^-1 r, x = x- + W^T w (the
  * gain P- H^T S^-1 applied to r), the NIS r^T S^-1 r = |w|^2 and the log-likelihood of r. */
+LANES_DISPATCH
 static void apply_gain(const Gains *all, const int gain_lane[LANES], LaneState x_pred, Lanes r[7], LaneState x,
                        double nis[LANES], double loglik[LANES])
 {
@@ -554,6 +559,7 @@ static void apply_gain(const Gains *all, const int gain_lane[LANES], LaneState x
  * range, 95 % of states within 0.25 % of the process noise's sigma, at most 30 % where the crowd reverses within
  * the sample (RK3: 6 %), the tension within 1.1 % of its noise's (docs/estimator.md). A filter sharing its group's
  * covariance is predicted by RK3 and its tension evaluated at x-. */
+LANES_DISPATCH
 static void filter_steps(Instance *inst, const Block *b, const Inputs *u, const double z[7], int m, double dt,
                          const Gains *gain, const int gain_lane[LANES], const bool gain_ok[LANES],
                          const References *ref, double ll[LANES])
@@ -668,6 +674,7 @@ static void estimate(Instance *inst)
     if (edge && v->status == STATUS_OK) v->status = STATUS_EDGE;
 }
 
+LANES_DISPATCH
 static void update_bank(Instance *inst, const Inputs *u, const double z[7], const double r_diag[7], int m, double dt)
 {
     Variables *v = &inst->d.v;

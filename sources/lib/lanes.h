@@ -11,4 +11,16 @@
 
 typedef double Lanes[LANES];
 
+/* The bank's functions compiled twice, for the baseline (SSE2: any x86-64) and for AVX2 (4 doubles a vector, a third
+ * fewer instructions), and the CPU's picked when the FMU is loaded (GCC's target_clones, an ELF ifunc): the shipped
+ * FMU runs everywhere it did and uses the wider vectors where they exist, with no machine flag. AVX2 without FMA (no
+ * compiler can fuse a multiply and an add it has no instruction for), so each lane performs the same IEEE operations
+ * and the two give the same bits (tests/test_estimator.py). Elsewhere, or built with -DLANES_NO_DISPATCH, the one
+ * baseline version. */
+#if defined(__GNUC__) && defined(__x86_64__) && defined(__ELF__) && !defined(LANES_NO_DISPATCH)
+#define LANES_DISPATCH __attribute__((target_clones("avx2", "default")))
+#else
+#define LANES_DISPATCH
+#endif
+
 #endif

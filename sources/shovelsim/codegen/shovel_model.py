@@ -226,7 +226,8 @@ def _c_lanes_signature(fname: str, args, n_out: int) -> str:
 def _c_lanes_function(sig: str, args, subs, reduced) -> list[str]:
     """The C function for LANES states: the libm calls of the inputs (sin, cos: not vectorised) in a loop of their
     own, then one loop over the lanes with the arithmetic (sqrt and division vectorise), which the compiler
-    vectorises. Any other libm call would keep the loop scalar: refused."""
+    vectorises, for the baseline and for AVX2 (LANES_DISPATCH, lanes.h). Any other libm call would keep the loop
+    scalar: refused."""
     inputs = {f"{a}{i}" for a in ("q", "qd") if a in args for i in range(3)} | set(PARAMETERS) | {"payload"}
     hoisted = [(sym, expr) for sym, expr in subs
                if isinstance(expr, sp.Function) and {s.name for s in expr.free_symbols} <= inputs]
@@ -237,7 +238,7 @@ def _c_lanes_function(sig: str, args, subs, reduced) -> list[str]:
         if calls:
             raise ValueError(f"{sig}: libm calls {calls} inside the lanes' loop: it would not vectorise")
     used = {sym.name for sym in set().union(*(e.free_symbols for e in reduced), *(e.free_symbols for _, e in subs))}
-    lines = [sig, "{"]
+    lines = [f"LANES_DISPATCH {sig}", "{"]
     lines += [f"    const double {name} = p->{name};" for name in PARAMETERS if name in used]
     lines += [f"    double {sym}_lanes[LANES];" for sym, _ in hoisted]
     lines.append("    for (int l = 0; l < LANES; l++) {")
