@@ -45,4 +45,9 @@ else()
     target_compile_options(fmu PRIVATE -O2 -Wall -Wextra -Werror ${options} ${extra})
     target_link_options(fmu PRIVATE ${extra})
     target_link_libraries(fmu PRIVATE m)
+    if(UNIX AND NOT APPLE)  # ELF linkers
+        # Export the FMI functions alone: hidden visibility does not reach the load-time resolvers GCC writes for
+        # the estimator's AVX2 clones (lib/lanes.h), so the linker keeps every other symbol local.
+        target_link_options(fmu PRIVATE "-Wl,--version-script=${CMAKE_CURRENT_SOURCE_DIR}/fmi/exports.map")
+    endif()
 endif()

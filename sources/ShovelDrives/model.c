@@ -18,12 +18,6 @@
 #include "fmi/fmu_glue.h"
 #include "lib/drive_model.h"
 
-typedef struct {
-    int motors;
-    double resistance, inductance, torque_constant, field, knee, rated_field, current_limit, voltage_limit, max_speed;
-    double kp, ki;
-} Axis;
-
 static double clamp(double x, double limit) { return x > limit ? limit : (x < -limit ? -limit : x); }
 
 static Axis axis_parameters(const Variables *v, int a)
@@ -54,10 +48,10 @@ static double axis_flux(const Axis *x)
     return flux_constant(x->torque_constant, x->field, x->knee, x->rated_field);
 }
 
-static double motor_torque(const Axis *x, int a, double current)
+static double motor_torque(const Axis *x, double flux, int a, double current)
 {
     if (a == AXIS_HOIST) return x->motors * hoist_table_torque(current, x->field);
-    return x->motors * axis_flux(x) * current;
+    return x->motors * flux * current;
 }
 
 static double finite_or_zero(double x) { return isfinite(x) ? x : 0.0; }
@@ -98,12 +92,12 @@ static void update_outputs(Instance *inst)
     double speed[N_AXES] = {v->swing_motor_speed, v->crowd_motor_speed, v->hoist_motor_speed};
     double angle[N_AXES] = {v->swing_motor_angle, v->crowd_motor_angle, v->hoist_motor_angle};
     for (int a = 0; a < N_AXES; a++) {
-        Axis x = axis_parameters(v, a);
-        *torque[a] = motor_torque(&x, a, s->axis[a].current);
+        const Axis *x = &s->parameters[a];
+        *torque[a] = motor_torque(x, s->flux[a], a, s->axis[a].current);
         *current[a] = s->axis[a].current;
         *current_m[a] = s->axis[a].current + v->current_noise * rng_normal(&s->rng);
         *voltage_m[a] = s->axis[a].voltage + v->voltage_noise * rng_normal(&s->rng);
-        *field_m[a] = x.field + v->current_noise * rng_normal(&s->rng);
+        *field_m[a] = x->field + v->current_noise * rng_normal(&s->rng);
         *speed_m[a] = finite_or_zero(speed[a]) + v->speed_noise * rng_normal(&s->rng);
         double counts = floor(finite_or_zero(angle[a]) / (2.0 * M_PI) * v->resolver_counts_per_rev);
         *resolver[a] = (int32_t)fmod(counts, 2147483648.0);
@@ -113,8 +107,11 @@ static void update_outputs(Instance *inst)
 FmuStatus model_initialize(Instance *inst)
 {
     Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
     for (int a = 0; a < N_AXES; a++) {
         Axis x = axis_parameters(v, a);
+        s->parameters[a] = x;
+        s->flux[a] = axis_flux(&x); /* the field is a parameter: its flux constant once, not at every step */
         if (!(x.resistance > 0.0) || !(x.inductance > 0.0) || !(x.torque_constant > 0.0)) {
             fmu_error(inst, "ShovelDrives: axis %d needs positive resistance, inductance and torque constant.", a);
             return FMU_ERROR;
@@ -125,7 +122,7 @@ FmuStatus model_initialize(Instance *inst)
             return FMU_ERROR;
         }
     }
-    rng_seed(&inst->d.s.rng, (uint64_t)v->seed);
+    rng_seed(&s->rng, (uint64_t)v->seed);
     update_outputs(inst);
     return FMU_OK;
 }
@@ -140,12 +137,8 @@ FmuStatus model_step(Instance *inst, double t, double h)
     double dt = h / n;
     double speed[N_AXES] = {finite_or_zero(v->swing_motor_speed), finite_or_zero(v->crowd_motor_speed),
                             finite_or_zero(v->hoist_motor_speed)};
-    Axis x[N_AXES];
-    double flux[N_AXES]; /* the field is held over the step: its flux constant once, not every internal step */
-    for (int a = 0; a < N_AXES; a++) {
-        x[a] = axis_parameters(v, a);
-        flux[a] = axis_flux(&x[a]);
-    }
+    const Axis *x = s->parameters;
+    const double *flux = s->flux;
     double swing_ref = clamp(finite_or_zero(v->swing_torque_ref) / (x[AXIS_SWING].motors * flux[AXIS_SWING]),
                              x[AXIS_SWING].current_limit);
     if (v->hoist_brake) s->axis[AXIS_HOIST].speed_integral = 0.0;

@@ -13,8 +13,17 @@ typedef struct {
     double speed_integral;   /* speed PI integrator [A] */
 } AxisState;
 
+/* An axis's parameters, gathered from the Variables at initialization (all of them fixed from then on). */
+typedef struct {
+    int motors;
+    double resistance, inductance, torque_constant, field, knee, rated_field, current_limit, voltage_limit, max_speed;
+    double kp, ki;
+} Axis;
+
 typedef struct {
     AxisState axis[N_AXES];
+    Axis parameters[N_AXES];
+    double flux[N_AXES]; /* [N m/A] each axis's flux constant at its (fixed) field current */
     Rng rng;
 } ModelState;
 

@@ -444,7 +444,7 @@ void shovel_dynamics_terms(const ShovelParams *p, const double q[3], const doubl
     out[15] = q2*t70*(sheave_radius*(t100*t109 - t105*t88 + t106*t82 + t107*t108 + t109*t99 - t72*t81 + t92) - t101*t102 + t105*t79) + (qd2*qd2)*(sheave_radius*(t100*t94 - t72*t98 + t74*t98 - t88*t93 + t94*t99) + t79*t93 - t94*t95) + t68*(-sheave_radius*(-t107*t98 - t113 - t114 + t115 - t33*t82*t91*t96 + t90) - t111 - t80) + t68*(sheave_radius*(t106*t74 - t108*t11*t71 + t113 + t114 + t115 - t83 - t85 - t89) - t111 + t75*t79);
 }
 
-LANES_DISPATCH void shovel_dynamics_terms_lanes(const ShovelParams *p, const Lanes q[3], const Lanes qd[3], const double payload_lanes[LANES], Lanes out[16])
+FMU_INTERNAL LANES_DISPATCH void shovel_dynamics_terms_lanes(const ShovelParams *p, const Lanes q[3], const Lanes qd[3], const double payload_lanes[LANES], Lanes out[16])
 {
     const double sheave_x = p->sheave_x;
     const double sheave_z = p->sheave_z;
@@ -614,7 +614,7 @@ LANES_DISPATCH void shovel_dynamics_terms_lanes(const ShovelParams *p, const Lan
     }
 }
 
-LANES_DISPATCH void shovel_dynamics_partials_lanes(const ShovelParams *p, const Lanes q[3], const Lanes qd[3], const double payload_lanes[LANES], Lanes out[76])
+FMU_INTERNAL LANES_DISPATCH void shovel_dynamics_partials_lanes(const ShovelParams *p, const Lanes q[3], const Lanes qd[3], const double payload_lanes[LANES], Lanes out[76])
 {
     const double sheave_x = p->sheave_x;
     const double sheave_z = p->sheave_z;

@@ -238,7 +238,7 @@ def _c_lanes_function(sig: str, args, subs, reduced) -> list[str]:
         if calls:
             raise ValueError(f"{sig}: libm calls {calls} inside the lanes' loop: it would not vectorise")
     used = {sym.name for sym in set().union(*(e.free_symbols for e in reduced), *(e.free_symbols for _, e in subs))}
-    lines = [f"LANES_DISPATCH {sig}", "{"]
+    lines = [f"FMU_INTERNAL LANES_DISPATCH {sig}", "{"]
     lines += [f"    const double {name} = p->{name};" for name in PARAMETERS if name in used]
     lines += [f"    double {sym}_lanes[LANES];" for sym, _ in hoisted]
     lines.append("    for (int l = 0; l < LANES; l++) {")
