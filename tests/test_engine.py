@@ -154,3 +154,14 @@ def test_the_container_engines_own_loop_records_what_fmpys_simulate_fmu_records(
         assert np.array_equal(ours.time, theirs["time"])
         for name in names:
             assert np.array_equal(ours.columns[name], theirs[name]), name
+
+
+def test_a_contained_fmu_failing_in_its_step_is_named_with_its_reason():
+    """An end stop no 1 ms step can integrate (1e15 N/m, the crowd started beyond it): the plant fails in its second
+    step; the run's error is one line with the plant's own reason, not only the containers passing it up."""
+    sc = scenario.load(RIGID, {"plant.stop_stiffness": 1e15, "plant.d3_start": 15.5})
+    sc.stop_time = 1.0
+    with pytest.raises(ScenarioError) as err:
+        engine.run(sc, "container")
+    message = str(err.value)
+    assert "plant.fmu: ShovelPlantRigid: " in message and "fmi2DoStep failed" in message and "\n" not in message

@@ -40,18 +40,21 @@ KEEP_CONTAINERS = 20
 # The container's run, in a child process: a C host's failure must not take the caller along, and the
 # container's embedded FMUs must not meet FMUs the caller has loaded itself. The loop is fmpy's simulate_fmu's
 # for a co-simulation FMU without inputs (communication points k * interval, the record at each), on fmpy's
-# FMU2Slave, but reads the record with one getReal/getInteger/getBoolean a type into preallocated arrays, where
-# simulate_fmu's recorder builds the value references' array and a Python tuple of the values at every point
+# FMU2Slave, but reads the record with one getReal/getInteger/getBoolean a type straight into the record's row,
+# where simulate_fmu's recorder builds the value references' array and a Python tuple of the values at every point
 # (most of the host's time: 0.28 M instructions a 10 ms point with the truck-loading scenario's 110 variables).
+# The loop calls doStep and the getters as plain C function pointers with plain numbers and addresses, not through
+# fmpy's per-call wrappers (their status is checked here), so Python adds little to each step.
 # It writes the record and the seconds from the initialization to the last step (libcosim's simulate_until's span).
 _CHILD = """
-import json, shutil, sys, time
+import ctypes, json, shutil, sys, time
 import numpy as np
 import fmpy
 from fmpy import fmi2
 from fmpy.simulation import apply_start_values, settable_in_initialization_mode, settable_in_instantiated
 job = json.loads(sys.argv[1])
-errors = []  # what the contained FMUs logged at error level ("operator.fmu: ..."), less the container's banner
+errors = []  # what the contained FMUs logged at error level ("operator.fmu: ..."), less the container's banner:
+# the first is the cause (a nested FMU's own reason), those after it the containers passing the failure up
 
 
 def log(env, instance, status, category, message):
@@ -60,8 +63,18 @@ def log(env, instance, status, category, message):
         errors.append(text)
 
 
-CTYPES = {"Real": fmi2.fmi2Real, "Integer": fmi2.fmi2Integer, "Boolean": fmi2.fmi2Boolean}
 KIND = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean"}
+DTYPE = {"Real": np.float64, "Integer": np.int32, "Boolean": np.int32}  # fmi2Real, fmi2Integer, fmi2Boolean
+
+
+def c_function(fmu, name, *argtypes):  # the FMU's FMI function as a plain C function pointer (an fmi2Status)
+    address = ctypes.cast(getattr(fmu.dll, name), ctypes.c_void_p).value
+    return ctypes.CFUNCTYPE(ctypes.c_int, *argtypes)(address)
+
+
+def checked(name, status):
+    if status > fmi2.fmi2Warning:
+        raise Exception(f"{name} failed with status {status}")
 unzipdir = None
 try:
     md = fmpy.read_model_description(job["fmu"])
@@ -77,35 +90,37 @@ try:
         raise Exception("the start values of " + ", ".join(start_values) + " could not be set")
     variables = {v.name: v for v in md.modelVariables}
     points = int(round(job["stop_time"] / job["interval"]))
-    groups = []  # (getter, value references, values, their numpy view, the type's record, its names) a type
+    address, size = ctypes.c_void_p, ctypes.c_size_t
+    component = fmu.component
+    do_step = c_function(fmu, "fmi2DoStep", address, ctypes.c_double, ctypes.c_double, ctypes.c_int)
+    groups = []  # a type's (getter, name, value references, their address, count, names, record, row 0, row size)
     for kind in ("Real", "Integer", "Boolean"):
         names = [name for name in job["names"] if KIND[variables[name].type] == kind]
         if names:
-            vrs = (fmi2.fmi2ValueReference * len(names))(*[variables[name].valueReference for name in names])
-            values = (CTYPES[kind] * len(names))()
-            groups.append((getattr(fmu, "fmi2Get" + kind), vrs, values, np.ctypeslib.as_array(values),
-                           np.empty((points + 1, len(names))), names))
+            vrs = np.array([variables[name].valueReference for name in names], dtype=np.uint32)
+            record = np.empty((points + 1, len(names)), dtype=DTYPE[kind])
+            groups.append((c_function(fmu, "fmi2Get" + kind, address, address, size, address), "fmi2Get" + kind,
+                           vrs, vrs.ctypes.data, len(names), names, record, record.ctypes.data, record.strides[0]))
 
     def sample(row):
-        for getter, vrs, values, view, record, names in groups:
-            getter(fmu.component, vrs, len(names), values)
-            record[row] = view
+        for getter, name, _, vrs, count, _, _, row0, row_size in groups:
+            checked(name, getter(component, vrs, count, row0 + row * row_size))
 
     sample(0)
     for k in range(points):
         t, next_point = k * job["interval"], (k + 1) * job["interval"]
-        fmu.doStep(currentCommunicationPoint=t, communicationStepSize=next_point - t)
+        checked("fmi2DoStep", do_step(component, t, next_point - t, fmi2.fmi2True))
         sample(k + 1)
     seconds = time.perf_counter() - started
     fmu.terminate()
     fmu.freeInstance()
 except Exception as err:
-    sys.exit(f"{errors[-1] + ' (' if errors else ''}{err}{')' if errors else ''}")
+    sys.exit(f"{errors[0] + ' (' if errors else ''}{err}{')' if errors else ''}")
 finally:
     if unzipdir:
         shutil.rmtree(unzipdir, ignore_errors=True)
 np.savez(job["out"], time=np.arange(points + 1) * job["interval"], seconds=seconds,
-         **{name: record[:, i] for *_, record, names in groups for i, name in enumerate(names)})
+         **{name: record[:, i].astype(float) for *_, names, record, _, _ in groups for i, name in enumerate(names)})
 """
 
 
