@@ -75,6 +75,8 @@ def c_function(fmu, name, *argtypes):  # the FMU's FMI function as a plain C fun
 def checked(name, status):
     if status > fmi2.fmi2Warning:
         raise Exception(f"{name} failed with status {status}")
+
+
 unzipdir = None
 try:
     md = fmpy.read_model_description(job["fmu"])
