@@ -41,8 +41,10 @@ if(MSVC)
 else()
     separate_arguments(options UNIX_COMMAND "${FMU_OPTIONS}")
     separate_arguments(extra UNIX_COMMAND "${FMU_EXTRA}")
-    # -O2 first: the FMU's own options and the extra flags come after it and win
-    target_compile_options(fmu PRIVATE -O2 -Wall -Wextra -Werror ${options} ${extra})
+    # -O3 first: the FMU's own options and the extra flags come after it and win. -O3 without fast-math keeps every
+    # IEEE operation (the FMUs' outputs are bitwise -O2's) in fewer instructions: it vectorises the estimator's lanes
+    # (lib/lanes.h); -fno-math-errno lets sqrt vectorise and inline (nothing here reads errno).
+    target_compile_options(fmu PRIVATE -O3 -fno-math-errno -Wall -Wextra -Werror ${options} ${extra})
     target_link_options(fmu PRIVATE ${extra})
     target_link_libraries(fmu PRIVATE m)
     if(UNIX AND NOT APPLE)  # ELF linkers
