@@ -17,7 +17,8 @@ typedef double Lanes[LANES];
  * compiler can fuse a multiply and an add it has no instruction for), so each lane performs the same IEEE operations
  * and the two give the same bits (tests/test_estimator.py). Elsewhere, or built with -DLANES_NO_DISPATCH, the one
  * baseline version. */
-#if defined(__GNUC__) && defined(__x86_64__) && defined(__ELF__) && !defined(LANES_NO_DISPATCH)
+#if defined(__GNUC__) && (!defined(__clang__) || __clang_major__ >= 14) && defined(__x86_64__) && defined(__ELF__) && \
+    !defined(LANES_NO_DISPATCH) /* GCC, or Clang 14 on, which has target_clones too */
 #define LANES_DISPATCH __attribute__((target_clones("avx2", "default")))
 #else
 #define LANES_DISPATCH
