@@ -491,7 +491,7 @@ def test_the_bank_s_avx2_clone_gives_the_baseline_s_bits(tmp_path):
     import zipfile
     from shovelsim.codegen import build
     from shovelsim.sim.fmu import Fmu
-    tree = build.stage("PayloadEstimator", 2)
+    tree = build.stage("PayloadEstimator", 2, tmp_path / "tree")
     build.compile_tree(tree, "PayloadEstimator", 2, extra_flags=["-DLANES_NO_DISPATCH"])
     baseline = build.zip_tree(tree, tmp_path / "PayloadEstimator.fmu")
     shipped = build.fmu_path("PayloadEstimator", 2)

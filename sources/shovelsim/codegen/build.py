@@ -55,13 +55,14 @@ def _source_files(iface: fmi_interface.Interface, model_dir: Path, fmi_version: 
             + [f"model/{c}" for c in model_c] + [f for f in iface.sources if f.endswith(".c")])
 
 
-def stage(name: str, fmi_version: int) -> Path:
-    """Write the FMU tree of ``name`` for one FMI version; return its folder."""
+def stage(name: str, fmi_version: int, tree: Path | None = None) -> Path:
+    """Write the FMU tree of ``name`` for one FMI version into ``tree`` (default build/<name>/fmi<N>/, the shipped
+    build's; a variant built elsewhere leaves that one alone); return its folder."""
     model_dir = SOURCES / name
     iface = fmi_interface.load(model_dir / "interface.toml")
     if iface.model_name != name:
         raise BuildError(f"{model_dir / 'interface.toml'}: model_name {iface.model_name!r} differs from folder {name!r}")
-    tree = BUILD / name / f"fmi{fmi_version}"
+    tree = tree if tree is not None else BUILD / name / f"fmi{fmi_version}"
     if tree.exists():
         shutil.rmtree(tree)
     src = tree / "sources"

@@ -69,7 +69,7 @@ def sanitized_closed_loop(stop_time: float = 30.0) -> tuple[bool, str]:
     out = WORK / "asan"
     shutil.rmtree(out, ignore_errors=True)
     for name in build.C_FMUS:
-        tree = build.stage(name, 2)
+        tree = build.stage(name, 2, out / "trees" / name)
         build.compile_tree(tree, name, 2, extra_flags=["-fsanitize=address,undefined", "-fno-omit-frame-pointer", "-g", "-O1"])
         build.zip_tree(tree, out / f"{name}.fmu")
     text = build.ROOT.joinpath("scenarios", "truck-loading.toml").read_text()

@@ -95,17 +95,19 @@ try:
     address, size = ctypes.c_void_p, ctypes.c_size_t
     component = fmu.component
     do_step = c_function(fmu, "fmi2DoStep", address, ctypes.c_double, ctypes.c_double, ctypes.c_int)
-    groups = []  # a type's (getter, name, value references, their address, count, names, record, row 0, row size)
+    records = []  # a type's (names, record: a row a point)
+    reads = []  # a type's (getter, its name, value references' address, count, row 0's address, a row's bytes)
     for kind in ("Real", "Integer", "Boolean"):
         names = [name for name in job["names"] if KIND[variables[name].type] == kind]
         if names:
             vrs = np.array([variables[name].valueReference for name in names], dtype=np.uint32)
             record = np.empty((points + 1, len(names)), dtype=DTYPE[kind])
-            groups.append((c_function(fmu, "fmi2Get" + kind, address, address, size, address), "fmi2Get" + kind,
-                           vrs, vrs.ctypes.data, len(names), names, record, record.ctypes.data, record.strides[0]))
+            records.append((names, record, vrs))  # vrs: kept alive for its address
+            reads.append((c_function(fmu, "fmi2Get" + kind, address, address, size, address), "fmi2Get" + kind,
+                          vrs.ctypes.data, len(names), record.ctypes.data, record.strides[0]))
 
     def sample(row):
-        for getter, name, _, vrs, count, _, _, row0, row_size in groups:
+        for getter, name, vrs, count, row0, row_size in reads:
             checked(name, getter(component, vrs, count, row0 + row * row_size))
 
     sample(0)
@@ -122,7 +124,7 @@ finally:
     if unzipdir:
         shutil.rmtree(unzipdir, ignore_errors=True)
 np.savez(job["out"], time=np.arange(points + 1) * job["interval"], seconds=seconds,
-         **{name: record[:, i].astype(float) for *_, names, record, _, _ in groups for i, name in enumerate(names)})
+         **{name: record[:, i].astype(float) for names, record, _ in records for i, name in enumerate(names)})
 """
 
 
