@@ -59,6 +59,29 @@ def test_the_fmus_dipper_mass_reaches_the_multibody_model():
     assert held > 1.015 * tension["nominal"]
 
 
+@pytest.mark.parametrize("payload", [1.0, 20000.0, 150000.0])
+def test_a_payload_change_gives_the_handle_link_exudyns_composition_of_its_parts(payload):
+    """A payload change sets the handle link's mass, centre and inertia in closed form (the parallel axes);
+    the oracle is Exudyn's RigidBodyInertia composing the handle with the dipper and a point-mass payload at
+    its centre, read back from the tree's parameters."""
+    import exudyn.utilities as u
+    p = exudyn_parameters({"payload_start": 60000.0})
+    plant = ExudynShovel(p)
+    plant._set_payload(payload)
+    parts = [u.RigidBodyInertia(mass=p["handle_mass"], inertiaTensor=np.diag([1e3, p["handle_inertia"], p["handle_inertia"]]))
+             .Translated([-p["handle_length"] / 2, 0.0, 0.0]),
+             u.RigidBodyInertia(mass=p["dipper_mass"], inertiaTensor=np.diag([p["dipper_inertia"]] * 3))
+             .Translated([p["dipper_com_along"], 0.0, p["dipper_com_normal"]]),
+             u.RigidBodyInertia(mass=payload, inertiaTensor=np.eye(3))
+             .Translated([p["payload_com_along"], 0.0, p["payload_com_normal"]])]
+    link = parts[0] + parts[1] + parts[2]
+    get = lambda name: plant.mbs.GetObjectParameter(plant.tree, name)[ExudynShovel.HANDLE]
+    assert get("linkMasses") == pytest.approx(link.Mass(), rel=1e-14)
+    assert np.allclose(get("linkCOMs"), link.COM(), rtol=0, atol=1e-12)
+    assert np.allclose(get("linkInertiasCOM"), link.InertiaCOM(), rtol=0, atol=1e-12 * np.abs(link.InertiaCOM()).max())
+    assert plant.matrix is None  # the Newton matrix is rebuilt for the new mass
+
+
 @pytest.mark.parametrize("fmi_version", [2, 3])
 @pytest.mark.parametrize("parameter, value, message", [
     ("rope_stiffness", -5e8, "rope_stiffness = -500000000.0 N is below its minimum 1.0 N"),

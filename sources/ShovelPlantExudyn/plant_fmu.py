@@ -155,14 +155,14 @@ class PlantCore:
     def exchange(self, call: str = "", current_time: float = 0.0, step_size: float = 0.0):
         """Inputs to the plant, a communication step of step_size [s] unless 0, its outputs back (call: the FMI
         function, for the message of a solver failure)."""
-        self.plant.set_inputs(**{name: getattr(self, name) for name in self.inputs})
+        values = self.__dict__  # the variables are the instance's own attributes (setup declares them so)
+        self.plant.set_inputs(**{name: values[name] for name in self.inputs})
         if step_size > 0.0:
             try:
                 self.plant.step(step_size)
             except RuntimeError as err:  # an error status (the solver cannot go on), Exudyn's reason in the log
                 self.fail(f"{call} at t = {current_time:.6g} s: {err}")
-        for name, value in self.plant.outputs().items():
-            setattr(self, name, value)
+        values.update(self.plant.outputs())
 
     def unit_definitions(self, used) -> Element:
         """<UnitDefinitions> of the units used (the same element in FMI 2.0 and 3.0)."""

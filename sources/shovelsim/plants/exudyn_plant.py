@@ -126,7 +126,12 @@ class ExudynShovel:
                   .Translated([-p["handle_length"] / 2, 0.0, 0.0]))
         self._handle_and_dipper = handle + (u.RigidBodyInertia(mass=m_d, inertiaTensor=np.diag([p["dipper_inertia"]] * 3))
                                             .Translated([p["dipper_com_along"], 0.0, p["dipper_com_normal"]]))
-        self._payload_local = [p["payload_com_along"], 0.0, p["payload_com_normal"]]
+        base = self._handle_and_dipper
+        # about the bail pin the parts' inertias add; the payload's own inertia is the unit tensor (it keeps the
+        # link regular), its centre r: I + M (|r|^2 I - r r^T) (the parallel axes)
+        self._handle_base = (base.Mass(), base.Mass() * base.COM(), base.Inertia() + np.eye(3))
+        r = np.array([p["payload_com_along"], 0.0, p["payload_com_normal"]])
+        self._payload_local, self._payload_arm = r, r @ r * np.eye(3) - np.outer(r, r)
         self.payload_set = max(1.0, p.get("payload_start", 0.0))
         self.inputs["payload_mass"] = self.payload_set
         start = [p["theta1_start"], -p["theta2_start"], p["d3_start"]]
@@ -138,31 +143,43 @@ class ExudynShovel:
             offsets.Append(offset)
             turns.Append(np.eye(3))
         # (the house turns about z at the origin only, so of its inertia only i_z counts)
-        self._links = [u.RigidBodyInertia(mass=1.0e5, inertiaTensor=np.diag([i_z] * 3)),
-                       u.RigidBodyInertia(mass=SADDLE_MASS, inertiaTensor=np.diag([SADDLE_INERTIA] * 3)),
-                       self._handle_inertia(self.payload_set)]
+        self._fixed_links = [(link.Mass(), link.COM(), link.InertiaCOM()) for link in (
+            u.RigidBodyInertia(mass=1.0e5, inertiaTensor=np.diag([i_z] * 3)),
+            u.RigidBodyInertia(mass=SADDLE_MASS, inertiaTensor=np.diag([SADDLE_INERTIA] * 3)))]
+        links = self._link_parameters(self.payload_set)
+        self._link_lists = tuple(links.values())  # the handle's entries replaced at each payload change
         self.tree = mbs.AddObject(u.ObjectKinematicTree(
             nodeNumber=self.nTree, gravity=list(GRAVITY_DIRECTION * p["gravity"]), jointTypes=joints,
-            linkParents=[-1, 0, 1], jointTransformations=turns, jointOffsets=offsets, **self._link_parameters()))
+            linkParents=[-1, 0, 1], jointTransformations=turns, jointOffsets=offsets, **links))
 
-    def _handle_inertia(self, payload_mass: float):
-        """The handle with the dipper and the payload (a point mass at the payload's centre, as rigidly fixed to
-        the dipper as the dipper is to the handle): one link whose mass, centre and inertia follow the payload.
-        Its frame: origin at the bail pin, x along the handle."""
-        payload = self._utilities().RigidBodyInertia(mass=payload_mass, inertiaTensor=np.eye(3)).Translated(self._payload_local)
-        return self._handle_and_dipper + payload
+    def _handle_link(self, payload_mass: float) -> tuple:
+        """The handle link's mass [kg], centre of mass [m] and inertia about it [kg m^2]: the handle with the dipper
+        and the payload of payload_mass [kg], a point mass at the payload's centre as rigidly fixed to the dipper as
+        the dipper is to the handle. Its frame: origin at the bail pin, x along the handle. The inertia about the
+        origin is affine in the payload's mass (``_handle_base``, ``_payload_arm``); about the centre c it is that
+        less m (|c|^2 I - c c^T): Exudyn's RigidBodyInertia arithmetic without its checks, which cost 0.1 ms at
+        each payload change (every 10 ms of digging)."""
+        base_mass, base_moment, base_inertia = self._handle_base
+        mass = base_mass + payload_mass
+        com = (base_moment + payload_mass * self._payload_local) / mass
+        inertia = base_inertia + payload_mass * self._payload_arm - mass * (com @ com * np.eye(3) - np.outer(com, com))
+        return mass, com, inertia
 
-    def _link_parameters(self) -> dict:
+    def _link_parameters(self, payload_mass: float) -> dict:
+        """The kinematic tree's link parameters with payload_mass [kg] in the dipper."""
         exu = self.exu
-        inertias, centres = exu.Matrix3DList(), exu.Vector3DList()
-        for link in self._links:
-            inertias.Append(link.InertiaCOM())
-            centres.Append(link.COM())
-        return {"linkInertiasCOM": inertias, "linkCOMs": centres, "linkMasses": [link.Mass() for link in self._links]}
+        inertias, centres, masses = exu.Matrix3DList(), exu.Vector3DList(), []
+        for mass, com, inertia in self._fixed_links + [self._handle_link(payload_mass)]:
+            inertias.Append(inertia)
+            centres.Append(com)
+            masses.append(mass)
+        return {"linkInertiasCOM": inertias, "linkCOMs": centres, "linkMasses": masses}
 
     def _set_payload(self, payload_mass: float) -> None:
-        self._links[self.HANDLE] = self._handle_inertia(payload_mass)
-        for name, value in self._link_parameters().items():
+        """The handle link's parameters for payload_mass [kg] (Exudyn takes each parameter whole)."""
+        inertias, centres, masses = self._link_lists
+        masses[self.HANDLE], centres[self.HANDLE], inertias[self.HANDLE] = self._handle_link(payload_mass)
+        for name, value in zip(("linkInertiasCOM", "linkCOMs", "linkMasses"), self._link_lists):  # as built
             self.mbs.SetObjectParameter(self.tree, name, value)
         self.payload_set = payload_mass
         self.matrix = None  # the mass matrix changed (kept, even 1 % off would cost more Newton iterations than it saves)
@@ -267,8 +284,9 @@ class ExudynShovel:
         alpha = ti.generalizedAlpha
         alpha.useNewmark, alpha.newmarkBeta, alpha.newmarkGamma = True, 0.25, 0.5
         alpha.useIndex2Constraints = True
-        # Eigen's dense LU for the Newton matrix (73 x 73): a doStep of one internal step, which factorizes it once,
-        # costs about half what it does with Exudyn's default dense solver (docs/plant-exudyn.md)
+        # Eigen's dense LU for the Newton matrix (6 x 6: five coordinates and the brake's constraint): a doStep of one
+        # internal step, which factorizes it once, costs about half what it does with Exudyn's default dense solver
+        # (docs/plant-exudyn.md)
         self.settings.linearSolver.solverType = exu.LinearSolverType.EigenDense
         ti.verboseMode = 0
         self.settings.solution.file.write = False
