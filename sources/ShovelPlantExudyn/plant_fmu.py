@@ -49,29 +49,30 @@ class PlantCore:
         getters and setters read and write. Looked up once: pythonfmu resolves each variable's getter or setter
         on every call, and the importer gets and sets every step (an FMU container one variable a call: each
         call's Python is on the plant's critical path)."""
-        cache = self._attribute_cache
-        if kind not in cache:
-            typed = [(vr, var) for vr, var in self.vars.items() if isinstance(var, kind)]
-            cache[kind] = ({vr: var.local_name for vr, var in typed if var.getter is not None},
-                           {vr: var.local_name for vr, var in typed if var.setter is not None})
-        return cache[kind]
+        typed = [(vr, var) for vr, var in self.vars.items() if isinstance(var, kind)]
+        tables = self._attribute_cache[kind] = (
+            {vr: var.local_name for vr, var in typed if var.getter is not None},
+            {vr: var.local_name for vr, var in typed if var.setter is not None})
+        return tables
 
-    def get_values(self, kind, vrs, convert) -> list:
+    def get_values(self, kind, vrs) -> list:
         """The values of variables of type ``kind`` (pythonfmu's get_real and the like, faster): the variables are
-        the instance's own attributes (setup declares them so)."""
-        readable, values = self._attributes(kind)[0], self.__dict__
+        the instance's own attributes (setup declares them so), each already of its type (pythonfmu converts)."""
+        tables, values = self._attribute_cache, self.__dict__
+        readable = tables[kind][0] if kind in tables else self._attributes(kind)[0]
         try:
-            return [convert(values[readable[vr]]) for vr in vrs]
+            return [values[readable[vr]] for vr in vrs]
         except KeyError as err:
             raise TypeError(f"Variable with valueReference={err.args[0]} is not of type {kind.__name__}!") from None
 
     def set_values(self, kind, vrs, values) -> None:
         """Set variables of type ``kind`` (pythonfmu's set_real and the like, faster)."""
-        writable = self._attributes(kind)[1]
+        tables, attributes = self._attribute_cache, self.__dict__
+        writable = tables[kind][1] if kind in tables else self._attributes(kind)[1]
         for vr, value in zip(vrs, values):
             if vr not in writable:
                 raise TypeError(f"Variable with valueReference={vr} is not of type {kind.__name__} or cannot be set!")
-            setattr(self, writable[vr], value)
+            attributes[writable[vr]] = value
 
     def _get_fmu_state(self):
         """The FMU state: the variables (pythonfmu's part) and the plant's, as JSON-exact numbers and lists."""

@@ -43,7 +43,7 @@ class ShovelPlantExudyn(PlantCore, Fmi2Slave):
         self.copyright, self.license = self.tool["copyright"], self.tool["license"]
 
     def get_real(self, vrs):
-        return self.get_values(Real, vrs, float)
+        return self.get_values(Real, vrs)
 
     def set_real(self, vrs, values):
         self.set_values(Real, vrs, values)

@@ -40,7 +40,7 @@ class ShovelPlantExudyn(PlantCore, Fmi3Slave):
         self.copyright, self.license = self.tool["copyright"], self.tool["license"]
 
     def get_float64(self, vrs):
-        return self.get_values(Float64, vrs, float)  # (every Float64 here is a scalar)
+        return self.get_values(Float64, vrs)  # (every Float64 here is a scalar)
 
     def set_float64(self, vrs, values):
         self.set_values(Float64, vrs, values)
