@@ -64,9 +64,8 @@ FmuStatus fmu_set_debug_logging(Instance *inst, const char *fn, bool logging_on,
     return FMU_OK;
 }
 
-bool fmu_allowed(Instance *inst, const char *fn, unsigned states)
+bool fmu_not_allowed(Instance *inst, const char *fn)
 {
-    if (inst->state & states) return true;
     fmu_error(inst, "%s must not be called in state %s.", fn, state_name(inst->state));
     return false;
 }
@@ -182,7 +181,7 @@ static const char *type_name(VarType type)
     return "unknown";
 }
 
-void *fmu_variable(Instance *inst, const char *fn, uint32_t vr, VarType type, bool for_set)
+void *fmu_variable_checked(Instance *inst, const char *fn, uint32_t vr, VarType type, bool for_set)
 {
     if (vr >= N_VARIABLES) {
         fmu_error(inst, "%s: unknown value reference %u.", fn, (unsigned)vr);
@@ -224,19 +223,13 @@ void *fmu_variable(Instance *inst, const char *fn, uint32_t vr, VarType type, bo
     return (char *)&inst->d.v + info->offset;
 }
 
-FmuStatus fmu_set_float64(Instance *inst, const char *fn, uint32_t vr, double value)
+FmuStatus fmu_set_parameter_float64(Instance *inst, const char *fn, uint32_t vr, double value, double *target)
 {
-    double *target = fmu_variable(inst, fn, vr, TYPE_FLOAT64, true);
-    if (!target) return FMU_ERROR;
     const VariableInfo *info = &VARIABLE_INFO[vr];
-    /* Inputs take any value (the model flags NaN, Inf and out-of-range input in its status);
-     * parameters are checked here, where the importer can still correct them. */
-    if (info->causality == CAUSALITY_PARAMETER) {
-        if (!isfinite(value) || (info->has_min && value < info->min) || (info->has_max && value > info->max)) {
-            fmu_error(inst, "%s: %s = %g is outside its range [%g, %g].", fn, info->name, value,
-                      info->has_min ? info->min : -INFINITY, info->has_max ? info->max : INFINITY);
-            return FMU_ERROR;
-        }
+    if (!isfinite(value) || (info->has_min && value < info->min) || (info->has_max && value > info->max)) {
+        fmu_error(inst, "%s: %s = %g is outside its range [%g, %g].", fn, info->name, value,
+                  info->has_min ? info->min : -INFINITY, info->has_max ? info->max : INFINITY);
+        return FMU_ERROR;
     }
     *target = value;
     return FMU_OK;

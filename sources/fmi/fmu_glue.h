@@ -117,17 +117,47 @@ FMU_INTERNAL Instance *fmu_instantiate(const char *name, const char *token, cons
                                        bool logging_on, LogSink sink, ImporterLogger logger, void *environment,
                                        const char *fn);
 FMU_INTERNAL void fmu_free(Instance *inst);
-FMU_INTERNAL bool fmu_allowed(Instance *inst, const char *fn, unsigned states);
 FMU_INTERNAL FmuStatus fmu_enter_initialization(Instance *inst, const char *fn, double start_time);
 FMU_INTERNAL FmuStatus fmu_exit_initialization(Instance *inst, const char *fn);
 FMU_INTERNAL FmuStatus fmu_do_step(Instance *inst, const char *fn, double t, double h);
 FMU_INTERNAL FmuStatus fmu_terminate(Instance *inst, const char *fn);
 FMU_INTERNAL FmuStatus fmu_reset(Instance *inst, const char *fn);
 
+/* Whether a call is allowed in the instance's current state (one of states); logs when it is not. Inline, as
+ * fmu_variable: every get and set asks, a container's one variable a call. */
+FMU_INTERNAL bool fmu_not_allowed(Instance *inst, const char *fn);
+static inline bool fmu_allowed(Instance *inst, const char *fn, unsigned states)
+{
+    return (inst->state & states) || fmu_not_allowed(inst, fn);
+}
+
 /* The variable behind a value reference, checked for type and, for set, causality and state.
- * Returns NULL (and logs) when the access is not allowed. */
-FMU_INTERNAL void *fmu_variable(Instance *inst, const char *fn, uint32_t vr, VarType type, bool for_set);
-FMU_INTERNAL FmuStatus fmu_set_float64(Instance *inst, const char *fn, uint32_t vr, double value);
+ * Returns NULL (and logs) when the access is not allowed. Inline the common case (a variable of the type asked
+ * for, read, or an input set where inputs can be); every other case, and every error, fmu_variable_checked. */
+FMU_INTERNAL void *fmu_variable_checked(Instance *inst, const char *fn, uint32_t vr, VarType type, bool for_set);
+static inline void *fmu_variable(Instance *inst, const char *fn, uint32_t vr, VarType type, bool for_set)
+{
+    if (vr < N_VARIABLES && vr != VR_time) {
+        const VariableInfo *info = &VARIABLE_INFO[vr];
+        if (info->name && info->type == type &&
+            (!for_set || (info->causality == CAUSALITY_INPUT && (inst->state & STATES_SET))))
+            return (char *)&inst->d.v + info->offset;
+    }
+    return fmu_variable_checked(inst, fn, vr, type, for_set);
+}
+/* Set a Float64: inputs take any value (the model flags NaN, Inf and out-of-range input in its status);
+ * parameters are checked (fmu_set_parameter_float64), where the importer can still correct them. */
+FMU_INTERNAL FmuStatus fmu_set_parameter_float64(Instance *inst, const char *fn, uint32_t vr, double value,
+                                                 double *target);
+static inline FmuStatus fmu_set_float64(Instance *inst, const char *fn, uint32_t vr, double value)
+{
+    double *target = fmu_variable(inst, fn, vr, TYPE_FLOAT64, true);
+    if (!target) return FMU_ERROR;
+    if (VARIABLE_INFO[vr].causality == CAUSALITY_PARAMETER)
+        return fmu_set_parameter_float64(inst, fn, vr, value, target);
+    *target = value;
+    return FMU_OK;
+}
 FMU_INTERNAL FmuStatus fmu_set_int32(Instance *inst, const char *fn, uint32_t vr, int32_t value);
 FMU_INTERNAL FmuStatus fmu_set_string(Instance *inst, const char *fn, uint32_t vr, const char *value);
 FMU_INTERNAL FmuStatus fmu_type_not_declared(Instance *inst, const char *fn, size_t nvr);
