@@ -145,6 +145,7 @@ static inline void *fmu_variable(Instance *inst, const char *fn, uint32_t vr, Va
     }
     return fmu_variable_checked(inst, fn, vr, type, for_set);
 }
+
 /* Set a Float64: inputs take any value (the model flags NaN, Inf and out-of-range input in its status);
  * parameters are checked (fmu_set_parameter_float64), where the importer can still correct them. */
 FMU_INTERNAL FmuStatus fmu_set_parameter_float64(Instance *inst, const char *fn, uint32_t vr, double value,

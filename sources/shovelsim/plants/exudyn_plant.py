@@ -48,6 +48,11 @@ NEWTON_MATRIX_STEPS = 20
 NEWTON_ABSOLUTE_TOLERANCE = 1e-4
 
 
+def _parallel_axes(r) -> np.ndarray:
+    """Skew(r)^T Skew(r) = |r|^2 I - r r^T [m^2]: a point mass's inertia per kg about a point r from it."""
+    return r @ r * np.eye(3) - np.outer(r, r)
+
+
 def _friction(speed, coulomb, viscous, smoothing, tanh=math.tanh):
     """Coulomb (smoothed over ``smoothing``) and viscous friction, the rigid plant's law; ``tanh`` lets the
     same law be recorded as an Exudyn symbolic expression."""
@@ -128,10 +133,10 @@ class ExudynShovel:
                                             .Translated([p["dipper_com_along"], 0.0, p["dipper_com_normal"]]))
         base = self._handle_and_dipper
         # about the bail pin the parts' inertias add; the payload's own inertia is the unit tensor (it keeps the
-        # link regular), its centre r: I + M (|r|^2 I - r r^T) (the parallel axes)
+        # link regular), its centre r: I + M (|r|^2 I - r r^T)
         self._handle_base = (base.Mass(), base.Mass() * base.COM(), base.Inertia() + np.eye(3))
-        r = np.array([p["payload_com_along"], 0.0, p["payload_com_normal"]])
-        self._payload_local, self._payload_arm = r, r @ r * np.eye(3) - np.outer(r, r)
+        self._payload_local = np.array([p["payload_com_along"], 0.0, p["payload_com_normal"]])
+        self._payload_arm = _parallel_axes(self._payload_local)
         self.payload_set = max(1.0, p.get("payload_start", 0.0))
         self.inputs["payload_mass"] = self.payload_set
         start = [p["theta1_start"], -p["theta2_start"], p["d3_start"]]
@@ -162,7 +167,7 @@ class ExudynShovel:
         base_mass, base_moment, base_inertia = self._handle_base
         mass = base_mass + payload_mass
         com = (base_moment + payload_mass * self._payload_local) / mass
-        inertia = base_inertia + payload_mass * self._payload_arm - mass * (com @ com * np.eye(3) - np.outer(com, com))
+        inertia = base_inertia + payload_mass * self._payload_arm - mass * _parallel_axes(com)
         return mass, com, inertia
 
     def _link_parameters(self, payload_mass: float) -> dict:
