@@ -147,7 +147,7 @@ static void dynamics(const Instance *inst, LaneState x, const Inputs *u, double 
             dgrad_qd[lane] = dgrad[c][lane] * qd[0][lane] + dgrad[3 + c][lane] * qd[1][lane] +
                              dgrad[6 + c][lane] * qd[2][lane];
             dgrad_qdd[c][lane] = dgrad[c][lane] * qdd[0][lane] + dgrad[3 + c][lane] * qdd[1][lane] +
-                               dgrad[6 + c][lane] * qdd[2][lane];
+                                 dgrad[6 + c][lane] * qdd[2][lane];
             dfh[c][lane] = fh_slope[lane] * -k * dgrad_qd[lane];
             dfh[3 + c][lane] = fh_slope[lane] * -k * grad[c][lane];
         }
@@ -185,7 +185,8 @@ static void dynamics(const Instance *inst, LaneState x, const Inputs *u, double 
             EACH_LANE {
                 double grad_dqdd = grad[0][lane] * dqdd[c][lane] + grad[1][lane] * dqdd[NX + c][lane] +
                                    grad[2][lane] * dqdd[2 * NX + c][lane];
-                dtension[c][lane] = k * (-dfh[c][lane] + jh * k * (dgrad_qdd[c][lane] + grad_dqdd + (*dcurvature)[lane]));
+                dtension[c][lane] =
+                    k * (-dfh[c][lane] + jh * k * (dgrad_qdd[c][lane] + grad_dqdd + (*dcurvature)[lane]));
             }
         }
 }
