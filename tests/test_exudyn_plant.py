@@ -16,7 +16,7 @@ pytest.importorskip("exudyn")
 
 from shovelsim.plants.exudyn_parameters import exudyn_parameters
 from shovelsim.machine import shovel_model_generated as model
-from shovelsim.plants.exudyn_plant import NEWTON_MATRIX_STEPS, ExudynShovel
+from shovelsim.plants.exudyn_plant import NEWTON_MATRIX_STEPS, WINCH, ExudynShovel
 
 
 @pytest.mark.parametrize("theta2,d3,payload", [(0.0, 8.77462120245875, 100000.0), (0.2, 10.0, 50000.0),
@@ -118,6 +118,30 @@ def test_rope_stretch_under_a_static_load_is_f_l_over_ea():
     expected = (after["rope_tension"] - before["rope_tension"]) * length / p["rope_stiffness"]
     assert expected > 0.02
     assert stretch == pytest.approx(expected, rel=0.01)
+
+
+def test_the_rope_tension_is_exudyns_reeving_law():
+    """The tension output writes the ReevingSystemSprings' law out (length over the drum's leg, the sheave's wrap
+    and the leg to the bail pin; its rate; the damping; the slack rope's regularisation): against Exudyn's own
+    output of it over states across the boom's reach, swung, moving and slack."""
+    import exudyn as exu
+    plant = ExudynShovel(exudyn_parameters({"payload_start": 50000.0}))
+    data, current = plant.mbs.systemData, exu.ConfigurationType.Current
+    start = [np.array(x, dtype=float) for x in data.GetSystemState(current)]
+    accelerations = data.GetODE2Coordinates_tt(current)
+    rng = np.random.default_rng(7)
+    slack = 0
+    for k in range(300):
+        state = [x.copy() for x in start]  # the coordinates (the tree's theta1, -theta2, d3 first) and rates
+        state[0] = start[0] + rng.normal(0.0, 1.0, 5) * [1.0, 0.2, 0.5, 0.02, 0.02]
+        state[1] = rng.normal(0.0, 1.0, 5) * [0.3, 0.3, 0.5, 0.5, 0.5]
+        if k % 3 == 0:  # the winch paid out: slack
+            state[0][WINCH] = start[0][WINCH] - rng.uniform(0.0, 0.05)
+        plant._set_configuration(state, accelerations, 0.0)
+        expected = plant.mbs.GetObjectOutput(plant.rope, exu.OutputVariableType.ForceLocal)
+        slack += expected < 0.0
+        assert plant.outputs()["rope_tension"] == pytest.approx(expected, rel=1e-9, abs=1e-6)
+    assert slack > 50
 
 
 def test_pin_force_is_in_the_boom_plane_frame_after_a_swing():

@@ -78,17 +78,13 @@ def _contact_angle(c1, r1, c2, r2) -> float:
 
 
 def rope_leg(c1, r1, c2, r2) -> tuple:
-    """Unit vector along the free rope from circle 1 to circle 2 (boom plane, x and z)."""
+    """The free rope from circle 1 to circle 2 (boom plane, x and z): the angle of its tangent points from the
+    circles' centres [rad], its length [m] and its unit vector."""
     angle = _contact_angle(c1, r1, c2, r2)
     n = (math.cos(angle), math.sin(angle))
     dx, dz = c2[0] + r2 * n[0] - c1[0] - r1 * n[0], c2[1] + r2 * n[1] - c1[1] - r1 * n[1]
     length = math.hypot(dx, dz)
-    return dx / length, dz / length
-
-
-def rope_angle(p: dict, bail_xz) -> float:
-    """Included rope angle alpha at the sheave for a bail pin at (x, z) in the boom plane."""
-    return _contact_angle((p["sheave_x"], p["sheave_z"]), p["sheave_radius"], bail_xz, 0.0) + math.pi / 2 - p["psi1"]
+    return angle, length, (dx / length, dz / length)
 
 
 class ExudynShovel:
@@ -269,8 +265,14 @@ class ExudynShovel:
         # damping from a damping ratio of the bounce mode (suspended mass on the rope spring)
         stiffness = p["rope_stiffness"] / length
         suspended = m_h + m_d + max(p.get("payload_start", 0.0), 0.0)
-        mbs.SetObjectParameter(self.rope, "dampingPerLength",
-                               2.0 * p["rope_damping_ratio"] * math.sqrt(stiffness * suspended) * length)
+        damping = 2.0 * p["rope_damping_ratio"] * math.sqrt(stiffness * suspended) * length
+        mbs.SetObjectParameter(self.rope, "dampingPerLength", damping)
+        # the rope's law and its fixed leg, drum -> sheave (both in the house), for the tension's output (_rope)
+        self._rope_law = (mbs.GetObjectParameter(self.rope, "referenceLength"), p["rope_stiffness"], damping)
+        sheave = (p["sheave_x"], p["sheave_z"])
+        self._drum_contact, self._drum_leg_length, drum_leg = rope_leg((p["drum_x"], p["drum_z"]), p["drum_radius"],
+                                                                       sheave, p["sheave_radius"])
+        self._to_drum = (-drum_leg[0], -drum_leg[1])  # from the sheave along the rope to the drum
 
     def _init_solver(self, internal_step: float) -> None:
         exu, p = self.exu, self.p
@@ -300,6 +302,7 @@ class ExudynShovel:
         self.solver.InitializeSolver(self.mbs, self.settings)
         self._it, self._conv = self.solver.it, self.solver.conv  # kept: each attribute access costs a binding call
         self._configuration = (exu.ConfigurationType.Current, exu.ConfigurationType.StartOfStep)
+        self._system_data = self.mbs.systemData
         self._jacobians = self._it.newtonJacobiCount
         self._step_size_set = None  # the step size last given to the solver
         self.matrix = None  # where the Newton matrix in use was built (_advance); None: build one at the next step
@@ -307,8 +310,6 @@ class ExudynShovel:
         self.time = 0.0
         self.last_drum_speed = 0.0
         self.hoist_offset = k * (p["rope_reference"] - p["rope_variable_length_start"])
-        drum_leg = rope_leg((p["drum_x"], p["drum_z"]), p["drum_radius"], (p["sheave_x"], p["sheave_z"]), p["sheave_radius"])
-        self._to_drum = (-drum_leg[0], -drum_leg[1])  # from the sheave along the rope to the drum: fixed in the house
 
     # -- state: everything the next step depends on --------------------------------------------------------
     _OWN_STATE = ("time", "last_drum_speed", "locked", "payload_set")
@@ -409,8 +410,9 @@ class ExudynShovel:
         """Exudyn's system state now (coordinates, rates, ODE1, algebraic and data coordinates) and the
         accelerations, read once after a step: the outputs, the next step's start and the inputs use them."""
         if self._state is None:
-            data, current = self.mbs.systemData, self._configuration[0]
-            self._state = (data.GetSystemState(configuration=current), data.GetODE2Coordinates_tt(configuration=current))
+            # (positional arguments: a keyword costs pybind11 half a microsecond a call, a fifth of the call)
+            data, current = self._system_data, self._configuration[0]
+            self._state = (data.GetSystemState(current), data.GetODE2Coordinates_tt(current))
         return self._state
 
     def _coordinates(self):
@@ -545,11 +547,12 @@ class ExudynShovel:
         q, q_dot = (x.tolist() for x in self._coordinates())
         (theta1, minus_theta2, d3), (theta1_dot, minus_theta2_dot, d3_dot) = q[:3], q_dot[:3]
         w, w_dot = q[WINCH], q_dot[WINCH]
-        theta2 = -minus_theta2
+        theta2, theta2_dot = -minus_theta2, -minus_theta2_dot
         along, normal = (math.cos(theta2), math.sin(theta2)), (-math.sin(theta2), math.cos(theta2))
         bail = (p["saddle_x"] + d3 * along[0], p["saddle_z"] + d3 * along[1])
-        tension = float(self.mbs.GetObjectOutput(self.rope, self.exu.OutputVariableType.ForceLocal))
-        pin_x, pin_y = self._pin_force(tension, bail, theta1_dot)
+        bail_rate = (d3_dot * along[0] + d3 * theta2_dot * normal[0], d3_dot * along[1] + d3 * theta2_dot * normal[1])
+        tension, leave, to_bail = self._rope(bail, bail_rate, w, w_dot)
+        pin_x, pin_y = self._pin_force(tension, to_bail, theta1_dot)
         k = p["hoist_ratio"]
         return {
             "swing_motor_angle": p["swing_ratio"] * theta1, "crowd_motor_angle": p["crowd_ratio"] * d3,
@@ -557,23 +560,45 @@ class ExudynShovel:
             "swing_motor_speed": p["swing_ratio"] * theta1_dot, "crowd_motor_speed": p["crowd_ratio"] * d3_dot,
             "hoist_motor_speed": k * w_dot,
             "theta1": theta1, "theta2": theta2, "d3": d3,
-            "theta1_dot": theta1_dot, "theta2_dot": -minus_theta2_dot, "d3_dot": d3_dot,
+            "theta1_dot": theta1_dot, "theta2_dot": theta2_dot, "d3_dot": d3_dot,
             "dipper_x": bail[0] + p["dipper_com_along"] * along[0] + p["dipper_com_normal"] * normal[0],
             "dipper_z": bail[1] + p["dipper_com_along"] * along[1] + p["dipper_com_normal"] * normal[1],
-            "rope_tension": tension, "rope_angle": rope_angle(p, bail),
+            # the included angle at the sheave: from the leg to the bail pin, psi1 from the drum's leg
+            "rope_tension": tension, "rope_angle": leave + math.pi / 2 - p["psi1"],
             "pin_force_x": pin_x, "pin_force_y": pin_y,
             "payload_true": max(0.0, self.inputs["payload_mass"]), "brake_holding": self.locked,
             "rope_slack": tension <= 0.0,
         }
 
-    def _pin_force(self, tension: float, bail_xz, swing_rate: float):
+    def _rope(self, bail, bail_rate, w: float, w_dot: float) -> tuple:
+        """The rope's tension [N], where it leaves the sheave for the bail pin (the tangent point's angle from the
+        sheave's centre [rad]) and that leg's unit vector, for the bail pin at ``bail`` [m] moving at ``bail_rate``
+        [m/s] (boom plane) and the winch at w [m], w_dot [m/s].
+
+        Exudyn's law of the ReevingSystemSprings, written out: its own output of it recomputes the kinematic tree
+        for each of the rope's three markers, 7 of the outputs' 10 us; a test holds the two within 1e-9 (1e-11).
+        The rope's length L is the drum's leg, the wrap on the sheave and the leg to the bail pin; its rate L' the
+        bail pin's along that leg (the house's turning moves the three points alike, and the wrap's change cancels
+        the tangent point's, as Exudyn takes it); with Lr = L0 - w paid in, F = ((L - Lr) EA + (L' - Lr') DA) / Lr,
+        a compression regularised to f tanh(F / f) (f = ROPE_REGULARIZATION)."""
+        p = self.p
+        leave, leg, to_bail = rope_leg((p["sheave_x"], p["sheave_z"]), p["sheave_radius"], bail, 0.0)
+        wrap = (self._drum_contact - leave) % (2.0 * math.pi)
+        length = self._drum_leg_length + p["sheave_radius"] * wrap + leg
+        rate = to_bail[0] * bail_rate[0] + to_bail[1] * bail_rate[1]
+        reference, stiffness, damping = self._rope_law
+        force = ((length - (reference - w)) * stiffness + (rate + w_dot) * damping) / (reference - w)
+        if force < 0.0:
+            force = ROPE_REGULARIZATION * math.tanh(force / ROPE_REGULARIZATION)
+        return force, leave, to_bail
+
+    def _pin_force(self, tension: float, to_bail, swing_rate: float):
         """The load-pin force in the boom-plane frame (x towards the cabin, y down), the sheave's static weight
-        tared out: what holds the sheave against the pull of its two rope legs and moves it with the house.
+        tared out: what holds the sheave against the pull of its two rope legs (to_bail: the leg to the bail pin's
+        unit vector) and moves it with the house.
         The sheave turns with the house about the swing axis (its spin about the axle is torque free), so of its
         inertia only the centripetal force m w^2 r lies in the boom plane (the tangential one is across it)."""
         p = self.p
-        sheave = (p["sheave_x"], p["sheave_z"])
-        to_bail = rope_leg(sheave, p["sheave_radius"], bail_xz, 0.0)
         pull_x = tension * (self._to_drum[0] + to_bail[0])  # the ropes' pull on the sheave (house x, z)
         pull_z = tension * (self._to_drum[1] + to_bail[1])
         centripetal = p["sheave_mass"] * swing_rate ** 2 * p["sheave_x"]
