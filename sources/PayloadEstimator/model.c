@@ -616,12 +616,13 @@ static void estimate(Instance *inst)
     const Bank *bank = &s->bank;
     int n = s->n, best = 0;
     double mean = 0.0, spread = 0.0;
+    double *mu = v->probability; /* each exp once: the mean, the spread and the NIS weigh by them */
     for (int j = 0; j < n; j++) {
-        double mu = exp(bank->log_mu[j]);
-        mean += s->bank_hypothesis[j] * mu;
+        mu[j] = exp(bank->log_mu[j]);
+        mean += s->bank_hypothesis[j] * mu[j];
         if (bank->loglik[j] > bank->loglik[best]) best = j;
     }
-    for (int j = 0; j < n; j++) spread += exp(bank->log_mu[j]) * pow(s->bank_hypothesis[j] - mean, 2);
+    for (int j = 0; j < n; j++) spread += mu[j] * pow(s->bank_hypothesis[j] - mean, 2);
     spread = sqrt(spread);
     double payload = s->bank_hypothesis[best], sigma = spread;
     if (best > 0 && best < n - 1) {
@@ -637,8 +638,7 @@ static void estimate(Instance *inst)
     double nis = 0.0;
     int likeliest = 0;
     for (int j = 0; j < n; j++) {
-        v->probability[j] = exp(bank->log_mu[j]);
-        nis += v->probability[j] * bank->nis[j];
+        nis += mu[j] * bank->nis[j];
         if (bank->log_mu[j] > bank->log_mu[likeliest]) likeliest = j;
     }
     if (s->bank_mode == BANK_PASS) v->nis = nis;
