@@ -68,6 +68,24 @@ def test_its_per_pass_estimates_equal_the_python_masters(exported):
     assert changes(contained["operator.phase"]) == changes(ours["operator.phase"])
 
 
+def test_a_profiled_container_counts_each_fmus_steps(tmp_path):
+    """make bench's counters (export_fmu.profile_variables): each a variable of the container built with them,
+    recorded by a host, and every FMU's counted steps together within the host's wall time (the parts within the
+    whole)."""
+    import time
+    sc = scenario.load(scenario.default_scenario())
+    counters = export_fmu.profile_variables(sc)
+    assert set(counters) == set(sc.fmus)
+    path = export_fmu.export(sc, tmp_path / "profiled.fmu", profiling=True)
+    assert set(counters.values()) <= {v.name for v in fmpy.read_model_description(str(path)).modelVariables}
+    started = time.perf_counter()
+    out = _in_a_child_process(path, 20.0, 0.01, list(counters.values()))
+    wall = time.perf_counter() - started
+    steps = {name: 20.0 / out[counter][-1] for name, counter in counters.items()}  # simulated time / real-time factor
+    assert all(np.isfinite(t) and t > 0.0 for t in steps.values()), steps
+    assert sum(steps.values()) < wall, (steps, wall)
+
+
 def _in_a_child_process(path: Path, stop_time: float, interval: float, names: list[str]) -> dict:
     """fmpy runs the container in a process of its own: a C host's crash must not take the test run along,
     and the container's embedded FMUs must not meet the ones earlier tests loaded into this process."""

@@ -8,7 +8,9 @@ one sample of a 64-filter bank each, in the same run.
 
 Closed loop: the truck-loading scenarios' real-time factor per plant, where the wall time goes and
 each FMU's cost per doStep. Engines: the same rigid scenario in the same run under the Python master,
-as one FMU container (``shovelsim export-fmu``, stepped by fmpy) and as SSP in libcosim, as ratios.
+as one FMU container (``shovelsim export-fmu``, stepped by fmpy) and as SSP in libcosim, as ratios; each FMU's
+cost per doStep inside the container (the container engine's profiling counters), and from their sum the most any
+engine could reach against libcosim: one that cost nothing of its own beyond the FMUs' steps.
 Campaign: single-pass runs per minute per core. The last table collects every figure.
 
 Every figure is measured in each of ROUNDS rounds, one after the other over the run, and reported as its
@@ -170,13 +172,10 @@ def engines(scenario_file: str = "truck-loading.toml", stop_time: float = 30.0, 
     own child process and loop, shovelsim.sim.engine: initialization to the last step), and as SSP in libcosim
     (simulate_until), those of ``hosts``, run one after the other (each host in a process of its own but the
     master)."""
-    import json
     import subprocess
     import sys
     import tempfile
     from pathlib import Path
-    from shovelsim.sim import engine
-    from shovelsim.sim import export_fmu
     from shovelsim.sim import master
     from shovelsim.sim import scenario
     from shovelsim.sim import ssp
@@ -187,10 +186,7 @@ def engines(scenario_file: str = "truck-loading.toml", stop_time: float = 30.0, 
         out = Path(folder) / "record.npz"
 
         def container_job():
-            job = {"fmu": str(export_fmu.export(sc, Path(folder) / "system.fmu")), "stop_time": stop_time,
-                   "interval": sc.record_interval, "names": [f"{i}.{v}" for i, v in sc.record],
-                   "start_values": engine._start_values(sc), "out": str(out)}
-            return [engine._CHILD, json.dumps(job)]
+            return _container_job(sc, Path(folder), [f"{i}.{v}" for i, v in sc.record], out)
 
         runs = {"FMU container (fmpy)": container_job,
                 "libcosim (SSP)": lambda: [_LIBCOSIM_RUN, str(ssp.export(sc, Path(folder) / "system.ssp")), str(stop_time)]}
@@ -207,6 +203,42 @@ def engines(scenario_file: str = "truck-loading.toml", stop_time: float = 30.0, 
             else:
                 walls[name] = float(done.stdout.split()[-1])
     return {"stop_time": stop_time, "wall_time": walls}
+
+
+def _container_job(sc, folder, names: list[str], out, profiling: bool = False) -> list[str]:
+    """The engine's child process (shovelsim.sim.engine) on the scenario exported as one container into ``folder``,
+    recording ``names`` into ``out``: its script and argument."""
+    import json
+    from shovelsim.sim import engine
+    from shovelsim.sim import export_fmu
+    job = {"fmu": str(export_fmu.export(sc, folder / "system.fmu", profiling=profiling)), "stop_time": sc.stop_time,
+           "interval": sc.record_interval, "names": names, "start_values": engine._start_values(sc), "out": str(out)}
+    return [engine._CHILD, json.dumps(job)]
+
+
+def container_profile(scenario_file: str = "truck-loading.toml", stop_time: float = 110.0) -> dict:
+    """Each FMU's wall time [s] over its doSteps inside the scenario's FMU container, from the container engine's
+    profiling counters at the end of a run of stop_time (whole milliseconds: a long run), and the container's own
+    wall time (initialization to the last step, counters on)."""
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+    from shovelsim.sim import export_fmu
+    from shovelsim.sim import scenario
+    sc = scenario.load(scenario.default_scenario().parent / scenario_file)
+    sc.stop_time = stop_time
+    counters = export_fmu.profile_variables(sc)
+    with tempfile.TemporaryDirectory(prefix="shovelsim-bench-") as folder:
+        out = Path(folder) / "record.npz"
+        script, job = _container_job(sc, Path(folder), list(counters.values()), out, profiling=True)
+        done = subprocess.run([sys.executable, "-c", script, job], capture_output=True, text=True, timeout=1800)
+        if done.returncode != 0:
+            return {"stop_time": stop_time, "wall_time": math.nan, "steps": {}}
+        with np.load(out) as data:
+            steps = {name: stop_time / float(data[counter][-1]) for name, counter in counters.items()}
+            return {"stop_time": stop_time, "wall_time": float(data["seconds"]), "steps": steps,
+                    "step": {name: spec.step for name, spec in sc.fmus.items()}}
 
 
 def campaign_throughput(runs: int = 4) -> dict:
@@ -238,6 +270,7 @@ def _measure(first: bool) -> dict:
            "alone": {name: plant_cost(name) for name in ("ShovelPlantRigid", "ShovelPlantExudyn")},
            "exudyn container": engines("truck-loading-exudyn.toml", hosts=("FMU container (fmpy)",))}
     raw["engines"] = engines()  # right after: the rest of the Exudyn scenario is the rigid one's but for the plant
+    raw["profile"] = container_profile()
     if first:  # slow and not a ratio: once
         raw["numpy"] = {method: numpy_bank_cost(64, method=method) for method in (2, 3)}
         raw["campaign"] = campaign_throughput()
@@ -325,6 +358,19 @@ def main(rounds: int = ROUNDS) -> None:
     table.append(("engines, rigid: FMU container real-time factor", f"{stop_time / container:.1f}"))
     table.append(("engines: FMU container / Python master (speed)", f"{walls['python master'] / container:.1f}x"))
     table.append(("engines: FMU container / libcosim (speed)", f"{walls['libcosim (SSP)'] / container:.1f}x"))
+    profile = _fastest(measured, lambda raw: raw["profile"])
+    if profile["steps"]:
+        # the FMUs' share within the profiled run (a ratio, robust to this host's speed), applied to the container's
+        # fastest unprofiled run: the wall time an engine that cost nothing beyond the FMUs' steps would take
+        share = sum(profile["steps"].values()) / profile["wall_time"]
+        bound = walls["libcosim (SSP)"] / (share * container)
+        per_step = {n: t / round(profile["stop_time"] / profile["step"][n]) for n, t in profile["steps"].items()}
+        print(f"  inside the FMU container ({profile['stop_time']:g} s, its profiling counters): each FMU's us per "
+              "doStep " + ", ".join(f"{n} {c * 1e6:.1f}" for n, c in sorted(per_step.items(), key=lambda x: -x[1])))
+        print(f"  the FMUs' own steps {share:.0%} of the container's wall time: an engine that cost nothing beyond "
+              f"them would run at {stop_time / (share * container):.0f}x real time, {bound:.1f}x libcosim")
+        table.append(("engines: the FMUs' own steps / the FMU container's wall time", f"{share:.0%}"))
+        table.append(("engines: the most any engine could reach / libcosim (speed)", f"{bound:.1f}x"))
     c = first["campaign"]
     table.append(("campaign (rigid plant, single-pass runs): runs per minute per core", f"{c['runs_per_minute_per_core']:.1f}"))
     width = max(len(name) for name, _ in table)

@@ -28,6 +28,22 @@ from shovelsim.sim.scenario import Scenario, ScenarioError
 FAST = "fast.fmu"  # the nested container of the base-step FMUs
 
 
+def _fast_group(sc: Scenario) -> set[str]:
+    """The instances the nested container holds: those at the base step, where the scenario has two rates."""
+    rates = sorted({s.step for s in sc.fmus.values()})
+    return {n for n, s in sc.fmus.items() if s.step == sc.base_step} if len(rates) == 2 else set()
+
+
+def profile_variables(sc: Scenario) -> dict[str, str]:
+    """Each FMU instance's profiling counter in the scenario's container exported with ``profiling=True``: the
+    container's local variable of the instance's real-time factor so far, its simulated time over the wall time of
+    its doSteps (fmu-manipulation-toolbox's ``rt_ratio``; its runtime 2.0 counts that wall time in whole
+    milliseconds, each step's end less its start, so only a long run resolves a cheap FMU)."""
+    fast = _fast_group(sc)
+    nested = Path(FAST).stem
+    return {name: f"container.{nested + '.' if name in fast else ''}{name}.rt_ratio" for name in sc.fmus}
+
+
 def containable(sc: Scenario) -> str | None:
     """Why the scenario cannot be one container, or None when it can. A Python FMU (the Exudyn plant) can be
     contained: no Python runs inside its solver's step, so the container's C code may step it; a C host then
@@ -38,15 +54,15 @@ def containable(sc: Scenario) -> str | None:
     return None
 
 
-def _assemble(sc: Scenario, stage: Path, name: str):
+def _assemble(sc: Scenario, stage: Path, name: str, profiling: bool = False):
     """The container's assembly: the FMUs copied into ``stage``, the base-step ones nested in a container
-    of their own, the scenario's parameters, connections and record exposed by name."""
+    of their own, the scenario's parameters, connections and record exposed by name; with ``profiling`` the
+    container engine's profiling counters (profile_variables)."""
     from fmu_manipulation_toolbox.assembly import AssemblyNode
 
-    rates = sorted({s.step for s in sc.fmus.values()})
-    fast = {n for n, s in sc.fmus.items() if s.step == sc.base_step} if len(rates) == 2 else set()
-    wiring = dict(auto_link=False, auto_input=False, auto_output=False)
-    outer = AssemblyNode(name, step_size=rates[-1], **wiring)
+    fast = _fast_group(sc)
+    wiring = dict(auto_link=False, auto_input=False, auto_output=False, profiling=profiling)
+    outer = AssemblyNode(name, step_size=max(s.step for s in sc.fmus.values()), **wiring)
     inner = AssemblyNode(FAST, step_size=sc.base_step, **wiring)
     if fast:
         outer.add_sub_node(inner)
@@ -94,8 +110,9 @@ def _assemble(sc: Scenario, stage: Path, name: str):
     return outer
 
 
-def export(sc: Scenario, out: Path) -> Path:
-    """Build ``out`` (an FMI 2.0 .fmu) from the scenario; ScenarioError when it cannot be contained.
+def export(sc: Scenario, out: Path, profiling: bool = False) -> Path:
+    """Build ``out`` (an FMI 2.0 .fmu) from the scenario; ScenarioError when it cannot be contained. With
+    ``profiling`` the container also counts each FMU's wall time (profile_variables; for ``make bench``).
 
     FMI 2.0 only: the toolbox's FMI 3.0 container does not find the nested container's Boolean inputs
     ("Port 'fast.fmu/drives.hoist_brake' does not exist"), so an FMI 3.0 export waits for that."""
@@ -110,7 +127,7 @@ def export(sc: Scenario, out: Path) -> Path:
         raise ScenarioError(f"{out}: the FMU to write must end in .fmu")
     with tempfile.TemporaryDirectory(prefix="shovelsim-export-") as folder:
         stage = Path(folder)
-        outer = _assemble(sc, stage, f"{out.stem}.fmu")
+        outer = _assemble(sc, stage, f"{out.stem}.fmu", profiling)
         log = logging.getLogger("fmu_manipulation_toolbox")
         level = log.level
         log.setLevel(logging.CRITICAL)  # it lists every port left unconnected: most of them, by design
