@@ -25,7 +25,7 @@ seed = {seed}
 stop_time = 24.0
 passes_per_truck = 2
 [vary]
-payload_kg = [-5.0, 80000.0]
+payload_kg = [80000.0]
 brake_in_swing = [false, true]
 [thresholds]
 "method_ii.pass_p95" = {limit}
@@ -38,17 +38,23 @@ def write(tmp_path, seed=3, limit=1.0):
     return path
 
 
+def failing(path):
+    """The campaign with a failing run among good ones: 1 mA is below current_min, refused at initialisation."""
+    path.write_text(path.read_text().replace("[thresholds]", '"loadpin.current_max" = [0.001, 0.020]\n[thresholds]'))
+    return path
+
+
 def test_campaign_runs_resumes_and_reports_a_failing_run(tmp_path):
-    c = campaign.load(write(tmp_path))
-    payloads = [s["passes"][0]["payload_kg"] for s in campaign.run_specs(c)]
-    assert -5.0 in payloads and 80000.0 in payloads  # the seed gives a failing run and good ones
-    assert campaign.run_specs(c) == campaign.run_specs(campaign.load(write(tmp_path)))  # reproducible
+    c = campaign.load(failing(write(tmp_path)))
+    payloads = [-5.0 if s["parameters"]["loadpin.current_max"] < 0.004 else 80000.0 for s in campaign.run_specs(c)]
+    assert -5.0 in payloads and 80000.0 in payloads  # the seed gives a failing run (-5.0 here) and good ones
+    assert campaign.run_specs(c) == campaign.run_specs(campaign.load(failing(write(tmp_path))))  # reproducible
     out = tmp_path / "out"
     first = campaign.run(c, out, workers=2, progress=False)
     n_bad = payloads.count(-5.0)
     assert first == {"runs": 3, "ran": 3, "skipped": 0, "failed": n_bad}
-    bad = [s["id"] for s in campaign.run_specs(c) if s["passes"][0]["payload_kg"] < 0]
-    assert "payload_kg >= 0" in (out / "runs" / bad[0] / "error.txt").read_text()
+    bad = [s["id"] for s in campaign.run_specs(c) if s["parameters"]["loadpin.current_max"] < 0.004]
+    assert "current_max > current_min" in (out / "runs" / bad[0] / "error.txt").read_text()
     again = campaign.run(c, out, workers=2, progress=False)
     assert again["ran"] == n_bad and again["skipped"] == 3 - n_bad  # finished runs are not run again
     summary, breached = campaign_report.write(out, c.name, {"method_ii.pass_p95": 1e-6, "motor_current.pass_max": 1e9},
@@ -65,7 +71,7 @@ def test_campaign_runs_resumes_and_reports_a_failing_run(tmp_path):
 
 def test_campaign_command_exits_non_zero_naming_the_breached_threshold(tmp_path, capsys):
     path = write(tmp_path, limit=1e-6)
-    path.write_text(path.read_text().replace("runs = 3", "runs = 1").replace("[-5.0, 80000.0]", "[80000.0]"))
+    path.write_text(path.read_text().replace("runs = 3", "runs = 1"))
     code = cli.main(["campaign", str(path), "--out", str(tmp_path / "o"), "--workers", "1"])
     assert code == 1
     assert "threshold breached: method_ii.pass_p95" in capsys.readouterr().err
@@ -75,9 +81,9 @@ def test_campaign_command_exits_non_zero_naming_the_breached_threshold(tmp_path,
 @pytest.mark.parametrize("change, message", [
     (lambda s: s.replace('name = "t"\n', ""), r"campaign\.name is missing"),
     (lambda s: s.replace("runs = 3", 'runs = "many"'), r"campaign\.runs must be a int"),
-    (lambda s: s.replace("runs = 3", "runs = 0"), r"campaign\.runs must be at least 1"),
+    (lambda s: s.replace("runs = 3", "runs = 0"), r"campaign\.runs must be 1\.\.1000000"),
     (lambda s: s.replace("brake_in_swing = [false, true]", "brake = [true]"), r"vary\.brake: unknown variable"),
-    (lambda s: s.replace("payload_kg = [-5.0, 80000.0]", "payload_kg = { min = 5 }"), r"vary\.payload_kg: give a non-empty list"),
+    (lambda s: s.replace("payload_kg = [80000.0]", "payload_kg = { min = 5 }"), r"vary\.payload_kg: give a non-empty list"),
     (lambda s: s.replace('"method_ii.pass_p95"', '"p95"'), r"thresholds\.p95: expected"),
     (lambda s: s.replace('"method_ii.pass_p95"', '"method_ii.pass_p59"'), r"thresholds\.method_ii\.pass_p59: unknown statistic"),
     (lambda s: s.replace('"method_ii.pass_p95"', '"method_ii.nobrak.pass_p95"'), r"unknown condition 'nobrak'"),
@@ -106,7 +112,7 @@ def test_broken_campaign_files_give_one_clear_line(tmp_path, change, message):
 
 def test_campaign_varies_the_plant_and_reports_per_plant(tmp_path):
     path = write(tmp_path)
-    path.write_text(path.read_text().replace("runs = 3", "runs = 2").replace("[-5.0, 80000.0]", "[80000.0]")
+    path.write_text(path.read_text().replace("runs = 3", "runs = 2").replace("payload_kg = [80000.0]", "payload_kg = [80000.0]")
                     .replace("brake_in_swing = [false, true]", 'plant = ["ShovelPlantRigid", "ShovelPlantExudyn"]\n'
                              '"plant.rope_damping_ratio" = [0.1]')  # the Exudyn plant's only: the rigid rope has none
                     .replace("seed = 3", "seed = 1"))
@@ -133,7 +139,7 @@ def test_campaign_runs_on_a_dask_cluster(tmp_path):
     # A cluster of its own in a child process: an in-process cluster leaves threads, sys.path entries
     # and an event loop behind that later tests of this process would inherit.
     path = write(tmp_path)
-    path.write_text(path.read_text().replace("runs = 3", "runs = 2").replace("[-5.0, 80000.0]", "[80000.0]"))
+    path.write_text(path.read_text().replace("runs = 3", "runs = 2").replace("payload_kg = [80000.0]", "payload_kg = [80000.0]"))
     script = (
         "import json, sys\n"
         "from distributed import LocalCluster\n"
@@ -183,10 +189,10 @@ def test_more_runs_extend_the_files_sample_and_bad_counts_are_one_line(tmp_path,
     assert longer == campaign.run_specs(campaign.load(seven))  # the same runs as the file asking for 7, ids too
     assert cli.main(["campaign", str(write(tmp_path)), "--runs", "0", "--out", str(tmp_path / "o")]) != 0
     err = capsys.readouterr().err.strip()
-    assert "--runs must be at least 1" in err and "\n" not in err and not (tmp_path / "o" / "runs").exists()
+    assert "--runs must be 1..1000000" in err and "\n" not in err and not (tmp_path / "o" / "runs").exists()
     grid = write(tmp_path)
     grid.write_text(grid.read_text().replace('name = "t"', 'name = "t"\nsampling = "grid"')
-                    .replace("[-5.0, 80000.0]", "[60000.0, 80000.0]"))
+                    .replace("payload_kg = [80000.0]", "payload_kg = [60000.0, 80000.0]"))
     with pytest.raises(campaign.CampaignError, match="a grid campaign runs every combination"):
         campaign.with_runs(campaign.load(grid), 10)
 
@@ -194,7 +200,7 @@ def test_more_runs_extend_the_files_sample_and_bad_counts_are_one_line(tmp_path,
 def test_grid_sampling_runs_every_combination(tmp_path):
     path = write(tmp_path)
     path.write_text(path.read_text().replace('name = "t"', 'name = "t"\nsampling = "grid"')
-                    .replace("[-5.0, 80000.0]", "[60000.0, 80000.0]") + "\n")
+                    .replace("payload_kg = [80000.0]", "payload_kg = [60000.0, 80000.0]") + "\n")
     path.write_text(path.read_text().replace("[thresholds]", "mount_error_deg = [0.0, 1.0]\n[thresholds]"))
     c = campaign.load(path)
     specs = campaign.run_specs(c)
@@ -243,7 +249,7 @@ def test_baseline_comparison_finds_an_injected_shift_and_not_noise():
 
 def test_report_baseline_command_exits_non_zero_on_a_change(tmp_path, capsys):
     path = write(tmp_path)
-    path.write_text(path.read_text().replace("runs = 3", "runs = 2").replace("[-5.0, 80000.0]", "[80000.0]"))
+    path.write_text(path.read_text().replace("runs = 3", "runs = 2").replace("payload_kg = [80000.0]", "payload_kg = [80000.0]"))
     c = campaign.load(path)
     campaign.run(c, tmp_path / "a", workers=2, progress=False)
     import shutil
@@ -263,7 +269,7 @@ def test_report_baseline_command_exits_non_zero_on_a_change(tmp_path, capsys):
 
 def test_a_changed_campaign_never_reuses_stale_runs_and_a_truncated_result_is_rerun(tmp_path):
     path = write(tmp_path)
-    path.write_text(path.read_text().replace("runs = 3", "runs = 1").replace("[-5.0, 80000.0]", "[80000.0]"))
+    path.write_text(path.read_text().replace("runs = 3", "runs = 1"))
     c = campaign.load(path)
     out = tmp_path / "out"
     assert campaign.run(c, out, workers=1, progress=False)["ran"] == 1
@@ -283,7 +289,7 @@ def test_a_changed_campaign_never_reuses_stale_runs_and_a_truncated_result_is_re
 def test_whole_truck_runs_vary_any_fmu_parameter(tmp_path):
     path = write(tmp_path)
     text = path.read_text().replace("runs = 3", "runs = 1\npasses_per_run = 2").replace("stop_time = 24.0", "stop_time = 48.0")
-    text = text.replace("[-5.0, 80000.0]", "[60000.0, 90000.0]").replace("brake_in_swing = [false, true]",
+    text = text.replace("payload_kg = [80000.0]", "payload_kg = [60000.0, 90000.0]").replace("brake_in_swing = [false, true]",
                                                                          '"plant.dipper_mass" = [51500.0]')
     path.write_text(text)
     c = campaign.load(path)
@@ -310,7 +316,7 @@ def test_a_lead_in_swing_gives_the_first_pass_its_tare(tmp_path):
     for lead_in in (0, 1):
         path = write(tmp_path)
         text = path.read_text().replace("runs = 3", f"runs = 1\npasses_per_run = 1\nlead_in_swings = {lead_in}")
-        text = text.replace("[-5.0, 80000.0]", "[60000.0]").replace("brake_in_swing = [false, true]",
+        text = text.replace("payload_kg = [80000.0]", "payload_kg = [60000.0]").replace("brake_in_swing = [false, true]",
                                                                  '"plant.dipper_mass" = [51500.0]')
         path.write_text(text)
         c = campaign.load(path)
@@ -330,7 +336,7 @@ def test_a_lead_in_swing_gives_the_first_pass_its_tare(tmp_path):
 @pytest.mark.skipif(shutil.which("chromium") is None, reason="needs Debian's chromium (.ci/run installs it)")
 def test_report_renders_in_headless_chromium_with_the_verdict_first(tmp_path):
     path = write(tmp_path, limit=1e-6)
-    path.write_text(path.read_text().replace("runs = 3", "runs = 1").replace("[-5.0, 80000.0]", "[80000.0]"))
+    path.write_text(path.read_text().replace("runs = 3", "runs = 1"))
     c = campaign.load(path)
     campaign.run(c, tmp_path / "out", workers=1, progress=False)
     campaign_report.write(tmp_path / "out", c.name, c.thresholds, c.passes_per_truck)
@@ -346,7 +352,7 @@ def test_ctrl_c_cancels_the_queue_keeps_every_finished_run_and_says_how_to_resum
     import signal
     import time
     path = write(tmp_path)
-    path.write_text(path.read_text().replace("runs = 3", "runs = 6").replace("[-5.0, 80000.0]", "[80000.0]"))
+    path.write_text(path.read_text().replace("runs = 3", "runs = 6").replace("payload_kg = [80000.0]", "payload_kg = [80000.0]"))
     out = tmp_path / "out"
     command = [sys.executable, "-m", "shovelsim", "campaign", str(path), "--out", str(out), "--workers", "1"]
     child = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -542,7 +542,8 @@ def test_a_failure_inside_the_solver_is_an_error_from_do_step_not_a_hang(tmp_pat
     an error within the timeout, Exudyn's reason in the importer's log at error level."""
     done, _ = c_host_run(tmp_path, {"hoist_brake": False, "hoist_torque": 1e9}, [], stop=1.0)
     assert done.returncode == 3, (done.returncode, done.stderr)
-    assert "fmi2DoStep at t = " in done.stderr and "fmi2DoStep failed" in done.stderr, done.stderr
+    assert "fmi2DoStep: at t = " in done.stderr and "Exudyn solver failed" in done.stderr, done.stderr
+    assert "fmi2DoStep failed" in done.stderr, done.stderr
 
 
 @pytest.mark.skipif(not FMUSIM.exists(), reason="no fmusim here (set FMUSIM to its path, or put it on PATH)")

@@ -7,7 +7,7 @@ import ast
 
 from shovelsim.paths import SOURCES
 
-ORDER = ["paths", "errors", "machine", "plants", "codegen", "sim", "studies", "qa", "cli"]
+ORDER = ["paths", "errors", "files", "machine", "plants", "codegen", "sim", "studies", "qa", "cli"]
 PACKAGE = SOURCES / "shovelsim"
 
 

@@ -513,11 +513,16 @@ FmuStatus model_initialize(Instance *inst)
     return FMU_OK;
 }
 
+/* Samples one doStep may take (about 1 s of work here): a longer step is an error, not a hang. */
+#define MAX_SAMPLES_PER_DOSTEP 1e6
+
 FmuStatus model_step(Instance *inst, double t, double h)
 {
     ModelState *s = &inst->d.s;
     double ts = inst->d.v.sample_period;
     /* Every sample instant start_time + k ts in (t, t + h]; the inputs are held over the step. */
+    if (!fmu_samples_bounded(inst, s->start_time, s->next_sample, ts, t + h, MAX_SAMPLES_PER_DOSTEP))
+        return FMU_ERROR;
     while (s->start_time + (double)s->next_sample * ts <= t + h + 1e-9 * ts) {
         process_sample(inst);
         s->next_sample++;

@@ -30,7 +30,7 @@
 static double clamp(double x, double limit) { return x > limit ? limit : (x < -limit ? -limit : x); }
 static double seen(double x) { return isfinite(x) ? x : 0.0; }
 
-static bool load_cycle(Instance *inst, const char *path)
+static bool load_cycle(Instance *inst, const char *path, double payload_limit)
 {
     ModelState *s = &inst->d.s;
     CsvTable csv;
@@ -45,9 +45,14 @@ static bool load_cycle(Instance *inst, const char *path)
     }
     for (int r = 0; r < csv.n_rows; r++) {
         const double *c = csv.value[r];
-        if (c[1] < 0.0 || c[2] <= 0.0 || c[3] < 0.0 || c[6] <= 0.0 || fabs(c[4]) > 360.0) {
-            fmu_error(inst, "%s:%d: need payload_kg >= 0, dig_s > 0, dig_resistance_N >= 0, dump_s > 0 and "
-                            "|swing_deg| <= 360.", path, csv.line[r]);
+        bool finite = true;
+        for (int k = 0; k < csv.n_cols; k++) finite = finite && isfinite(c[k]);
+        /* written so that NaN fails every comparison */
+        if (!finite || !(c[1] >= 0.0 && c[1] <= payload_limit) || !(c[2] > 0.0) || !(c[3] >= 0.0) || !(c[6] > 0.0) ||
+            !(fabs(c[4]) <= 360.0)) {
+            fmu_error(inst, "%s:%d: need finite values, 0 <= payload_kg <= %g (payload_limit), dig_s > 0, "
+                            "dig_resistance_N >= 0, dump_s > 0 and |swing_deg| <= 360.", path, csv.line[r],
+                      payload_limit);
             return false;
         }
         s->pass[r] = (Pass){c[1], c[2], c[3], c[4] * M_PI / 180.0, c[6], c[5] != 0.0, c[7] != 0.0};
@@ -215,7 +220,7 @@ FmuStatus model_initialize(Instance *inst)
     ModelState *s = &inst->d.s;
     char path[2 * FMU_STRING_MAX];
     if (!fmu_resource_file(inst, v->cycle_file, "cycle_file", "truck-loading.csv", path, sizeof path) ||
-        !load_cycle(inst, path))
+        !load_cycle(inst, path, inst->d.v.payload_limit))
         return FMU_ERROR;
     v->passes = s->n_passes;
     s->decel[0] = s->decel[1] = v->swing_decel_guess;
@@ -227,12 +232,17 @@ FmuStatus model_initialize(Instance *inst)
     return FMU_OK;
 }
 
+/* Samples one doStep may take (about 1 s of work here): a longer step is an error, not a hang. */
+#define MAX_SAMPLES_PER_DOSTEP 1e7
+
 FmuStatus model_step(Instance *inst, double t, double h)
 {
     ModelState *s = &inst->d.s;
     double ts = inst->d.v.sample_period;
     /* Every sample instant start_time + k ts in (t, t + h], the inputs held over the step: the same
      * samples whether the host steps at 1 ms, 10 ms or 20 ms. */
+    if (!fmu_samples_bounded(inst, s->start_time, s->next_sample, ts, t + h, MAX_SAMPLES_PER_DOSTEP))
+        return FMU_ERROR;
     while (s->start_time + (double)s->next_sample * ts <= t + h + 1e-9 * ts) {
         act(inst, ts);
         s->next_sample++;

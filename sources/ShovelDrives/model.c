@@ -127,13 +127,16 @@ FmuStatus model_initialize(Instance *inst)
     return FMU_OK;
 }
 
+/* Electrics steps one doStep may take (about 1 s of work here): a longer step is an error, not a hang. */
+#define MAX_STEPS_PER_DOSTEP 4e6
+
 FmuStatus model_step(Instance *inst, double t, double h)
 {
     (void)t;
     Variables *v = &inst->d.v;
     ModelState *s = &inst->d.s;
-    int n = (int)ceil(h / v->internal_step - 1e-9);
-    if (n < 1) n = 1;
+    int n;
+    if (!fmu_substeps(inst, h, v->internal_step, MAX_STEPS_PER_DOSTEP, &n)) return FMU_ERROR;
     double dt = h / n;
     double speed[N_AXES] = {finite_or_zero(v->swing_motor_speed), finite_or_zero(v->crowd_motor_speed),
                             finite_or_zero(v->hoist_motor_speed)};

@@ -12,6 +12,7 @@ a restore rebuilds), so a restored run continues as the saved one did.
 """
 
 import json
+import math
 import sys
 from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement, fromstring
@@ -27,6 +28,8 @@ OWN_PARAMETERS = {
                            "description": "Damping ratio of the rope bounce mode (assumed, no source)"},
     "internal_step": {"unit": "s", "min": 1e-6, "max": 0.01, "description": "Exudyn time step inside doStep"},
 }
+# Exudyn steps one doStep may take (about 2 s of work): a longer communication step is an error, not a hang.
+MAX_STEPS_PER_DOSTEP = 20000
 DESCRIPTION = ("Exudyn multibody rope shovel (a kinematic tree) with an elastic hoist rope over the boom-point sheave "
                "(the load-pin force: what holds the sheave against its rope legs), drum and crowd drive inertia, "
                "friction, brake; the rigid plant's interface.")
@@ -37,12 +40,19 @@ class PlantCore:
     ones called), which supplies declare(name, kind, causality, item) for the variables, ``fmi`` ("fmi2",
     "fmi3": the API's prefix, for the messages) and ``error_status`` (its error status)."""
 
-    def fail(self, message: str):
-        """Log at error level (the importer sees why), then fail the call."""
+    def report(self, message: str):
+        """Log at error level, and say it on standard error too: pythonfmu's FMI 2.0 wrapper passes nothing to the
+        importer's logger while logging is off, and a refused call must say why somewhere."""
         self.log(message, self.error_status, "logStatusError")
+        print(f"{self.fmi} ShovelPlantExudyn: {message}", file=sys.stderr, flush=True)
+
+    def fail(self, message: str):
+        """Report at error level (the importer sees why), then fail the call."""
+        self.report(message)
         raise RuntimeError(message)
 
-    PLANT_STATE = "_plant_state"  # the FMU state's entry for the plant (not a variable's name)
+    PLANT_STATE = "_plant_state"  # the FMU state's entries for the plant and the time (not variables' names)
+    TIME_STATE = "_time_state"
 
     def _attributes(self, kind) -> tuple:
         """(readable, writable): value reference -> attribute, the variables of type ``kind``, which pythonfmu's
@@ -78,11 +88,13 @@ class PlantCore:
         """The FMU state: the variables (pythonfmu's part) and the plant's, as JSON-exact numbers and lists."""
         state = super()._get_fmu_state()
         state[self.PLANT_STATE] = self.plant.get_state() if self.plant is not None else None
+        state[self.TIME_STATE] = getattr(self, "now", 0.0)
         return state
 
     def _set_fmu_state(self, state):
         state = dict(state)
         plant = state.pop(self.PLANT_STATE, None)
+        self.now = float(state.pop(self.TIME_STATE, 0.0))
         super()._set_fmu_state(state)
         if plant is None:
             self.plant = None  # saved before initialisation: as then
@@ -90,13 +102,37 @@ class PlantCore:
         if self.plant is None:  # restored into an instance not yet initialised: its plant from the parameters
             self.build_plant(f"{self.fmi}SetFMUstate")
         self.plant.set_state(plant)
+        self.__dict__.update(self.plant.outputs())  # the saved instance's outputs, not the rebuilt plant's start
 
     def exit_initialization_mode(self):
         self.build_plant(f"{self.fmi}ExitInitializationMode")
 
+    def setup_experiment(self, start_time, *args):
+        self.now = float(start_time)  # [s] the FMU's time: a doStep must start from it
+        return super().setup_experiment(start_time, *args)
+
     def do_step(self, current_time, step_size):
-        self.exchange(f"{self.fmi}DoStep", current_time, step_size)
-        self.time = current_time + step_size  # FMI 3.0's independent variable
+        """One communication step; False (the importer's error status, the reason logged) for a step the FMU
+        cannot take: not finite or not positive, not from the FMU's time, longer than MAX_STEPS_PER_DOSTEP, or one
+        the solver fails on (a raised exception would lose the logged reason: pythonfmu reports it as fatal)."""
+        call = f"{self.fmi}DoStep"
+        now = getattr(self, "now", 0.0)
+        problem = None
+        if not (math.isfinite(current_time) and math.isfinite(step_size) and step_size > 0.0):
+            problem = (f"communication point {current_time!r} and step size {step_size!r} must be finite, the step "
+                       "size positive")
+        elif abs(current_time - now) > 1e-9 * max(1.0, abs(now)):
+            problem = f"communication point {current_time!r} differs from the FMU's time {now!r}"
+        elif step_size / float(self.internal_step) > MAX_STEPS_PER_DOSTEP:
+            problem = (f"a step of {step_size:g} s is {step_size / float(self.internal_step):.3g} Exudyn steps of "
+                       f"{self.internal_step:g} s, more than the {MAX_STEPS_PER_DOSTEP:g} one doStep takes: take "
+                       "shorter communication steps")
+        if problem is None:
+            problem = self.exchange(call, current_time, step_size)
+        if problem is not None:
+            self.report(f"{call}: {problem}")
+            return False
+        self.now = self.time = current_time + step_size  # self.time: FMI 3.0's independent variable
         return True
 
     def setup(self, resources):
@@ -151,19 +187,29 @@ class PlantCore:
             self.plant = exudyn_plant.ExudynShovel(p, internal_step=p["internal_step"])
         except Exception as err:  # Exudyn's own reason, at error level rather than only in debug logging
             self.fail(f"{call}: the Exudyn model could not be built: {err}")
-        self.exchange()
+        problem = self.exchange()
+        if problem is not None:
+            self.fail(f"{call}: {problem}")
 
-    def exchange(self, call: str = "", current_time: float = 0.0, step_size: float = 0.0):
+    def exchange(self, call: str = "", current_time: float = 0.0, step_size: float = 0.0) -> str | None:
         """Inputs to the plant, a communication step of step_size [s] unless 0, its outputs back (call: the FMI
-        function, for the message of a solver failure)."""
+        function, for the message). Returns why it failed (the solver cannot go on, an output is not finite), or
+        None; the outputs are then those before the step."""
         values = self.__dict__  # the variables are the instance's own attributes (setup declares them so)
         self.plant.set_inputs(**{name: values[name] for name in self.inputs})
         if step_size > 0.0:
             try:
                 self.plant.step(step_size)
-            except RuntimeError as err:  # an error status (the solver cannot go on), Exudyn's reason in the log
-                self.fail(f"{call} at t = {current_time:.6g} s: {err}")
-        values.update(self.plant.outputs())
+            except Exception as err:  # Exudyn's own reason
+                return (f"at t = {current_time:.6g} s the Exudyn solver failed: "
+                        f"{str(err).strip() or type(err).__name__}")
+        outputs = self.plant.outputs()
+        bad = [name for name, value in outputs.items() if isinstance(value, float) and not math.isfinite(value)]
+        if bad:  # an input or parameter beyond what the model can take must not come back as NaN with OK
+            return (f"at t = {current_time + step_size:.6g} s output {bad[0]} is {outputs[bad[0]]!r}: an input or "
+                    "parameter beyond what the model can take")
+        values.update(outputs)
+        return None
 
     def unit_definitions(self, used) -> Element:
         """<UnitDefinitions> of the units used (the same element in FMI 2.0 and 3.0)."""

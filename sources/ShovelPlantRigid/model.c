@@ -300,12 +300,15 @@ static void update_brake(Instance *inst, const double rope[8], double speed_befo
     s->locked = true;
 }
 
+/* RK4 steps one doStep may take (about 1 s of work here): a longer step is an error, not a hang. */
+#define MAX_STEPS_PER_DOSTEP 1e6
+
 FmuStatus model_step(Instance *inst, double t, double h)
 {
     Variables *v = &inst->d.v;
     ModelState *s = &inst->d.s;
-    int n = (int)ceil(h / v->internal_step - 1e-9);
-    if (n < 1) n = 1;
+    int n;
+    if (!fmu_substeps(inst, h, v->internal_step, MAX_STEPS_PER_DOSTEP, &n)) return FMU_ERROR;
     double dt = h / n;
     if (!v->hoist_brake) s->locked = false;
     for (int step = 0; step < n; step++) {

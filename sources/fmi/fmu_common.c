@@ -133,6 +133,8 @@ FmuStatus fmu_exit_initialization(Instance *inst, const char *fn)
     return status;
 }
 
+static bool outputs_finite(Instance *inst, const char *fn, double t);
+
 FmuStatus fmu_do_step(Instance *inst, const char *fn, double t, double h)
 {
     if (!fmu_allowed(inst, fn, STATE_STEP)) return FMU_ERROR;
@@ -147,12 +149,55 @@ FmuStatus fmu_do_step(Instance *inst, const char *fn, double t, double h)
         return FMU_ERROR;
     }
     FmuStatus status = model_step(inst, inst->d.time, h);
+    if (status < FMU_ERROR && !outputs_finite(inst, fn, t + h)) status = FMU_ERROR;
     if (status >= FMU_ERROR) {
         inst->state = STATE_ERROR;
         return status;
     }
     inst->d.time = t + h;
     return status;
+}
+
+/* Every Float64 output finite after a step: an input beyond what the model can take (a 1e30 N m torque) must
+ * not come back as NaN or Inf with OK. */
+static bool outputs_finite(Instance *inst, const char *fn, double t)
+{
+    for (uint32_t vr = 0; vr < N_VARIABLES; vr++) {
+        const VariableInfo *info = &VARIABLE_INFO[vr];
+        if (!info->name || info->type != TYPE_FLOAT64 || info->causality != CAUSALITY_OUTPUT) continue;
+        const double *x = (const double *)((const char *)&inst->d.v + info->offset);
+        for (int i = 0; i < (info->count > 1 ? info->count : 1); i++) {
+            if (!isfinite(x[i])) {
+                fmu_error(inst, "%s: %s: output %s is %g at t = %g s: an input or parameter beyond what the "
+                          "model can take.", MODEL_IDENTIFIER, fn, info->name, x[i], t);
+                return false;
+            }
+        }
+    }
+    return true;
+}
+
+bool fmu_substeps(Instance *inst, double h, double max_substep, double max_count, int *count)
+{
+    double n = ceil(h / max_substep - 1e-9);
+    if (!(n <= max_count)) { /* also NaN */
+        fmu_error(inst, "%s: a step of %g s is %.3g internal steps of %g s, more than the %.0f one doStep takes: "
+                  "take shorter communication steps.", MODEL_IDENTIFIER, h, n, max_substep, max_count);
+        return false;
+    }
+    *count = n < 1.0 ? 1 : (int)n;
+    return true;
+}
+
+bool fmu_samples_bounded(Instance *inst, double start, int64_t next, double period, double t_end, double max_count)
+{
+    double due = (t_end - start) / period - (double)next + 1.0;
+    if (!(due <= max_count)) {
+        fmu_error(inst, "%s: a step to t = %g s is %.3g samples of %g s, more than the %.0f one doStep takes: "
+                  "take shorter communication steps.", MODEL_IDENTIFIER, t_end, due, period, max_count);
+        return false;
+    }
+    return true;
 }
 
 FmuStatus fmu_terminate(Instance *inst, const char *fn)

@@ -120,6 +120,12 @@ FMU_INTERNAL void fmu_free(Instance *inst);
 FMU_INTERNAL FmuStatus fmu_enter_initialization(Instance *inst, const char *fn, double start_time);
 FMU_INTERNAL FmuStatus fmu_exit_initialization(Instance *inst, const char *fn);
 FMU_INTERNAL FmuStatus fmu_do_step(Instance *inst, const char *fn, double t, double h);
+/* A model's step split into equal substeps no longer than max_substep [s]: their count, or false (logged) when
+ * they would be more than max_count, a bound on one doStep's work (it returns within seconds). */
+FMU_INTERNAL bool fmu_substeps(Instance *inst, double h, double max_substep, double max_count, int *count);
+/* The sample instants start + k period (k >= next) up to t_end [s] no more than max_count, or false (logged). */
+FMU_INTERNAL bool fmu_samples_bounded(Instance *inst, double start, int64_t next, double period, double t_end,
+                                      double max_count);
 FMU_INTERNAL FmuStatus fmu_terminate(Instance *inst, const char *fn);
 FMU_INTERNAL FmuStatus fmu_reset(Instance *inst, const char *fn);
 

@@ -50,6 +50,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--dask", default=None, metavar="ADDRESS", help="run on an existing Dask cluster (scheduler address)")
     p.add_argument("--engine", choices=ENGINES, default="auto", help=ENGINE_HELP)
 
+    p = sub.add_parser("check", help="check a scenario or campaign file (and --set values) without running it")
+    p.add_argument("file", type=Path, help="a scenario or campaign TOML")
+    p.add_argument("--set", action="append", default=[], metavar="FMU.VAR=VALUE",
+                   help="a scenario's parameter override, checked as run would (repeatable)")
+
     p = sub.add_parser("report", help="write the accuracy report of a campaign folder")
     p.add_argument("dir", type=Path)
     p.add_argument("--baseline", type=Path, default=None, metavar="OLD_DIR",
@@ -89,26 +94,63 @@ def _run(args) -> int:
     return 0
 
 
+def _check(args) -> int:
+    """What run or campaign checks before any work, alone: exit 0 and one line when the file would run."""
+    from shovelsim.sim import scenario
+    doc = scenario.read_toml(args.file, scenario.ScenarioError, "scenario or campaign")
+    if "campaign" in doc:
+        from shovelsim.studies import campaign
+        if args.set:
+            raise campaign.CampaignError(f"{args.file}: --set: a campaign varies its parameters under [vary]")
+        c = campaign.load(args.file)
+        print(f"{args.file}: a campaign of {c.runs} runs of {c.passes_per_run} pass(es) each, "
+              f"{len(c.thresholds)} thresholds")
+        return 0
+    from shovelsim.sim import engine
+    from shovelsim.studies.report_run import check_record
+    sc = scenario.load(args.file, _overrides(args.set))
+    check_record(sc)
+    print(f"{args.file}: a scenario of {len(sc.fmus)} FMUs over {sc.stop_time:g} s, engine "
+          f"{engine.choose(sc, 'auto')}")
+    return 0
+
+
 def _print_breached(breached) -> None:
     for line in breached:
         print(f"threshold breached: {line}", file=sys.stderr)
 
 
 def _campaign(args) -> int:
+    from shovelsim import files
     from shovelsim.studies import campaign, campaign_report
+    if args.workers is not None and args.workers < 1:
+        raise campaign.CampaignError(f"--workers {args.workers}: give 1 or more parallel runs")
     c = campaign.load(args.file)
     if args.runs is not None:
         c = campaign.with_runs(c, args.runs)
     out = args.out or Path("out") / "campaigns" / (c.name if args.runs is None else f"{c.name}-{c.runs}-runs")
-    counts = campaign.run(c, out, workers=args.workers, dask_address=args.dask, engine=args.engine)
-    print(f"{c.name}: {counts['ran']} runs done, {counts['skipped']} already done, {counts['failed']} failed")
-    _, breached = campaign_report.write(out, c.name, c.thresholds, c.passes_per_truck)
+    out = campaign.claim_folder(out, c.name)
+    with files.FolderLock(out, "a campaign"):
+        counts = campaign.run(c, out, workers=args.workers, dask_address=args.dask, engine=args.engine)
+        print(f"{c.name}: {counts['ran']} runs done, {counts['skipped']} already done, {counts['failed']} failed")
+        _, breached = campaign_report.write(out, c.name, c.thresholds, c.passes_per_truck)
     print(f"wrote {out / 'report.html'}, {out / 'report.md'}")
     _print_breached(breached)
     return 1 if breached or counts["failed"] else 0
 
 
 def _report(args) -> int:
+    from shovelsim import files
+    with files.FolderLock(args.dir, "a campaign") if (args.dir / "campaign.json").is_file() else _nothing():
+        return _report_locked(args)
+
+
+def _nothing():
+    import contextlib
+    return contextlib.nullcontext()
+
+
+def _report_locked(args) -> int:
     from shovelsim.studies import campaign, campaign_report
     info = _campaign_info(args.dir)
     if args.baseline is not None:
@@ -119,6 +161,10 @@ def _report(args) -> int:
     c = campaign.load(info["file"])
     summary, breached = campaign_report.write(args.dir, c.name, c.thresholds, c.passes_per_truck, args.baseline)
     print(f"wrote {args.dir / 'report.html'}, {args.dir / 'report.md'}")
+    if summary["runs"] == 0:
+        print(f"shovelsim report: {args.dir}: no finished run to report on ({len(summary['failed_runs'])} failed or "
+              "not run)", file=sys.stderr)
+        return 1
     _print_breached(breached)
     changed = []
     if summary["baseline"] is not None:
@@ -177,36 +223,49 @@ def _bench(args) -> int:
     return 0
 
 
-COMMANDS = {"run": _run, "campaign": _campaign, "report": _report, "export-ssp": _export_ssp,
+COMMANDS = {"run": _run, "campaign": _campaign, "check": _check, "report": _report, "export-ssp": _export_ssp,
             "export-fmu": _export_fmu, "loadpin-demo": _loadpin_demo, "chain-error": _chain_error,
             "calibrate": _calibrate, "alignment": _alignment, "bench": _bench}
 
 
+KEPT = {"run": "nothing written; an earlier output folder is as it was",
+        "export-ssp": "nothing written; an earlier file is as it was",
+        "export-fmu": "nothing written; an earlier file is as it was"}
+
+
 def main(argv: list[str] | None = None) -> int:
+    from shovelsim.errors import Terminated, raise_on_termination
     args = parser().parse_args(argv)
+    raise_on_termination()  # SIGTERM ends a command as Ctrl-C does: the same cleanup, exit 143
     try:
         return COMMANDS[args.command](args)
-    except KeyboardInterrupt:
-        print(f"shovelsim {args.command}: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as err:  # Ctrl-C, or SIGTERM (Terminated); CampaignInterrupted says what it kept
+        from shovelsim.studies.campaign import CampaignInterrupted
+        cause = err.__cause__ if isinstance(err, CampaignInterrupted) else err
+        code = 128 + cause.signal if isinstance(cause, Terminated) else 130
+        what = str(err) if isinstance(err, CampaignInterrupted) else f"interrupted: {KEPT.get(args.command, 'stopped')}"
+        print(f"shovelsim {args.command}: {what}", file=sys.stderr)
+        return code
+    except RecursionError:
+        print(f"shovelsim {args.command}: error: an input nested too deeply to read", file=sys.stderr)
+        return 1
     except Exception as err:  # one clear line for the user; the traceback is not for them
         from shovelsim.errors import ShovelsimError
-        from shovelsim.studies.campaign import CampaignInterrupted
-        if isinstance(err, CampaignInterrupted):
-            print(f"shovelsim {args.command}: {err}", file=sys.stderr)
-            return 130
-        if isinstance(err, (ShovelsimError, OSError, ValueError)):
-            print(f"shovelsim {args.command}: error: {err}", file=sys.stderr)
+        if isinstance(err, OSError) and not isinstance(err, ShovelsimError):
+            from shovelsim.files import reason
+            where = f"{err.filename}: " if err.filename else ""
+            print(f"shovelsim {args.command}: error: {where}{reason(err)}", file=sys.stderr)
+            return 1
+        if isinstance(err, (ShovelsimError, ValueError, ArithmeticError, MemoryError)):
+            print(f"shovelsim {args.command}: error: {str(err).splitlines()[0] if str(err) else type(err).__name__}",
+                  file=sys.stderr)
             return 1
         raise
 
 
 def _campaign_info(folder: Path) -> dict:
-    from shovelsim.studies.campaign_report import ReportError
-    try:
-        return json.loads((Path(folder) / "campaign.json").read_text())
-    except (OSError, ValueError) as err:
-        raise ReportError(f"{folder}: not a campaign folder (no readable campaign.json)") from err
+    from shovelsim.studies.campaign_report import campaign_info
+    return campaign_info(folder)
 
 
 if __name__ == "__main__":

@@ -4,3 +4,22 @@
 
 class ShovelsimError(Exception):
     """An input, build, FMU or run that cannot go on, said in one line."""
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (or SIGHUP) raised in the main thread as Ctrl-C is, so that the one shutdown path (cleanup in
+    ``finally`` blocks, children ended, what was kept said) serves both; ``signal`` is the signal's number."""
+
+    def __init__(self, signal: int):
+        super().__init__(signal)
+        self.signal = signal
+
+
+def raise_on_termination() -> None:
+    """From now on SIGTERM and SIGHUP raise Terminated in the main thread (SIGINT raises KeyboardInterrupt)."""
+    import signal as signals
+
+    def handler(number, frame):
+        raise Terminated(number)
+    for number in (signals.SIGTERM, signals.SIGHUP):
+        signals.signal(number, handler)

@@ -21,6 +21,7 @@ GRAVITY = 9.80665  # [m/s^2], standard gravity
 
 
 OVERLOAD_MARGIN = 1.3  # the hypothesis range over the rated maximum payload
+PAYLOAD_LIMIT_FACTOR = 2.0  # the heaviest pass a cycle table may ask for, over the rated maximum payload
 
 
 class MachineError(ShovelsimError, ValueError):
@@ -113,6 +114,8 @@ def fmu_defaults(v: dict[str, float] | None = None) -> dict[str, float]:
         "cabin_leg_length": derived_geometry(v)["cabin_leg_length"],
         # the estimator's hypotheses reach 130 % of the rated maximum: overloads lie inside, not on the edge
         "hypothesis_payload_max": OVERLOAD_MARGIN * v["masses.payload_max"],
+        # no dipper holds twice its rated payload: a pass asking for more is a unit slip (grams, a typo)
+        "payload_limit": PAYLOAD_LIMIT_FACTOR * v["masses.payload_max"],
     })
     from shovelsim.machine.kinematics import right_angled
     out["right_angled_d3"] = right_angled(out)[2]  # handle horizontal, bail pin under the sheave's front

@@ -20,6 +20,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -47,7 +48,8 @@ KEEP_CONTAINERS = 20
 # fmpy's per-call wrappers (their status is checked here), so Python adds little to each step.
 # It writes the record and the seconds from the initialization to the last step (libcosim's simulate_until's span).
 _CHILD = """
-import ctypes, json, shutil, sys, time
+import ctypes, json, shutil, signal, sys, time
+signal.signal(signal.SIGTERM, lambda number, frame: sys.exit(143))  # its parent gone, or ended: clean up first
 import numpy as np
 import fmpy
 from fmpy import fmi2
@@ -204,6 +206,57 @@ def _start_values(sc: Scenario) -> dict:
     return values
 
 
+def _die_with_parent() -> None:
+    """In the container's child, before it runs: SIGTERM once its parent is gone (Linux's PR_SET_PDEATHSIG), so
+    that no child outlives a killed run."""
+    import ctypes
+    import signal
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):  # not Linux: the parent's own cleanup still kills the child
+        pass
+
+
+def _end(child: subprocess.Popen, grace: float = 5.0) -> None:
+    """End the container's child: SIGTERM (it removes its scratch folder), SIGKILL after ``grace`` s."""
+    if child.poll() is None:
+        child.terminate()
+        try:
+            child.communicate(timeout=grace)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            child.communicate()
+
+
+def _exit_text(code: int) -> str:
+    import signal
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit {code}"
+
+
+FMU_REPORT = re.compile(r"^fmi[23] \w+: ")  # "fmi2 ShovelPlantExudyn: fmi2DoStep: ...": plant_fmu.report
+
+
+def _child_reason(stderr: str) -> str:
+    """The container child's reason: its exit line (the first FMU error with the failing call), else the last
+    line that is not a traceback's frame; Python's own crash report says which library when it names one."""
+    lines = [line.strip() for line in stderr.splitlines() if line.strip()]
+    if not lines:
+        return "no message (the FMU's library crashed, or the process was killed)"
+    for line in lines:
+        if "cannot open shared object" in line or "Failed to load" in line or "undefined symbol" in line:
+            return line
+    frames = ("File ", "Traceback", "^", "~")
+    meaningful = [line for line in lines if not line.startswith(frames)]
+    last = (meaningful or lines)[-1][:2000]
+    own = [line for line in lines if FMU_REPORT.match(line)]  # a Python FMU's reason (it logs to stderr as well)
+    return f"{own[0]} ({last})" if own and own[0] not in last else last
+
+
 def run_container(sc: Scenario) -> master.Result:
     """Run the scenario as its FMU container in a child process; a failure is a ScenarioError."""
     fmu = container_for(sc)
@@ -213,12 +266,20 @@ def run_container(sc: Scenario) -> master.Result:
         out = Path(folder) / "record.npz"
         job = {"fmu": str(fmu), "stop_time": sc.stop_time, "step": max(s.step for s in sc.fmus.values()),
                "interval": sc.record_interval, "names": names, "start_values": _start_values(sc), "out": str(out)}
-        done = subprocess.run([sys.executable, "-c", _CHILD, json.dumps(job)], capture_output=True, text=True,
-                              timeout=max(600.0, 20.0 * sc.stop_time))
-        if done.returncode != 0 or not out.exists():
-            lines = [line for line in done.stderr.strip().splitlines() if line.strip()]
-            raise ScenarioError(f"{sc.path}: the FMU container's run failed (exit {done.returncode}): "
-                                f"{lines[-1] if lines else 'no message'}")
+        child = subprocess.Popen([sys.executable, "-c", _CHILD, json.dumps(job)], stdout=subprocess.PIPE,
+                                 stderr=subprocess.PIPE, text=True, preexec_fn=_die_with_parent)
+        limit = max(600.0, 20.0 * sc.stop_time)
+        try:
+            _, stderr = child.communicate(timeout=limit)
+        except subprocess.TimeoutExpired as err:
+            _end(child)
+            raise ScenarioError(f"{sc.path}: the FMU container's run did not end within {limit:.0f} s") from err
+        except BaseException:  # a signal here (Ctrl-C, SIGTERM: Terminated): the child ends, cleaning up, first
+            _end(child)
+            raise
+        if child.returncode != 0 or not out.exists():
+            raise ScenarioError(f"{sc.path}: the FMU container's run failed ({_exit_text(child.returncode)}): "
+                                f"{_child_reason(stderr)}")
         with np.load(out) as data:
             record = {key: data[key] for key in data.files}
     wall = time.perf_counter() - started

@@ -23,6 +23,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
+from shovelsim import files
 from shovelsim.sim.scenario import Scenario, ScenarioError
 
 FAST = "fast.fmu"  # the nested container of the base-step FMUs
@@ -137,6 +138,6 @@ def export(sc: Scenario, out: Path, profiling: bool = False) -> Path:
             raise ScenarioError(f"{sc.path}: the FMU container cannot be built: {err}") from err
         finally:
             log.setLevel(level)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        shutil.move(stage / f"{out.stem}.fmu", out)
+        with files.replacing(out) as temporary:  # a failed write leaves an earlier file as it was
+            shutil.copyfile(stage / f"{out.stem}.fmu", temporary)
     return out

@@ -29,6 +29,7 @@ Every problem is one line naming the file and the key (:class:`ScenarioError`).
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 import tomllib
@@ -47,6 +48,9 @@ from shovelsim.sim.fmu import kind
 
 
 SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")  # a name that is one folder, never a path
+MAX_TICKS = 1e9  # base steps in a run: 11.6 days at 1 ms; beyond, a typo (base_step = 1e-300) would run for ever
+MAX_RECORD_BYTES = 4 * 2**30  # the record held in memory: rows x columns x 8 bytes
+MAX_EXTENDS = 32  # scenarios in an extends chain
 
 
 class ScenarioError(ShovelsimError, ValueError):
@@ -139,8 +143,16 @@ def _known_keys(doc: dict, known: set, where: str, path: Path) -> None:
         raise ScenarioError(f"{path}: {where}{unknown[0]}: unknown key (expected one of {', '.join(sorted(known))})")
 
 
+def as_float(value) -> float:
+    """A TOML number as a float: an integer too large for a float (400 digits) is infinite, not an OverflowError."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf if value > 0 else -math.inf
+
+
 def _finite_positive(value, key: str, path: Path) -> float:
-    value = float(value)
+    value = as_float(value)
     if not (math.isfinite(value) and value > 0):
         raise ScenarioError(f"{path}: {key} must be a positive finite number, not {value!r}")
     return value
@@ -154,14 +166,22 @@ def check_value(var, value, key: str, path: Path):
         raise ScenarioError(f"{path}: {key}: {value!r} is not a {type_}")
     if type_ in ("Real", "Integer"):
         unit = f" {var.unit}" if getattr(var, "unit", None) else ""
-        if not math.isfinite(value):
-            raise ScenarioError(f"{path}: {key}: {value!r} is not finite")
+        if not math.isfinite(as_float(value)):
+            raise ScenarioError(f"{path}: {key}: {_short(value)} is not finite")
+        if type_ == "Integer" and not -2**31 <= value < 2**31:
+            raise ScenarioError(f"{path}: {key}: {_short(value)} is beyond a 32-bit Integer")
         low = None if var.min is None else float(var.min)
         high = None if var.max is None else float(var.max)
         if low is not None and value < low:
             raise ScenarioError(f"{path}: {key}: {value!r}{unit} is below its minimum {low:g}{unit}")
         if high is not None and value > high:
             raise ScenarioError(f"{path}: {key}: {value!r}{unit} is above its maximum {high:g}{unit}")
+
+
+def _short(value) -> str:
+    """A value for a message: a 400-digit integer as its first digits."""
+    text = repr(value)
+    return text if len(text) <= 40 else f"{text[:20]}...({len(text)} characters)"
 
 
 def fmu_annotations(fmu_file: Path) -> tuple[set[str], dict[str, dict[str, str]]]:
@@ -275,9 +295,21 @@ def merge(base: dict, override: dict) -> dict:
     return out
 
 
+def _anchor_paths(doc: dict, folder: Path) -> None:
+    """A scenario's relative FMU paths made absolute against its own folder, so that a scenario extending it
+    from elsewhere finds the same FMUs."""
+    fmus = doc.get("fmus")
+    for spec in fmus.values() if isinstance(fmus, dict) else ():
+        ref = spec.get("fmu") if isinstance(spec, dict) else None
+        if isinstance(ref, str) and ref.endswith(".fmu") and not Path(ref).is_absolute():
+            spec["fmu"] = str((folder / ref).resolve())
+
+
 def read_document(path: Path, seen: tuple = ()) -> dict:
-    """The scenario document with its ``extends = "other.toml"`` chain resolved (relative to the file)."""
+    """The scenario document with its ``extends = "other.toml"`` chain resolved (relative to the file); a
+    relative FMU path is relative to the file that names it."""
     doc = read_toml(path, ScenarioError, "scenario")
+    _anchor_paths(doc, Path(path).parent)
     parent = doc.pop("extends", None)
     if parent is None:
         return doc
@@ -286,6 +318,8 @@ def read_document(path: Path, seen: tuple = ()) -> dict:
     base_path = (path.parent / parent).resolve()
     if base_path in seen:
         raise ScenarioError(f"{path}: extends {parent}: the chain of extends comes back to {base_path.name}")
+    if len(seen) + 1 >= MAX_EXTENDS:
+        raise ScenarioError(f"{path}: extends {parent}: a chain of more than {MAX_EXTENDS} scenarios")
     if not base_path.is_file():
         raise ScenarioError(f"{path}: extends: no such scenario {base_path}")
     return merge(read_document(base_path, seen + (Path(path).resolve(),)), doc)
@@ -311,6 +345,12 @@ def load(path: str | Path, overrides: dict | None = None) -> Scenario:
         _finite_positive(_require(head, "truck_target", (int, float), "scenario.", path), "scenario.truck_target", path)
     if _multiple(record_interval, base) is None:
         raise ScenarioError(f"{path}: scenario.record_interval {record_interval} is not a multiple of base_step {base}")
+    if record_interval > stop_time:
+        raise ScenarioError(f"{path}: scenario.record_interval {record_interval:g} s is longer than stop_time "
+                            f"{stop_time:g} s")
+    if stop_time / base > MAX_TICKS:
+        raise ScenarioError(f"{path}: scenario.stop_time {stop_time:g} s is {stop_time / base:.3g} base steps of "
+                            f"{base:g} s, more than the {MAX_TICKS:.0e} a run takes")
 
     declared = _require(doc, "fmus", dict, "", path)
     if not declared:
@@ -322,6 +362,9 @@ def load(path: str | Path, overrides: dict | None = None) -> Scenario:
         if var.causality not in ("parameter", "input"):
             raise ScenarioError(f"{path}: --set {ref}: is a {var.causality}, not a parameter or input")
         check_value(var, value, f"--set {ref}", path)
+        if variable in fmus[instance].required:
+            raise ScenarioError(f"{path}: --set {ref}: input {variable} must be connected (its FMU declares it "
+                                "required), not set")
         fmus[instance].parameters[variable] = value
     connections = _wiring(doc, fmus, path)
     _check_inputs(fmus, connections, path)
@@ -336,6 +379,11 @@ def load(path: str | Path, overrides: dict | None = None) -> Scenario:
     _known_keys(record_doc, {"variables"}, "record.", path)
     refs = _require(record_doc, "variables", list, "record.", path) if "variables" in record_doc else []
     record = [_split(ref, path, f"record.variables[{i}]", fmus) for i, ref in enumerate(refs)]
+    size = (stop_time / record_interval + 1) * max(len(record), 1) * 8
+    if size > MAX_RECORD_BYTES:
+        raise ScenarioError(f"{path}: record: {len(record)} variables every {record_interval:g} s over {stop_time:g} s "
+                            f"are {size / 2**30:.3g} GiB, more than the {MAX_RECORD_BYTES / 2**30:.0f} GiB a run "
+                            "holds: record fewer variables or a longer record_interval")
     return Scenario(path, name, head.get("description", ""), stop_time, base, record_interval, fmus, connections,
                     record, doc, _roles(head, fmus, path))
 
@@ -353,17 +401,17 @@ def _fmu_spec(instance: str, spec, base: float, path: Path) -> FmuSpec:
     fmu_file = (path.parent / ref) if ref.endswith(".fmu") else fmu_path(ref, version)
     if not fmu_file.exists():
         raise ScenarioError(f"{path}: {where}fmu: no FMU {ref!r} ({fmu_file}; run 'make fmus')")
-    step = float(_require(spec, "step", (int, float), where, path))
+    step = _finite_positive(_require(spec, "step", (int, float), where, path), f"{where}step", path)
     ratio = _multiple(step, base)
     if ratio is None:
         raise ScenarioError(f"{path}: {where}step {step} s is not an integer multiple of scenario.base_step {base} s")
     params = dict(_require(spec, "parameters", dict, where, path)) if "parameters" in spec else {}
     try:  # validated here with the project's own checks, so that a problem names the scenario key
-        md = read_model_description(str(fmu_file), validate=False)
+        stat = fmu_file.stat()
+        variables, required, groups = _declarations(str(fmu_file.resolve()), stat.st_mtime_ns, stat.st_size)
     except Exception as err:
         raise ScenarioError(f"{path}: {where}fmu: {fmu_file} has no readable modelDescription.xml: "
-                            f"{str(err).splitlines()[0]}") from err
-    variables = {v.name: v for v in md.modelVariables}
+                            f"{(str(err) or type(err).__name__).splitlines()[0]}") from err
     for pname, value in params.items():
         var = variables.get(pname)
         if var is None:
@@ -371,7 +419,16 @@ def _fmu_spec(instance: str, spec, base: float, path: Path) -> FmuSpec:
         if var.causality not in ("parameter", "input"):
             raise ScenarioError(f"{path}: {where}parameters.{pname}: is a {var.causality}, not a parameter or input")
         check_value(var, value, f"{where}parameters.{pname}", path)
-    return FmuSpec(instance, fmu_file, step, ratio, params, variables, *fmu_annotations(fmu_file))
+    return FmuSpec(instance, fmu_file, step, ratio, params, dict(variables), set(required),
+                   {name: dict(members) for name, members in groups.items()})
+
+
+@functools.lru_cache(maxsize=64)
+def _declarations(fmu_file: str, modified_ns: int, size: int) -> tuple[dict, set, dict]:
+    """An FMU's variables by name, its required inputs and connector groups, read once per version of the file
+    (its path, modification time and size): a campaign loads its scenario for every run."""
+    md = read_model_description(fmu_file, validate=False)
+    return ({v.name: v for v in md.modelVariables}, *fmu_annotations(Path(fmu_file)))
 
 
 def _wiring(doc: dict, fmus: dict, path: Path) -> list[Connection]:
@@ -393,7 +450,10 @@ def _check_inputs(fmus: dict, connections: list[Connection], path: Path) -> None
     """Every required input connected; every other input connected, set or given a start value."""
     for instance, spec in fmus.items():
         connected = {c.input for c in connections if c.target == instance}
-        for name in sorted(spec.required - connected - set(spec.parameters)):
+        for name in sorted(spec.required & set(spec.parameters) - connected):
+            raise ScenarioError(f"{path}: fmus.{instance}.parameters.{name}: input {name} must be connected (its FMU "
+                                "declares it required), not set")
+        for name in sorted(spec.required - connected):
             raise ScenarioError(f"{path}: fmus.{instance}: input {name} must be connected (its FMU declares it "
                                 "required: its start value is no working default)")
         for var in spec.variables.values():

@@ -12,6 +12,7 @@ import zipfile
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
+from shovelsim import files
 from shovelsim.sim.fmu import kind
 from shovelsim.sim.scenario import Scenario
 
@@ -73,9 +74,9 @@ def system_structure(scenario: Scenario) -> str:
 
 def export(scenario: Scenario, out: Path) -> Path:
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zf:
-        zf.writestr("SystemStructure.ssd", system_structure(scenario))
-        for spec in {s.path.name: s for s in scenario.fmus.values()}.values():
-            zf.write(spec.path, f"resources/{spec.path.name}")
+    with files.replacing(out) as temporary:  # a failed write leaves an earlier file as it was
+        with zipfile.ZipFile(temporary, "w", zipfile.ZIP_DEFLATED) as zf:
+            zf.writestr("SystemStructure.ssd", system_structure(scenario))
+            for spec in {s.path.name: s for s in scenario.fmus.values()}.values():
+                zf.write(spec.path, f"resources/{spec.path.name}")
     return out

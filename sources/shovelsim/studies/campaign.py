@@ -72,6 +72,28 @@ PLANTS = ("ShovelPlantRigid", "ShovelPlantExudyn")
 STOP_TIME_PER_PASS = 24.0  # [s] dig, loaded swing, dump, return and a margin
 LEAD_IN_ROW = "0.0,3.0,0.0,90.0,0,1.0"  # an empty swing: payload, dig_s, resistance, swing_deg, brake, dump_s
 CYCLE_HEADER = "pass,payload_kg,dig_s,dig_resistance_N,swing_deg,brake_in_swing,dump_s,new_truck"
+MAX_RUNS = 1_000_000  # runs in one campaign: their specs are held in memory and in campaign.json
+MAX_PASSES_PER_RUN = 60  # the Operator's cycle table holds 64 rows (sources/Operator/model.h), lead-in swings too
+MAX_LEAD_IN_SWINGS = 4
+
+
+def _payload_limit() -> float:
+    """[kg] the heaviest pass a campaign may ask for: the Operator's payload_limit (from the machine file)."""
+    from shovelsim import machine
+    return machine.fmu_defaults()["payload_limit"]
+
+
+# What each built-in variable may take: (kind, low, high, unit); bool for a flag, int for a seed, else a number.
+# The bounds are the Operator's and the sensor's own (a value outside fails every run), checked before any run.
+VALUE_RULES = {
+    "payload_kg": (float, 0.0, _payload_limit, "kg"),
+    "swing_deg": (float, 1.0, 360.0, "deg"),  # the Operator's cycle table: |swing_deg| <= 360
+    "brake_in_swing": (bool, None, None, ""),
+    "dig_resistance_N": (float, 0.0, 2.0e6, "N"),  # the hoist's stall pull is about 1.5 MN
+    "mount_error_deg": (float, -30.0, 30.0, "deg"),
+    "noise_seed": (int, 0, 2**31 - 1, ""),
+    "noise_rms": (float, 0.0, 1.0, ""),  # the LoadPinSensor's noise_rms bounds
+}
 
 
 @dataclass
@@ -99,8 +121,53 @@ class CampaignError(ShovelsimError, ValueError):
     """A broken campaign file: one line naming the file and the key."""
 
 
-class CampaignInterrupted(Exception):
-    """Ctrl-C during a campaign: queued runs cancelled, finished ones kept; the message says how to resume."""
+class CampaignInterrupted(KeyboardInterrupt):
+    """Ctrl-C or SIGTERM during a campaign (the signal's exception is its cause): queued runs cancelled,
+    running ones ended, finished ones kept; the message says how to resume."""
+
+
+def claim_folder(out_dir: Path, name: str) -> Path:
+    """The campaign's output folder, checked before any run: absent, empty, or this campaign's (its campaign.json
+    names it). Another campaign's folder, or one with other files, is refused (nothing in it would be safe)."""
+    from shovelsim import files
+    from shovelsim.studies.campaign_report import ReportError, campaign_info
+
+    out_dir = Path(out_dir)
+    real = Path(os.path.realpath(out_dir))
+    if real.exists() and not real.is_dir():
+        raise CampaignError(f"--out {out_dir}: exists and is not a folder")
+    entries = sorted(p.name for p in real.iterdir()) if real.is_dir() else []
+    if not entries or entries == [files.LOCK]:
+        return real
+    if "campaign.json" not in entries:
+        others = [e for e in entries if e != files.LOCK]
+        raise CampaignError(f"--out {out_dir}: holds files that are not a campaign's ({', '.join(others[:3])}"
+                            f"{', ...' if len(others) > 3 else ''}): choose an empty or new folder")
+    try:
+        info = campaign_info(real)
+    except ReportError as err:
+        raise CampaignError(f"--out {out_dir}: {err}") from err
+    if info["name"] != name:
+        raise CampaignError(f"--out {out_dir}: holds the runs of campaign {info['name']!r}, not {name!r}: choose "
+                            "another folder")
+    return real
+
+
+def _check_value(path: Path, key: str, value) -> None:
+    """One value of a built-in variable against VALUE_RULES (one line naming the key)."""
+    from shovelsim.sim.scenario import as_float
+    kind, low, high, unit = VALUE_RULES[key]
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise CampaignError(f"{path}: vary.{key}: {value!r} is not true or false")
+        return
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or (kind is int and not isinstance(value, int)):
+        raise CampaignError(f"{path}: vary.{key}: {value!r} is not {'an integer' if kind is int else 'a number'}")
+    high = high() if callable(high) else high
+    number = as_float(value)
+    if not math.isfinite(number) or not low <= number <= high:
+        shown = repr(value) if len(repr(value)) < 40 else f"{repr(value)[:20]}..."
+        raise CampaignError(f"{path}: vary.{key}: {shown} {unit} is outside {low:g}..{high:g} {unit}".replace("  ", " ").rstrip())
 
 
 def _check_vary(path: Path, vary: dict, sc) -> None:
@@ -124,10 +191,16 @@ def _check_vary(path: Path, vary: dict, sc) -> None:
             raise CampaignError(f"{path}: vary.{key}: unknown variable (known: {', '.join(VARIABLES)}, or "
                                 "\"instance.parameter\" of the scenario)")
         ok = (isinstance(spec, list) and spec) or (isinstance(spec, dict) and set(spec) == {"min", "max"}
-                                                    and all(isinstance(spec[k], (int, float)) for k in spec)
+                                                    and all(isinstance(spec[k], (int, float))
+                                                            and not isinstance(spec[k], bool) for k in spec)
                                                     and spec["min"] <= spec["max"])
         if not ok:
             raise CampaignError(f"{path}: vary.{key}: give a non-empty list or {{ min = ..., max = ... }}")
+        if key in VALUE_RULES:
+            if isinstance(spec, dict) and VALUE_RULES[key][0] is bool:
+                raise CampaignError(f"{path}: vary.{key}: a flag takes a list ([false, true]), not a range")
+            for value in spec if isinstance(spec, list) else (spec["min"], spec["max"]):
+                _check_value(path, key, value)
         if key == "plant" and (not isinstance(spec, list) or any(v not in PLANTS for v in spec)):
             raise CampaignError(f"{path}: vary.plant: a list of {', '.join(PLANTS)}")
         if "." in key:
@@ -162,6 +235,11 @@ def _check_thresholds(path: Path, thresholds: dict, methods: set[str], plants: l
         if not ok_value or len(parts) not in (2, 3):
             raise CampaignError(f"{path}: thresholds.{key}: expected \"method[.condition].statistic\" = number "
                                 "or [low, high]")
+        from shovelsim.sim.scenario import as_float
+        limits = [as_float(v) for v in (value if isinstance(value, list) else [value])]
+        if not all(math.isfinite(v) for v in limits) or (not isinstance(value, list) and limits[0] < 0):
+            raise CampaignError(f"{path}: thresholds.{key}: {value!r}: a limit is a finite number, an upper limit "
+                                "not negative")
         statistic = parts[-1]
         if statistic not in STATISTICS:
             raise CampaignError(f"{path}: thresholds.{key}: unknown statistic {statistic!r} "
@@ -219,20 +297,31 @@ def load(path: str | Path) -> Campaign:
         ranges = [k for k, v in vary.items() if not isinstance(v, list)]
         if ranges:
             raise CampaignError(f"{path}: vary.{ranges[0]}: a grid needs lists of values, not a range")
-        runs = int(np.prod([len(v) for v in vary.values()])) if vary else 1
+        runs = math.prod(len(v) for v in vary.values()) if vary else 1
     else:
         runs = need("runs", int)
-    if runs < 1:
-        raise CampaignError(f"{path}: campaign.runs must be at least 1")
+    if not 1 <= runs <= MAX_RUNS:
+        raise CampaignError(f"{path}: campaign.runs must be 1..{MAX_RUNS}, not {runs:.3g}")
     passes_per_run = need("passes_per_run", int, 1)
-    if passes_per_run < 1:
-        raise CampaignError(f"{path}: campaign.passes_per_run must be at least 1")
+    if not 1 <= passes_per_run <= MAX_PASSES_PER_RUN:
+        raise CampaignError(f"{path}: campaign.passes_per_run must be 1..{MAX_PASSES_PER_RUN} (the Operator's cycle "
+                            f"table), not {passes_per_run:.3g}")
     lead_in_swings = need("lead_in_swings", int, 0)
-    if lead_in_swings < 0:
-        raise CampaignError(f"{path}: campaign.lead_in_swings must be 0 or more, not {lead_in_swings}")
-    stop_time = float(need("stop_time", (int, float), STOP_TIME_PER_PASS * passes_per_run))
-    if not (math.isfinite(stop_time) and stop_time > 0):
-        raise CampaignError(f"{path}: campaign.stop_time must be a positive number of seconds, not {stop_time!r}")
+    if not 0 <= lead_in_swings <= MAX_LEAD_IN_SWINGS:
+        raise CampaignError(f"{path}: campaign.lead_in_swings must be 0 or more, at most {MAX_LEAD_IN_SWINGS}, not "
+                            f"{lead_in_swings:.3g}")
+    seed = need("seed", int, 1)
+    if not 0 <= seed < 2**63:
+        raise CampaignError(f"{path}: campaign.seed must be 0 or more (below 2**63), not {seed:.3g}")
+    passes_per_truck = need("passes_per_truck", int, 4)
+    if not 1 <= passes_per_truck <= MAX_PASSES_PER_RUN:
+        raise CampaignError(f"{path}: campaign.passes_per_truck must be 1..{MAX_PASSES_PER_RUN}, not "
+                            f"{passes_per_truck:.3g}")
+    from shovelsim.sim.scenario import as_float
+    stop_time = as_float(need("stop_time", (int, float), STOP_TIME_PER_PASS * passes_per_run))
+    if not (math.isfinite(stop_time) and 0 < stop_time <= 24 * 3600.0):
+        raise CampaignError(f"{path}: campaign.stop_time must be a positive number of seconds, at most 86400 (a day), "
+                            f"not {stop_time!r}")
     from shovelsim.studies.report_run import check_record
     from shovelsim.sim.scenario import ScenarioError, load as load_scenario
     try:  # before any run: the scenario loads and records what the run report reads
@@ -247,7 +336,7 @@ def load(path: str | Path) -> Campaign:
     methods = {"reported", *(i for i, f in sc.fmus.items() if f.path.stem == "PayloadEstimator")}
     plants = list(vary["plant"]) if isinstance(vary.get("plant"), list) else [sc.fmus[sc.role("plant")].path.stem] \
         if "plant" in sc.roles else []
-    return Campaign(path, name, scenario, runs, need("seed", int, 1), stop_time, need("passes_per_truck", int, 4), vary,
+    return Campaign(path, name, scenario, runs, seed, stop_time, passes_per_truck, vary,
                     _check_thresholds(path, thresholds, methods, plants), sampling, passes_per_run,
                     lead_in_swings)
 
@@ -271,8 +360,8 @@ def with_runs(campaign: Campaign, runs: int) -> Campaign:
     if campaign.sampling == "grid":
         raise CampaignError(f"{campaign.path}: --runs: a grid campaign runs every combination of [vary] "
                             f"({campaign.runs} runs)")
-    if runs < 1:
-        raise CampaignError(f"{campaign.path}: --runs must be at least 1, not {runs}")
+    if not 1 <= runs <= MAX_RUNS:
+        raise CampaignError(f"{campaign.path}: --runs must be 1..{MAX_RUNS}, not {runs}")
     return replace(campaign, runs=runs)
 
 
@@ -347,9 +436,37 @@ def _write_atomically(path: Path, text: str) -> None:
 def read_result(run_dir: Path) -> dict | None:
     """A run's result.json, or None when it is missing or unreadable (then the run is run again)."""
     try:
-        return json.loads((Path(run_dir) / "result.json").read_text())
+        result = json.loads((Path(run_dir) / "result.json").read_text())
     except (OSError, ValueError):
         return None
+    ok = (isinstance(result, dict) and isinstance(result.get("spec"), dict) and isinstance(result.get("passes"), list)
+          and all(isinstance(p, dict) for p in result["passes"]))
+    return result if ok else None
+
+
+def _worker_start(parent: int) -> None:
+    """A local worker process: Ctrl-C is the campaign's to handle (the terminal sends it to every process of the
+    group, and a worker that took it would start its next queued run); SIGTERM ends the run in hand with its
+    cleanup; and the worker ends itself that way once the campaign's process is gone (even after kill -9)."""
+    import signal
+    import threading
+    import time
+    from shovelsim.errors import raise_on_termination
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    raise_on_termination()
+
+    def watch():
+        while True:
+            time.sleep(0.5)
+            try:
+                os.kill(parent, 0)
+            except ProcessLookupError:
+                os.kill(os.getpid(), signal.SIGTERM)
+                return
+            except PermissionError:
+                pass
+    threading.Thread(target=watch, daemon=True, name="parent-watch").start()
 
 
 def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: str, engine: str = "auto") -> dict:
@@ -361,6 +478,7 @@ def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: str, engi
 
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / RUNNING).write_text(f"{os.getpid()}\n")
     try:
         cycle = run_dir / "cycle.csv"
         cycle.write_text(_cycle_text(spec))
@@ -407,9 +525,16 @@ def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: str, engi
         _write_atomically(run_dir / "result.json", json.dumps(out) + "\n")
         (run_dir / "error.txt").unlink(missing_ok=True)
         return out
+    except KeyboardInterrupt:  # SIGTERM in a worker (Terminated): this run's cleanup has run; the worker ends
+        if multiprocessing.parent_process() is not None:
+            (run_dir / RUNNING).unlink(missing_ok=True)
+            os._exit(143)
+        raise
     except Exception as err:  # one failing run is reported, the others go on
         (run_dir / "error.txt").write_text(f"{type(err).__name__}: {err}\n\n{traceback.format_exc()}")
         return {"spec": spec, "error": f"{type(err).__name__}: {err}"}
+    finally:  # not after a crash: then the marker says which runs the dead worker held
+        (run_dir / RUNNING).unlink(missing_ok=True)
 
 
 def _check_reachable(address: str, timeout: float = 3.0) -> None:
@@ -449,9 +574,14 @@ def run(campaign: Campaign, out_dir: Path, workers: int | None = None, progress:
     args = [(str(campaign.scenario), campaign.stop_time, s, str((out_dir / "runs" / s["id"]).resolve()), engine)
             for s in todo]
 
+    bar = None  # made at the first result: a setup error must not follow a progress bar's line
+
     def collect(results):
-        nonlocal failed
-        for result in tqdm(results, total=len(args), desc=campaign.name, unit="run", disable=not progress):
+        nonlocal failed, bar
+        for result in results:
+            if bar is None:
+                bar = tqdm(total=len(args), desc=campaign.name, unit="run", disable=not progress)
+            bar.update(1)
             if "error" in result:
                 failed += 1
                 tqdm.write(f"run {result['spec']['id']} failed: {result['error']}")
@@ -471,20 +601,87 @@ def run(campaign: Campaign, out_dir: Path, workers: int | None = None, progress:
                     client.cancel(futures)
                     raise
         else:
-            # Workers from a fork server, never forked from this process: its threads (a progress bar's,
-            # a Dask client's) and loaded FMU libraries must not be copied into a child mid-use.
-            context = multiprocessing.get_context("forkserver")
-            context.set_forkserver_preload(["shovelsim.studies.campaign"])
-            with concurrent.futures.ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
-                                                        mp_context=context) as pool:
-                futures = [pool.submit(run_one, *a) for a in args]
-                try:
-                    collect(f.result() for f in concurrent.futures.as_completed(futures))
-                except KeyboardInterrupt:  # queued runs are cancelled at once; running ones stop with it
-                    pool.shutdown(wait=True, cancel_futures=True)
-                    raise
+            _run_local(args, workers or os.cpu_count() or 1, collect)
     except KeyboardInterrupt as err:
+        if bar is not None:
+            bar.close()
         kept = sum(read_result(out_dir / "runs" / s["id"]) is not None for s in specs)
         raise CampaignInterrupted(f"interrupted: {kept} of {len(specs)} runs are finished and kept in {out_dir}; "
                                   "run the same command again to resume") from err
+    if bar is not None:
+        bar.close()
     return {"runs": len(specs), "ran": len(todo), "skipped": len(specs) - len(todo), "failed": failed}
+
+
+RUNNING = ".running"  # in a run's folder while a worker runs it: after a worker's crash, the runs it held
+
+
+def _run_local(args: list[tuple], workers: int, collect) -> None:
+    """The runs on local worker processes. A worker that dies (a crash in an FMU's native code) takes only its
+    own run: the runs it held are run again one at a time, the one that dies again gets error.txt with the
+    signal, and the others go on. Ctrl-C or SIGTERM ends the workers, their runs' cleanup done."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    # Workers from a fork server, never forked from this process: its threads (a progress bar's, a Dask
+    # client's) and loaded FMU libraries must not be copied into a child mid-use.
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload(["shovelsim.studies.campaign"])
+    queue, suspects = list(args), []
+    while queue or suspects:
+        alone = bool(suspects)  # a run held by a crashed worker: alone in a pool, so that a crash is its own
+        batch = [suspects.pop(0)] if alone else queue
+        pool = concurrent.futures.ProcessPoolExecutor(max_workers=1 if alone else workers, mp_context=context,
+                                                      initializer=_worker_start, initargs=(os.getpid(),))
+        try:
+            futures = {pool.submit(run_one, *a): a for a in batch}
+            processes = dict(getattr(pool, "_processes", None) or {})
+            broken = []
+
+            def results():
+                for future in concurrent.futures.as_completed(futures):
+                    try:
+                        yield future.result()
+                    except BrokenProcessPool:
+                        broken.append(futures[future])
+            collect(results())
+        except KeyboardInterrupt:
+            _stop_workers(pool)
+            raise
+        pool.shutdown(wait=True)
+        if not alone:
+            queue = []
+            for a in broken:  # a run a worker held when one died, or one still queued
+                (suspects if (Path(a[3]) / RUNNING).exists() else queue).append(a)
+        elif broken:
+            codes = [p.exitcode for p in processes.values() if p.exitcode]
+            how = _death(codes[0]) if codes else "died"
+            spec, run_dir = broken[0][2], Path(broken[0][3])
+            (run_dir / "error.txt").write_text(f"WorkerDied: the run's process {how} (a crash in an FMU's native "
+                                               "code); the other runs went on\n")
+            (run_dir / RUNNING).unlink(missing_ok=True)
+            collect([{"spec": spec, "error": f"WorkerDied: the run's process {how}"}])
+
+
+def _death(code: int) -> str:
+    import signal
+    if code < 0:
+        try:
+            return f"was killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"was killed by signal {-code}"
+    return f"exited with {code}"
+
+
+def _stop_workers(pool, grace: float = 10.0) -> None:
+    """End the pool's workers now: SIGTERM (each ends its run with its cleanup), SIGKILL after ``grace`` s."""
+    import time
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    for process in processes:
+        if process.is_alive():
+            process.terminate()
+    deadline = time.monotonic() + grace
+    for process in processes:
+        process.join(max(0.0, deadline - time.monotonic()))
+        if process.is_alive():
+            process.kill()
+    pool.shutdown(wait=False, cancel_futures=True)

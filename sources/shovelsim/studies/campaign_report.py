@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from shovelsim import files
 from shovelsim.errors import ShovelsimError
 
 STATISTICS = ("pass_mean", "pass_std", "pass_p95", "pass_max", "truck_p95", "coverage", "flagged_share")
@@ -49,10 +50,7 @@ def load_runs(out_dir: Path) -> tuple[list[dict], list[str]]:
     from shovelsim.studies.campaign import read_result
 
     out_dir = Path(out_dir)
-    try:
-        info = json.loads((out_dir / "campaign.json").read_text())
-    except (OSError, ValueError) as err:
-        raise ReportError(f"{out_dir}: no readable campaign.json ({err})") from err
+    info = campaign_info(out_dir)
     results, errors = [], []
     for spec in info["runs"]:
         run_dir = out_dir / "runs" / spec["id"]
@@ -64,6 +62,21 @@ def load_runs(out_dir: Path) -> tuple[list[dict], list[str]]:
         else:
             errors.append(f"{spec['id']}: not run (interrupted: run the campaign again to finish it)")
     return results, errors
+
+
+def campaign_info(folder: Path) -> dict:
+    """A campaign folder's campaign.json, checked: its name, file and runs (each with an id)."""
+    path = Path(folder) / "campaign.json"
+    try:
+        info = json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise ReportError(f"{folder}: not a campaign folder (no readable campaign.json)") from err
+    ok = (isinstance(info, dict) and isinstance(info.get("name"), str) and isinstance(info.get("file"), str)
+          and isinstance(info.get("runs"), list)
+          and all(isinstance(r, dict) and isinstance(r.get("id"), str) for r in info["runs"]))
+    if not ok:
+        raise ReportError(f"{path}: not a campaign's index (it needs a name, a file and runs, each with an id)")
+    return info
 
 
 def settle_time(history: dict, band: float = 0.01) -> float | None:
@@ -401,7 +414,7 @@ def _plots(rows: list[dict], out_dir: Path) -> list[Path]:
     fig.suptitle("Per-pass error of the trusted estimates against each varied condition")
     fig.tight_layout()
     paths = [out_dir / "accuracy.png"]
-    fig.savefig(paths[0], dpi=90)
+    _savefig(fig, paths[0])
     plt.close(fig)
     coverage = coverage_by_condition(rows, REPORTED if any(r["method"] == REPORTED for r in rows) else "method_ii")
     if coverage:
@@ -415,9 +428,14 @@ def _plots(rows: list[dict], out_dir: Path) -> list[Path]:
         ax.set_title("2-sigma coverage of the reported payload per condition")
         fig.tight_layout()
         paths.append(out_dir / "coverage.png")
-        fig.savefig(paths[-1], dpi=90)
+        _savefig(fig, paths[-1])
         plt.close(fig)
     return paths
+
+
+def _savefig(fig, path: Path) -> None:
+    with files.replacing(path) as temporary:
+        fig.savefig(temporary, dpi=90, format="png")
 
 
 def _md_table(table: list[list[str]]) -> list[str]:
@@ -444,7 +462,12 @@ def write(out_dir: Path, campaign_name: str, thresholds: dict, passes_per_truck:
     changes = None
     if baseline is not None:
         baseline_results, _ = load_runs(baseline)
+        if not baseline_results:
+            raise ReportError(f"--baseline {baseline}: no finished run to compare against")
         changes = compare(rows, rows_of(baseline_results))
+        if not changes:
+            raise ReportError(f"--baseline {baseline}: no statistic both campaigns have (each needs 2 trusted passes "
+                              "of a method and plant)")
     plots = _plots(rows, out_dir) if rows else []
     methods = sorted({r["method"] for r in rows}, key=lambda m: (m != REPORTED, m))
     offsets = [(r["spec"]["mount_error_deg"], r["mount_offset_deg"], r["mount_offset_sigma_deg"]) for r in results
@@ -456,7 +479,7 @@ def write(out_dir: Path, campaign_name: str, thresholds: dict, passes_per_truck:
                                     "error_p95_deg": float(np.percentile([abs(o - m) for m, o, _ in offsets], 95)) if offsets else None,
                                     "within_2_sigma_percent": 100.0 * float(np.mean([abs(o - m) <= 2 * s for m, o, s in offsets])) if offsets else None},
                "baseline": {"dir": str(baseline), "changes": changes} if changes is not None else None}
-    (out_dir / "report.json").write_text(json.dumps(summary, indent=2) + "\n")
+    files.write_text(out_dir / "report.json", json.dumps(summary, indent=2) + "\n")
 
     verdict_line = (f"{len(verdicts) - len(breached)} of {len(verdicts)} thresholds hold"
                     + (f"; breached: {', '.join(v['threshold'] for v in verdicts if not v['holds'])}" if breached else "."))
@@ -491,7 +514,7 @@ def _write_markdown(path: Path, header, sections, details, plots) -> None:
         md += [f"## {title}", ""] + _md_table(table)
     if errors:
         md += ["## Failed runs", ""] + [f"- {e}" for e in errors] + [""]
-    path.write_text("\n".join(md))
+    files.write_text(path, "\n".join(md))
 
 
 
@@ -508,7 +531,7 @@ def _write_html(path: Path, header, sections, details, plots) -> None:
         body.append(f"<details><summary>{html.escape(title)}</summary>{_html_table(table)}</details>")
     if errors:
         body.append("<h2>Failed runs</h2><ul>" + "".join(f"<li>{html.escape(e)}</li>" for e in errors) + "</ul>")
-    path.write_text(
+    files.write_text(path,
         "<!doctype html><html><head><meta charset=utf-8><title>Campaign report</title><style>"
         "body{font-family:sans-serif;margin:2em}table{border-collapse:collapse;margin-bottom:1em}td,th{border:1px solid #ccc;"
         "padding:3px 8px;text-align:right;white-space:nowrap}table.verdict td:last-child{text-align:left;white-space:normal}"

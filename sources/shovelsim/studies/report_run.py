@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from shovelsim import files
 from shovelsim.sim import master
 from shovelsim.sim import scenario as scenario_mod
 
@@ -366,30 +367,15 @@ def print_table(s: dict) -> None:
         print("! flagged, untrusted: " + "; ".join(reasons))
 
 
-def prepare_out_dir(out_dir: Path) -> Path:
-    """Check, before any work, that ``out_dir`` can be written: not a file, its parent creatable and
-    writable. Returns a fresh staging folder beside it (see :func:`replace_out_dir`)."""
-    out_dir = Path(out_dir)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise scenario_mod.ScenarioError(f"--out {out_dir}: exists and is not a folder")
-    try:
-        out_dir.parent.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".partial", dir=out_dir.parent))
-    except OSError as err:
-        raise scenario_mod.ScenarioError(f"--out {out_dir}: cannot be written ({err.strerror or err})") from err
-    return staging
+RUN_FILES = {"results.csv", "summary.json", "motions.png", "rope_tension.png", "payload_estimates.png"}
 
 
-def replace_out_dir(staging: Path, out_dir: Path) -> None:
-    """Put the finished staging folder in place of ``out_dir`` whole: no stale file of an older run stays."""
-    out_dir = Path(out_dir)
-    old = None
-    if out_dir.exists():
-        old = out_dir.with_name(f".{out_dir.name}.old-{os.getpid()}")
-        out_dir.rename(old)
-    staging.rename(out_dir)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+def prepare_out_dir(out_dir: Path) -> tuple[Path, Path]:
+    """Check, before any work, that ``out_dir`` may be written: absent, empty or an earlier run's folder (a
+    symbolic link followed), its parent creatable. Returns the real folder and a fresh staging folder beside it
+    (see files.swap_in)."""
+    real = files.claim_folder(out_dir, "run", legacy=RUN_FILES)
+    return real, files.staging_beside(real, Path(out_dir))
 
 
 def run(path: Path, out_dir: Path | None = None, overrides: dict | None = None, progress: bool | None = None,
@@ -404,17 +390,18 @@ def run(path: Path, out_dir: Path | None = None, overrides: dict | None = None, 
     for line in plausibility_warnings(sc):
         print(f"warning: {line}", file=sys.stderr)
     out_dir = Path(out_dir) if out_dir else Path("out") / sc.name
-    staging = prepare_out_dir(out_dir)
+    real, staging = prepare_out_dir(out_dir)
     try:
         result = engines.run(sc, used, progress=progress)
         s = summary(result)
         write_csv(result, staging / "results.csv")
         (staging / "summary.json").write_text(json.dumps(s, indent=2) + "\n")
         plots = plot(result, staging)
+        files.mark(staging, "run", scenario=sc.name)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)  # the older run's folder stays as it was
         raise
-    replace_out_dir(staging, out_dir)
+    files.swap_in(staging, real, out_dir)
     print_table(s)
     print(f"engine: {used}" + ("" if used == "container" else f" ({engines.why_not_container(sc) or 'as asked'})"))
     print(f"wrote {out_dir / 'results.csv'}, {out_dir / 'summary.json'}, "
