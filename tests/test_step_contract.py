@@ -54,7 +54,7 @@ def refused_or_finite(fmu: Fmu, call) -> str:
 
 
 STEPS = {"negative": (0.0, -1.0), "zero": (0.0, 0.0), "nan": (0.0, math.nan), "inf": (0.0, math.inf),
-         "huge": (0.0, 1e9), "from another time": (1.0, 0.01), "nan time": (math.nan, 0.01)}
+         "from another time": (1.0, 0.01), "nan time": (math.nan, 0.01)}
 
 
 @pytest.mark.parametrize("case", STEPS)
@@ -66,6 +66,14 @@ def test_a_step_the_fmu_cannot_take_is_refused_with_a_reason(name, version, case
         assert refused_or_finite(fmu, lambda: fmu.step_from(t, h)) == "refused"
         logged = " ".join(fmu.log) + capfd.readouterr().err
         assert "DoStep" in logged  # which call refused, and why (the messages name the call first)
+
+
+@pytest.mark.parametrize("h", [1e9, 3600.0])
+@pytest.mark.parametrize("version", VERSIONS)
+@pytest.mark.parametrize("name", FMUS)
+def test_a_huge_step_returns_at_once_refused_or_with_finite_outputs(name, version, h):
+    with open_fmu(name, version) as fmu:
+        refused_or_finite(fmu, lambda: fmu.step(h))
 
 
 @pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf, 1e30, -1e30])

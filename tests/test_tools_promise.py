@@ -233,7 +233,7 @@ def test_the_operator_refuses_a_payload_no_dipper_holds_and_the_reason_reaches_t
     cycle.write_text(cycle.read_text().replace("1e9", "nan"))
     assert cli.main(["run", str(RIGID), "--set", f"operator.cycle_file={json.dumps(str(cycle))}",
                      "--out", str(tmp_path / "o")]) == 1
-    one_line_error(capsys, "need finite values", "cycle.csv:2")
+    one_line_error(capsys, "finite numbers", "cycle.csv:2")
 
 
 def test_report_refuses_folders_it_cannot_read(tmp_path, capsys):
@@ -354,4 +354,54 @@ def test_a_signal_ends_a_campaign_and_its_workers(tmp_path, how):
         started = [r for r in runs.iterdir()]
         assert len(started) <= 2 + sum((r / "result.json").exists() for r in started)  # no queued run started
         assert not [r for r in started if (r / campaign.RUNNING).exists()]
-    assert list((tmp_path / "tmp").iterdir()) == []
+    left = [p.name for p in (tmp_path / "tmp").iterdir()]
+    # after kill -9 only multiprocessing's own folder of the dead process (its fork server's socket) can stay
+    assert left == [] or how == "SIGKILL" and all(name.startswith("pymp-") for name in left), left
+
+
+def test_a_truncated_fmu_binary_is_refused_before_it_is_loaded(tmp_path, capsys):
+    import zipfile
+    from shovelsim.paths import fmu_path
+    broken = tmp_path / "LoadPinSensor.fmu"
+    with zipfile.ZipFile(fmu_path("LoadPinSensor")) as src, zipfile.ZipFile(broken, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            dst.writestr(item, data[:len(data) // 2] if item.filename.endswith(".so") else data)
+    sc = short_scenario(tmp_path, extra=f'[fmus.loadpin]\nfmu = "{broken}"\n')
+    for engine in ("master", "container"):  # loading it would kill the master's process with SIGBUS
+        assert cli.main(["run", str(sc), "--engine", engine, "--out", str(tmp_path / "o")]) == 1
+        one_line_error(capsys, "fmus.loadpin.fmu", "is truncated")
+
+
+def test_a_worker_that_crashes_costs_only_its_own_run(tmp_path):
+    """SIGSEGV to a worker mid-run, as a crash in an FMU's native code: the run is run again alone; when it dies
+    again it gets error.txt naming the signal; every other run finishes and the report is written."""
+    path = tmp_path / "c.toml"
+    path.write_text(SIGNAL_CAMPAIGN)
+    out = tmp_path / "o"
+    process = _start(["campaign", str(path), "--out", str(out), "--workers", "2"], tmp_path)
+    runs = out / "runs"
+
+    def running() -> list[Path]:
+        return [r for r in runs.iterdir() if (r / campaign.RUNNING).exists()] if runs.is_dir() else []
+
+    def pid_of(run: Path) -> int | None:
+        try:
+            return int((run / campaign.RUNNING).read_text())
+        except (OSError, ValueError):
+            return None
+    _wait_for(lambda: running())
+    first = running()[0]
+    crashed = pid_of(first)
+    os.kill(crashed, signal.SIGSEGV)
+    # run again, alone, by a new worker: its pid in the run's marker
+    _wait_for(lambda: pid_of(first) not in (None, crashed) and _alive(pid_of(first)), 120.0)
+    assert len([r for r in running() if pid_of(r) and _alive(pid_of(r))]) == 1
+    os.kill(pid_of(first), signal.SIGSEGV)
+    _, err = process.communicate(timeout=300)
+    assert process.returncode == 1, err  # a run failed
+    assert "killed by SIGSEGV" in (first / "error.txt").read_text()
+    others = [r for r in runs.iterdir() if r != first]
+    assert len(others) == 5 and all((r / "result.json").is_file() for r in others)
+    report = json.loads((out / "report.json").read_text())
+    assert report["runs"] == 5 and len(report["failed_runs"]) == 1

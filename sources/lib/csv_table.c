@@ -81,8 +81,10 @@ bool csv_read(const char *path, const char *header, CsvTable *table, char *error
         while (ok && (*p == ' ' || *p == '\r' || *p == '\n')) p++;
         if (ok && *p != '\0') ok = false;
         if (!ok) {
-            snprintf(error, (size_t)error_size, "%s:%d: not a row of %d numbers for '%s': %.60s", path, line_no,
-                     table->n_cols, header, line);
+            int shown = (int)strcspn(line, "\r\n"); /* the row without its line end: the message is one line */
+            if (shown > 60) shown = 60;
+            snprintf(error, (size_t)error_size, "%s:%d: not a row of %d finite numbers for '%s': %.*s", path,
+                     line_no, table->n_cols, header, shown, line);
             break;
         }
         table->line[r] = line_no;

@@ -62,7 +62,7 @@ errors = []  # what the contained FMUs logged at error level ("operator.fmu: ...
 def log(env, instance, status, category, message):
     text = message.decode(errors="replace") if isinstance(message, bytes) else str(message)
     if status >= 3 and not text.endswith("Solver configure...."):
-        errors.append(text)
+        errors.append(" ".join(text.split()))  # one line: a message may end in a table's row and its newline
 
 
 KIND = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean"}
@@ -82,7 +82,7 @@ def checked(name, status):
 unzipdir = None
 try:
     md = fmpy.read_model_description(job["fmu"])
-    unzipdir = fmpy.extract(job["fmu"])
+    unzipdir = fmpy.extract(job["fmu"], job["unzipdir"])  # inside the parent's scratch folder, which it removes
     fmu = fmpy.instantiate_fmu(unzipdir, md, fmi_type="CoSimulation", logger=log)
     started = time.perf_counter()
     fmu.setupExperiment(startTime=0.0)
@@ -265,7 +265,8 @@ def run_container(sc: Scenario) -> master.Result:
     with tempfile.TemporaryDirectory(prefix="shovelsim-run-") as folder:
         out = Path(folder) / "record.npz"
         job = {"fmu": str(fmu), "stop_time": sc.stop_time, "step": max(s.step for s in sc.fmus.values()),
-               "interval": sc.record_interval, "names": names, "start_values": _start_values(sc), "out": str(out)}
+               "interval": sc.record_interval, "names": names, "start_values": _start_values(sc), "out": str(out),
+               "unzipdir": str(Path(folder) / "fmu")}
         child = subprocess.Popen([sys.executable, "-c", _CHILD, json.dumps(job)], stdout=subprocess.PIPE,
                                  stderr=subprocess.PIPE, text=True, preexec_fn=_die_with_parent)
         limit = max(600.0, 20.0 * sc.stop_time)

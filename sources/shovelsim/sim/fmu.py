@@ -24,6 +24,40 @@ class FmuError(ShovelsimError, RuntimeError):
     pass
 
 
+def binary_problem(fmu_file: Path, model_identifier: str, fmi_version: int) -> str | None:
+    """Why this machine could not load the FMU's binary, found before loading it (a truncated library crashes
+    the loading process with SIGBUS): none for this platform, not a shared library, or shorter than its own
+    ELF headers say. None when it looks loadable."""
+    import struct
+    import sys
+    import zipfile
+
+    import fmpy
+    folder = fmpy.platform if fmi_version == 2 else fmpy.platform_tuple
+    name = f"binaries/{folder}/{model_identifier}{fmpy.sharedLibraryExtension}"
+    with zipfile.ZipFile(fmu_file) as zf:
+        try:
+            info = zf.getinfo(name)
+        except KeyError:
+            have = sorted({n.split("/")[1] for n in zf.namelist() if n.startswith("binaries/") and n.count("/") >= 2})
+            return f"has no binary for this platform ({name}; it has {', '.join(have) or 'none'})"
+        if not sys.platform.startswith("linux"):
+            return None
+        with zf.open(info) as f:
+            head = f.read(64)
+    if len(head) < 64 or head[:4] != b"\x7fELF":
+        return f"{name} is not a shared library (no ELF header)"
+    order = "<" if head[5] == 1 else ">"
+    if head[4] == 2:  # 64-bit
+        (table,), (entry, count) = struct.unpack_from(order + "Q", head, 0x28), struct.unpack_from(order + "HH", head, 0x3A)
+    else:
+        (table,), (entry, count) = struct.unpack_from(order + "I", head, 0x20), struct.unpack_from(order + "HH", head, 0x2E)
+    end = table + entry * count
+    if info.file_size < end:
+        return f"{name} is truncated: {info.file_size} bytes, its headers need {end}"
+    return None
+
+
 def kind(var) -> str:
     """A variable's type by its FMI 2 name (FMI 3's Float64 is Real, Int32 Integer): the one place the two
     versions' type names meet."""

@@ -44,7 +44,7 @@ from fmpy import read_model_description
 from shovelsim.errors import ShovelsimError
 from shovelsim.paths import ROOT, fmu_path
 from shovelsim.codegen.fmi_interface import TOOL
-from shovelsim.sim.fmu import kind
+from shovelsim.sim.fmu import binary_problem, kind
 
 
 SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")  # a name that is one folder, never a path
@@ -408,10 +408,12 @@ def _fmu_spec(instance: str, spec, base: float, path: Path) -> FmuSpec:
     params = dict(_require(spec, "parameters", dict, where, path)) if "parameters" in spec else {}
     try:  # validated here with the project's own checks, so that a problem names the scenario key
         stat = fmu_file.stat()
-        variables, required, groups = _declarations(str(fmu_file.resolve()), stat.st_mtime_ns, stat.st_size)
+        variables, required, groups, problem = _declarations(str(fmu_file.resolve()), stat.st_mtime_ns, stat.st_size)
     except Exception as err:
         raise ScenarioError(f"{path}: {where}fmu: {fmu_file} has no readable modelDescription.xml: "
                             f"{(str(err) or type(err).__name__).splitlines()[0]}") from err
+    if problem:
+        raise ScenarioError(f"{path}: {where}fmu: {fmu_file.name} {problem}")
     for pname, value in params.items():
         var = variables.get(pname)
         if var is None:
@@ -424,11 +426,13 @@ def _fmu_spec(instance: str, spec, base: float, path: Path) -> FmuSpec:
 
 
 @functools.lru_cache(maxsize=64)
-def _declarations(fmu_file: str, modified_ns: int, size: int) -> tuple[dict, set, dict]:
-    """An FMU's variables by name, its required inputs and connector groups, read once per version of the file
-    (its path, modification time and size): a campaign loads its scenario for every run."""
+def _declarations(fmu_file: str, modified_ns: int, size: int) -> tuple[dict, set, dict, str | None]:
+    """An FMU's variables by name, its required inputs, connector groups and why its binary could not load here
+    (fmu.binary_problem), read once per version of the file (its path, modification time and size): a campaign
+    loads its scenario for every run."""
     md = read_model_description(fmu_file, validate=False)
-    return ({v.name: v for v in md.modelVariables}, *fmu_annotations(Path(fmu_file)))
+    problem = binary_problem(Path(fmu_file), md.coSimulation.modelIdentifier, int(md.fmiVersion[0]))
+    return ({v.name: v for v in md.modelVariables}, *fmu_annotations(Path(fmu_file)), problem)
 
 
 def _wiring(doc: dict, fmus: dict, path: Path) -> list[Connection]:

@@ -451,22 +451,41 @@ def _worker_start(parent: int) -> None:
     import signal
     import threading
     import time
-    from shovelsim.errors import raise_on_termination
+    from shovelsim.errors import Terminated
 
+    def terminated(number, frame):
+        # the run's cleanup unwinds from here; a worker blocked beyond it (writing a result nobody reads any more:
+        # it holds that pipe's other end itself) ends anyway
+        timer = threading.Timer(WORKER_GRACE, os._exit, args=(128 + number,))
+        timer.daemon = True
+        timer.start()
+        raise Terminated(number)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    raise_on_termination()
+    signal.signal(signal.SIGTERM, terminated)
 
     def watch():
-        while True:
+        while _process_alive(parent):
             time.sleep(0.5)
-            try:
-                os.kill(parent, 0)
-            except ProcessLookupError:
-                os.kill(os.getpid(), signal.SIGTERM)
-                return
-            except PermissionError:
-                pass
+        os.kill(os.getpid(), signal.SIGTERM)
     threading.Thread(target=watch, daemon=True, name="parent-watch").start()
+
+
+WORKER_GRACE = 5.0  # [s] a terminated worker's cleanup, before it exits regardless
+
+
+def _process_alive(pid: int) -> bool:
+    """Whether process pid runs (a zombie, dead but not yet reaped by its parent, does not)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
+    except OSError:
+        return True  # no /proc: kill's answer stands
 
 
 def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: str, engine: str = "auto") -> dict:
