@@ -50,7 +50,7 @@ static bool load_cycle(Instance *inst, const char *path, double payload_limit)
         /* written so that NaN fails every comparison */
         if (!finite || !(c[1] >= 0.0 && c[1] <= payload_limit) || !(c[2] > 0.0) || !(c[3] >= 0.0) || !(c[6] > 0.0) ||
             !(fabs(c[4]) <= 360.0)) {
-            fmu_error(inst, "%s:%d: need finite values, 0 <= payload_kg <= %g (payload_limit), dig_s > 0, "
+            fmu_error(inst, "cycle table %s:%d: need finite values, 0 <= payload_kg <= %g (payload_limit), dig_s > 0, "
                             "dig_resistance_N >= 0, dump_s > 0 and |swing_deg| <= 360.", path, csv.line[r],
                       payload_limit);
             return false;

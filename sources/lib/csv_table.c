@@ -30,7 +30,8 @@ static bool read_field(const char **p, double *value)
     char *end;
     errno = 0;
     *value = strtod(*p, &end);
-    if (end == *p || errno == ERANGE || !isfinite(*value)) return false;
+    /* an overflow is no number; an underflow (5e-324) is the tiny number it reads as */
+    if (end == *p || (errno == ERANGE && fabs(*value) > 1.0) || !isfinite(*value)) return false;
     *p = end;
     return true;
 }

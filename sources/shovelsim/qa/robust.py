@@ -4,7 +4,8 @@
    initialise, step, FMU state get/set/serialize/deserialize, reset, free; three instances, three
    rounds): zero errors, zero leaks;
 2. the truck-loading closed loop for 30 s with all C FMUs built with AddressSanitizer and UBSan;
-3. the atheris fuzzer (shovelsim.qa.fuzz) on every C FMU for 30 s each: no crash, no non-finite output.
+3. the atheris fuzzer (shovelsim.qa.fuzz) on every C FMU for 30 s each: no crash, no non-finite output;
+4. the generated-input fuzzer (shovelsim.qa.fuzz_inputs) over 10,000 scenario, campaign, cycle and --set documents.
 """
 
 from __future__ import annotations
@@ -111,7 +112,20 @@ def main() -> int:
     for text in fuzz_failures:
         print(text)
     failures += len(fuzz_failures)
+    failures += _fuzz_inputs(10_000)
     return 1 if failures else 0
+
+
+def _fuzz_inputs(total: int) -> int:
+    """The generated-input fuzzer (shovelsim.qa.fuzz_inputs) over ``total`` documents: 0, or 1 on a failure."""
+    from shovelsim.qa import fuzz_inputs
+    try:
+        fuzz_inputs.main([str(total)])
+    except Exception as err:  # hypothesis has printed the falsifying example
+        print(f"fuzzing generated inputs: FAILED\n{err}")
+        return 1
+    print(f"fuzzing generated inputs ({total} documents): ok")
+    return 0
 
 
 if __name__ == "__main__":

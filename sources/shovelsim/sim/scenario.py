@@ -252,6 +252,8 @@ def _connect(src: str, out: str, dst: str, inp: str, connections: list, path: Pa
 
 
 def _multiple(step: float, base: float) -> int | None:
+    if not step / base < 2**53:  # beyond, no integer multiple is exact (and inf or NaN has none)
+        return None
     ratio = round(step / base)
     return ratio if ratio >= 1 and abs(ratio * base - step) <= 1e-9 * step else None
 
@@ -341,6 +343,7 @@ def load(path: str | Path, overrides: dict | None = None) -> Scenario:
     base = _finite_positive(_require(head, "base_step", (int, float), "scenario.", path), "scenario.base_step", path)
     record_interval = _finite_positive(_require(head, "record_interval", (int, float), "scenario.", path)
                                        if "record_interval" in head else base, "scenario.record_interval", path)
+    description = _require(head, "description", str, "scenario.", path) if "description" in head else ""
     if "truck_target" in head:
         _finite_positive(_require(head, "truck_target", (int, float), "scenario.", path), "scenario.truck_target", path)
     if _multiple(record_interval, base) is None:
@@ -384,7 +387,7 @@ def load(path: str | Path, overrides: dict | None = None) -> Scenario:
         raise ScenarioError(f"{path}: record: {len(record)} variables every {record_interval:g} s over {stop_time:g} s "
                             f"are {size / 2**30:.3g} GiB, more than the {MAX_RECORD_BYTES / 2**30:.0f} GiB a run "
                             "holds: record fewer variables or a longer record_interval")
-    return Scenario(path, name, head.get("description", ""), stop_time, base, record_interval, fmus, connections,
+    return Scenario(path, name, description, stop_time, base, record_interval, fmus, connections,
                     record, doc, _roles(head, fmus, path))
 
 

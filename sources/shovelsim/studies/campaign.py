@@ -61,7 +61,7 @@ import numpy as np
 from tqdm import tqdm
 
 from shovelsim.errors import ShovelsimError
-from shovelsim.sim.scenario import SAFE_NAME
+from shovelsim.sim.scenario import SAFE_NAME, _short
 
 PASS_VARIABLES = ("payload_kg", "swing_deg", "brake_in_swing", "dig_resistance_N")
 RUN_VARIABLES = ("mount_error_deg", "noise_seed", "plant", "noise_rms")
@@ -272,6 +272,12 @@ def load(path: str | Path) -> Campaign:
     if unknown:
         raise CampaignError(f"{path}: {unknown[0]}: unknown key (expected campaign, vary, thresholds)")
 
+    known = {"name", "scenario", "runs", "seed", "stop_time", "passes_per_truck", "passes_per_run", "lead_in_swings",
+             "sampling"}
+    unknown = sorted(set(head) - known)
+    if unknown:  # a misspelt key would silently be its default
+        raise CampaignError(f"{path}: campaign.{unknown[0]}: unknown key (expected one of {', '.join(sorted(known))})")
+
     def need(key, kind, default=None):
         if key not in head and default is None:
             raise CampaignError(f"{path}: campaign.{key} is missing")
@@ -301,22 +307,22 @@ def load(path: str | Path) -> Campaign:
     else:
         runs = need("runs", int)
     if not 1 <= runs <= MAX_RUNS:
-        raise CampaignError(f"{path}: campaign.runs must be 1..{MAX_RUNS}, not {runs:.3g}")
+        raise CampaignError(f"{path}: campaign.runs must be 1..{MAX_RUNS}, not {_short(runs)}")
     passes_per_run = need("passes_per_run", int, 1)
     if not 1 <= passes_per_run <= MAX_PASSES_PER_RUN:
         raise CampaignError(f"{path}: campaign.passes_per_run must be 1..{MAX_PASSES_PER_RUN} (the Operator's cycle "
-                            f"table), not {passes_per_run:.3g}")
+                            f"table), not {_short(passes_per_run)}")
     lead_in_swings = need("lead_in_swings", int, 0)
     if not 0 <= lead_in_swings <= MAX_LEAD_IN_SWINGS:
         raise CampaignError(f"{path}: campaign.lead_in_swings must be 0 or more, at most {MAX_LEAD_IN_SWINGS}, not "
-                            f"{lead_in_swings:.3g}")
+                            f"{_short(lead_in_swings)}")
     seed = need("seed", int, 1)
     if not 0 <= seed < 2**63:
-        raise CampaignError(f"{path}: campaign.seed must be 0 or more (below 2**63), not {seed:.3g}")
+        raise CampaignError(f"{path}: campaign.seed must be 0 or more (below 2**63), not {_short(seed)}")
     passes_per_truck = need("passes_per_truck", int, 4)
     if not 1 <= passes_per_truck <= MAX_PASSES_PER_RUN:
         raise CampaignError(f"{path}: campaign.passes_per_truck must be 1..{MAX_PASSES_PER_RUN}, not "
-                            f"{passes_per_truck:.3g}")
+                            f"{_short(passes_per_truck)}")
     from shovelsim.sim.scenario import as_float
     stop_time = as_float(need("stop_time", (int, float), STOP_TIME_PER_PASS * passes_per_run))
     if not (math.isfinite(stop_time) and 0 < stop_time <= 24 * 3600.0):
