@@ -182,7 +182,7 @@ def test_bad_command_line_numbers_are_one_line(tmp_path, capsys):
 @pytest.mark.parametrize("text, key", [
     ("[scenario]\nstop_time = 1e308", "scenario.stop_time"),
     ("[scenario]\nstop_time = " + "1" * 400, "scenario.stop_time"),
-    ("[scenario]\nbase_step = 1e-300", "scenario.stop_time"),
+    ("[scenario]\nbase_step = 1e-300", "base_step"),
     ("[scenario]\nrecord_interval = 500.0", "scenario.record_interval"),
     ("[fmus.plant]\nstep = nan", "fmus.plant.step"),
     ("[fmus.plant]\nstep = inf", "fmus.plant.step"),

@@ -24,6 +24,16 @@ class FmuError(ShovelsimError, RuntimeError):
     pass
 
 
+def is_python_fmu(fmu_file: Path) -> bool:
+    """A Python FMU (pythonfmu, pythonfmu3): its resources name the slave's module."""
+    import zipfile
+    try:
+        with zipfile.ZipFile(fmu_file) as zf:
+            return "resources/slavemodule.txt" in zf.namelist()
+    except (OSError, zipfile.BadZipFile):
+        return False
+
+
 def binary_problem(fmu_file: Path, model_identifier: str, fmi_version: int) -> str | None:
     """Why this machine could not load the FMU's binary, found before loading it (a truncated library crashes
     the loading process with SIGBUS): none for this platform, not a shared library, or shorter than its own

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from tqdm import tqdm
 
-from shovelsim.sim.fmu import Fmu, FmuError, kind
+from shovelsim.sim.fmu import Fmu, FmuError, is_python_fmu, kind
 from shovelsim.sim.scenario import Scenario, ScenarioError
 
 
@@ -65,7 +65,9 @@ def run(scenario: Scenario, progress: bool | None = None) -> Result:
     try:
         for name, spec in scenario.fmus.items():
             try:
-                fmus[name] = Fmu(spec.path, parameters=spec.parameters, instance_name=name)
+                # a Python FMU passes its errors to the importer only with logging on (Fmu)
+                fmus[name] = Fmu(spec.path, parameters=spec.parameters, instance_name=name,
+                                 logging=is_python_fmu(spec.path))
             except FmuError as err:
                 raise ScenarioError(f"{scenario.path}: fmus.{name}: {err}") from err
         plan = _Plan(scenario, fmus)

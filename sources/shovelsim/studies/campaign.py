@@ -450,14 +450,26 @@ def read_result(run_dir: Path) -> dict | None:
     return result if ok else None
 
 
-def _worker_start(parent: int) -> None:
+_WORKER = {}  # in a worker process: the campaign's process id and the scratch folder it gave
+
+
+def _worker_start(parent: int, scratch: str) -> None:
     """A local worker process: Ctrl-C is the campaign's to handle (the terminal sends it to every process of the
     group, and a worker that took it would start its next queued run); SIGTERM ends the run in hand with its
-    cleanup; and the worker ends itself that way once the campaign's process is gone (even after kill -9)."""
+    cleanup; and the worker ends itself that way once the campaign's process is gone (even after kill -9). Its
+    temporary files go into the campaign's scratch folder, which the campaign removes (or, when the campaign's
+    process is gone, the worker)."""
+    import atexit
     import signal
+    import tempfile
     import threading
     import time
     from shovelsim.errors import Terminated
+
+    _WORKER.update(parent=parent, scratch=scratch)
+    os.environ["TMPDIR"] = scratch  # the container's child too
+    tempfile.tempdir = scratch
+    atexit.register(_orphan_cleanup)
 
     def terminated(number, frame):
         # the run's cleanup unwinds from here; a worker blocked beyond it (writing a result nobody reads any more:
@@ -477,6 +489,13 @@ def _worker_start(parent: int) -> None:
 
 
 WORKER_GRACE = 5.0  # [s] a terminated worker's cleanup, before it exits regardless
+
+
+def _orphan_cleanup() -> None:
+    """In a worker whose campaign process is gone: remove the campaign's scratch folder (nobody else will)."""
+    import shutil
+    if _WORKER and not _process_alive(_WORKER["parent"]):
+        shutil.rmtree(_WORKER["scratch"], ignore_errors=True)
 
 
 def _process_alive(pid: int) -> bool:
@@ -553,6 +572,7 @@ def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: str, engi
     except KeyboardInterrupt:  # SIGTERM in a worker (Terminated): this run's cleanup has run; the worker ends
         if multiprocessing.parent_process() is not None:
             (run_dir / RUNNING).unlink(missing_ok=True)
+            _orphan_cleanup()
             os._exit(143)
         raise
     except Exception as err:  # one failing run is reported, the others go on
@@ -645,18 +665,30 @@ def _run_local(args: list[tuple], workers: int, collect) -> None:
     """The runs on local worker processes. A worker that dies (a crash in an FMU's native code) takes only its
     own run: the runs it held are run again one at a time, the one that dies again gets error.txt with the
     signal, and the others go on. Ctrl-C or SIGTERM ends the workers, their runs' cleanup done."""
-    from concurrent.futures.process import BrokenProcessPool
+    import shutil
+    import tempfile
 
     # Workers from a fork server, never forked from this process: its threads (a progress bar's, a Dask
     # client's) and loaded FMU libraries must not be copied into a child mid-use.
     context = multiprocessing.get_context("forkserver")
     context.set_forkserver_preload(["shovelsim.studies.campaign"])
     queue, suspects = list(args), []
+    scratch = tempfile.mkdtemp(prefix="shovelsim-campaign-")  # the workers' temporary files, removed here
+    try:
+        _run_pools(context, queue, suspects, workers, collect, scratch)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _run_pools(context, queue: list, suspects: list, workers: int, collect, scratch: str) -> None:
+    """_run_local's pools: the queue on ``workers`` processes, a crashed worker's runs one at a time."""
+    from concurrent.futures.process import BrokenProcessPool
+
     while queue or suspects:
         alone = bool(suspects)  # a run held by a crashed worker: alone in a pool, so that a crash is its own
         batch = [suspects.pop(0)] if alone else queue
         pool = concurrent.futures.ProcessPoolExecutor(max_workers=1 if alone else workers, mp_context=context,
-                                                      initializer=_worker_start, initargs=(os.getpid(),))
+                                                      initializer=_worker_start, initargs=(os.getpid(), scratch))
         try:
             futures = {pool.submit(run_one, *a): a for a in batch}
             processes = dict(getattr(pool, "_processes", None) or {})
