@@ -404,20 +404,23 @@ def test_a_125_t_overload_is_estimated_within_one_percent_and_the_range_edge_is_
 
 @pytest.mark.parametrize("brake", [False, True])
 def test_the_reported_payload_falls_back_to_motor_current_on_a_wire_break(tmp_path, brake):
-    """The x loop's wire breaks in the loaded swing: the reported payload (Method II's estimator) restarts its
-    bank on motor current; with the brake free that is trusted, with the brake set it is flagged."""
+    """The x loop's wire breaks in the loaded swing: Method II's estimator restarts its bank on motor current, which
+    sees only the swing's rest: flagged (64). The reported payload is then the motor-current estimator's beside
+    it, which saw the whole swing: trusted with the brake free; with the brake set every estimate is flagged."""
     sc = single_pass_scenario(tmp_path, 80000.0, brake=brake)
     sc.fmus["loadpin"].parameters["wire_break_time_x"] = 11.0  # about 2 s into the loaded swing
     result = master.run(sc, progress=False)
     (row,) = report_run.passes(result)
     assert row["swing_start_s"] < 11.0 < row["swing_end_s"] - 3.0
     reported = row["reported"]
-    assert reported["from"] == "method_ii" and reported["method"] == "motor current"
-    assert reported["flags"] & 16  # the load pin failed: motor current
+    own = row["estimates"]["method_ii"]
+    assert own["method"] == "motor current" and own["flags"] & 16 and own["flags"] & 64 and own["flagged"]
+    assert "the input changed mid-swing: only the swing's rest seen" in own["flag_reasons"]
     if brake:
-        assert reported["flagged"] and reported["flags"] & 2
+        assert reported["from"] == "method_ii" and reported["flagged"] and reported["flags"] & 2
         assert report_run.summary(result)["truck"]["reported"]["untrusted_passes"] == 1
     else:
+        assert reported["from"] == "motor_current" and reported["replaces"] == "method_ii"
         assert not reported["flagged"] and abs(reported["error_percent"]) < 2.0, reported
         assert report_run.summary(result)["truck"]["reported"]["untrusted_passes"] == 0
 

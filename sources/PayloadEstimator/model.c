@@ -36,8 +36,11 @@ enum { METHOD_MOTOR_CURRENT = 1, METHOD_II = 2, METHOD_III = 3 };
 enum { STATUS_OK = 0, STATUS_HELD = 1, STATUS_BRAKE = 2, STATUS_INVALID = 3, STATUS_NUMERIC = 4, STATUS_FALLBACK = 5,
        STATUS_EDGE = 6 };
 /* pass_flags: what happened in a loaded swing; PASS_UNTRUSTED ones keep the pass out of the truck total. */
-enum { PASS_HELD = 1, PASS_BRAKE = 2, PASS_INVALID = 4, PASS_NUMERIC = 8, PASS_FALLBACK = 16, PASS_EDGE = 32 };
-#define PASS_UNTRUSTED (PASS_BRAKE | PASS_EDGE)
+enum { PASS_HELD = 1, PASS_BRAKE = 2, PASS_INVALID = 4, PASS_NUMERIC = 8, PASS_FALLBACK = 16, PASS_EDGE = 32,
+       PASS_PARTIAL = 64 };
+/* PASS_PARTIAL: the input changed mid-swing and the bank restarted: a narrow sigma over the swing's rest, which
+ * can be far off (tens of tonnes with a bouncing rope late in the swing), must not be trusted as the pass's. */
+#define PASS_UNTRUSTED (PASS_BRAKE | PASS_EDGE | PASS_PARTIAL)
 enum { BANK_PASS = 0, BANK_TARE = 1 };
 enum { TARE_OFF = 0, TARE_OWN = 1, TARE_FROM_INPUT = 2 };
 enum { TARE_NONE = 0, TARE_CONVERGING = 1, TARE_CONVERGED = 2, TARE_DRIFTED = 3 };
@@ -944,6 +947,7 @@ static void process_sample(Instance *inst, double dt)
         /* The input changed (the load pin failed for good): likelihoods under another input model do not
          * compare, so the bank restarts on the new one; the pass's estimate comes from the rest of the swing. */
         s->bank_method = u.method;
+        s->swing_flags |= PASS_PARTIAL;
         reset_bank(inst, z, r_diag, s->bank_mode);
     } else if (s->bank_running) {
         update_bank(inst, &u, z, r_diag, m, dt);

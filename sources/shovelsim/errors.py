@@ -23,3 +23,14 @@ def raise_on_termination() -> None:
         raise Terminated(number)
     for number in (signals.SIGTERM, signals.SIGHUP):
         signals.signal(number, handler)
+
+
+def exit_reason(code: int) -> str:
+    """A child process's exit code in words: "exit 1", "killed by SIGSEGV" (a negative code is the signal's)."""
+    import signal as signals
+    if code >= 0:
+        return f"exit {code}"
+    try:
+        return f"killed by {signals.Signals(-code).name}"
+    except ValueError:
+        return f"killed by signal {-code}"

@@ -154,43 +154,35 @@ def assert_answer(path: Path, key: str, never_valid: bool, code: int, err: str) 
         assert leaf in err or key.split(".")[0] in err, (key, err)
 
 
-def fuzz_scenarios(examples: int, folder: Path, derandomize: bool = False) -> None:
-    base = _document(SCENARIO)
-    base["extends"] = str(SCENARIO)  # the shipped file itself, so that every FMU path and cycle resolves
-    base.pop("fmus", None)
-    base.pop("wiring", None)
-    base.pop("record", None)
-    full = _document(SCENARIO)
-
+def _fuzz_documents(examples: int, strategy, folder: Path, name: str, derandomize: bool) -> None:
+    """Each drawn (document, key, never valid) written to folder/name and checked (assert_answer)."""
     @settings(max_examples=examples, deadline=None, derandomize=derandomize, database=None,
               suppress_health_check=list(HealthCheck))
-    @given(st.one_of(mutations(full), mutations(base)))
+    @given(strategy)
     def one(change):
         doc, key, never_valid = change
-        path = _write(doc, folder, "scenario.toml")
+        path = _write(doc, folder, name)
         if path is None:
             return
         code, err = check(["check", str(path)])
         assert_answer(path, key, never_valid, code, err)
     one()
+
+
+def fuzz_scenarios(examples: int, folder: Path, derandomize: bool = False) -> None:
+    """The shipped scenario with one change, and a scenario that extends it with one change."""
+    full = _document(SCENARIO)
+    base = {key: value for key, value in full.items() if key not in ("fmus", "wiring", "record")}
+    base["extends"] = str(SCENARIO)  # the shipped file itself, so that every FMU path and cycle resolves
+    _fuzz_documents(examples, st.one_of(mutations(full), mutations(base)), folder, "scenario.toml", derandomize)
 
 
 def fuzz_campaigns(examples: int, folder: Path, derandomize: bool = False) -> None:
+    """The default campaign (3 runs, its scenario by absolute path) with one change."""
     doc = _document(CAMPAIGN)
     doc["campaign"]["scenario"] = str(CAMPAIGN.parent / doc["campaign"]["scenario"])
     doc["campaign"]["runs"] = 3
-
-    @settings(max_examples=examples, deadline=None, derandomize=derandomize, database=None,
-              suppress_health_check=list(HealthCheck))
-    @given(mutations(doc))
-    def one(change):
-        changed, key, never_valid = change
-        path = _write(changed, folder, "campaign.toml")
-        if path is None:
-            return
-        code, err = check(["check", str(path)])
-        assert_answer(path, key, never_valid, code, err)
-    one()
+    _fuzz_documents(examples, mutations(doc), folder, "campaign.toml", derandomize)
 
 
 SET_KEYS = ["plant.payload_mass", "plant.dipper_mass", "loadpin.noise_rms", "loadpin.seed", "loadpin.mount_angle",

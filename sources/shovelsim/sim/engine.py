@@ -31,6 +31,7 @@ import numpy as np
 
 from shovelsim.sim import export_fmu
 from shovelsim.sim import master
+from shovelsim.errors import exit_reason
 from shovelsim.paths import BUILD
 from shovelsim.sim.scenario import Scenario, ScenarioError
 
@@ -228,16 +229,6 @@ def _end(child: subprocess.Popen, grace: float = 5.0) -> None:
             child.communicate()
 
 
-def _exit_text(code: int) -> str:
-    import signal
-    if code < 0:
-        try:
-            return f"killed by {signal.Signals(-code).name}"
-        except ValueError:
-            return f"killed by signal {-code}"
-    return f"exit {code}"
-
-
 FMU_REPORT = re.compile(r"^fmi[23] \w+: ")  # "fmi2 ShovelPlantExudyn: fmi2DoStep: ...": plant_fmu.report
 
 
@@ -279,7 +270,7 @@ def run_container(sc: Scenario) -> master.Result:
             _end(child)
             raise
         if child.returncode != 0 or not out.exists():
-            raise ScenarioError(f"{sc.path}: the FMU container's run failed ({_exit_text(child.returncode)}): "
+            raise ScenarioError(f"{sc.path}: the FMU container's run failed ({exit_reason(child.returncode)}): "
                                 f"{_child_reason(stderr)}")
         with np.load(out) as data:
             record = {key: data[key] for key in data.files}

@@ -60,7 +60,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from shovelsim.errors import ShovelsimError
+from shovelsim.errors import ShovelsimError, exit_reason
 from shovelsim.sim.scenario import SAFE_NAME, _short
 
 PASS_VARIABLES = ("payload_kg", "swing_deg", "brake_in_swing", "dig_resistance_N")
@@ -711,22 +711,12 @@ def _run_pools(context, queue: list, suspects: list, workers: int, collect, scra
                 (suspects if (Path(a[3]) / RUNNING).exists() else queue).append(a)
         elif broken:
             codes = [p.exitcode for p in processes.values() if p.exitcode]
-            how = _death(codes[0]) if codes else "died"
+            how = f"ended ({exit_reason(codes[0])})" if codes else "died"
             spec, run_dir = broken[0][2], Path(broken[0][3])
-            (run_dir / "error.txt").write_text(f"WorkerDied: the run's process {how} (a crash in an FMU's native "
-                                               "code); the other runs went on\n")
+            (run_dir / "error.txt").write_text(f"WorkerDied: the run's process {how}, a crash in an FMU's native "
+                                               "code; the other runs went on\n")
             (run_dir / RUNNING).unlink(missing_ok=True)
             collect([{"spec": spec, "error": f"WorkerDied: the run's process {how}"}])
-
-
-def _death(code: int) -> str:
-    import signal
-    if code < 0:
-        try:
-            return f"was killed by {signal.Signals(-code).name}"
-        except ValueError:
-            return f"was killed by signal {-code}"
-    return f"exited with {code}"
 
 
 def _stop_workers(pool, grace: float = 10.0) -> None:

@@ -28,8 +28,9 @@ METHODS = {1: "motor current", 2: "Method II", 3: "Method III"}
 # The PayloadEstimator's pass_flags bits (interface description).
 PASS_FLAGS = {1: "held load-pin value used", 2: "hoist brake set with the drive torque as input",
               4: "invalid measurements skipped", 8: "a filter restarted", 16: "load pin failed: motor current",
-              32: "at the edge of the hypothesis range"}
-UNTRUSTED_REASONS = (PASS_FLAGS[2], PASS_FLAGS[32], "untrusted input")
+              32: "at the edge of the hypothesis range", 64: "the input changed mid-swing: only the swing's rest seen"}
+PARTIAL = 64
+UNTRUSTED_REASONS = (PASS_FLAGS[2], PASS_FLAGS[32], PASS_FLAGS[64], "untrusted input")
 LOADED_SWING = 2
 EDGE = 0.5  # [s] left out at both ends of a swing when comparing tensions (FIR delay, transients)
 
@@ -163,8 +164,21 @@ def passes(result: master.Result) -> list[dict]:
     reported = result.scenario.raw["scenario"].get("reported")
     for row in out:
         if reported in row["estimates"]:
-            row["reported"] = {"from": reported, **row["estimates"][reported]}
+            row["reported"] = reported_entry(row["estimates"], reported)
     return out
+
+
+def reported_entry(estimates: dict, reported: str) -> dict:
+    """The pass's reported payload: the ``reported`` estimator's; but where its bank restarted mid-swing (the load
+    pin failed for good: flag 64, untrusted), the first other estimator's that saw the whole swing and is trusted
+    (the motor-current estimator beside it), with ``replaces`` saying whose it stands for. Else the flagged one."""
+    own = estimates[reported]
+    if own.get("flags", 0) & PARTIAL:
+        for name, entry in estimates.items():
+            if name != reported and entry.get("payload_estimate") is not None and not entry.get("flagged", True) \
+                    and not entry.get("flags", 0) & PARTIAL:
+                return {"from": name, "replaces": reported, **entry}
+    return {"from": reported, **own}
 
 
 def summary(result: master.Result) -> dict:
@@ -184,7 +198,8 @@ def summary(result: master.Result) -> dict:
                 "against_target_percent": (value / target - 1) * 100}
 
     if rows and all("reported" in r for r in rows):
-        truck["reported"] = {"from": rows[0]["reported"]["from"], **total([r["reported"] for r in rows])}
+        first = rows[0]["reported"]
+        truck["reported"] = {"from": first.get("replaces", first["from"]), **total([r["reported"] for r in rows])}
     for name in estimators(result):
         if rows:
             truck["estimates"][name] = total([r["estimates"][name] for r in rows])
