@@ -218,12 +218,29 @@ def _rows(errors_and_mounts, method="method_ii"):
 
 
 def test_a_breach_is_explained_from_the_runs():
-    rows = _rows([(0.1, 0.0), (-0.2, 0.0), (2.5, -1.0), (-2.4, 1.0)])
+    rows = _rows([(0.1, 0.0), (-0.2, 0.0), (2.5, -1.0), (-2.4, 1.0)] * campaign_report.MIN_BIN)
     stats = campaign_report.statistics(rows, 2)
     assert campaign_report.check_thresholds(stats, {"method_ii.pass_p95": 1.0})
     why = campaign_report.explain(rows, "method_ii.pass_p95", 1.0, 2)
     assert why.startswith("breaks at mount_error_deg = -1 (2.50), mount_error_deg = 1 (2.40); holds at "
                           "mount_error_deg = 0 (0.20)"), why
+    few = _rows([(0.1, 0.0), (-0.2, 0.0), (2.5, -1.0), (-2.4, 1.0)])  # a bin of 1 or 2 passes: no verdict from it
+    assert campaign_report.explain(few, "method_ii.pass_p95", 1.0, 2).startswith("misses under every")
+
+
+def test_integrity_counts_misleading_hazardous_and_availability():
+    rows = _rows([(0.5, 0.0), (2.5, 0.0), (6.0, 0.0), (30.0, 0.0), (-0.5, 0.0)])  # sigma 1 % of truth each
+    for r in rows:
+        r["pl"] = 3.29 * r["sigma"]
+    rows[3]["flagged"] = True  # 30 % off but flagged: neither misleading nor hazardous, not available
+    stats = campaign_report.statistics(rows, 5)["method_ii.all"]
+    assert stats["misleading"] == 1  # 6 % beyond its 3.29 % protection level; 2.5 % is within it
+    assert stats["hazardous"] == 1  # 6 % of truth, unflagged
+    assert stats["availability"] == pytest.approx(80.0)
+    low, high = campaign_report.wilson(19, 20)
+    assert low == pytest.approx(76.4, abs=0.1) and high == pytest.approx(99.1, abs=0.1)  # the textbook interval
+    worst = campaign_report.worst_passes(rows, "method_ii", 2)
+    assert [round(abs(r["estimate"] - r["truth"]) / r["pl"], 2) for r in worst] == [9.12, 1.82]
 
 
 def test_flagged_estimates_are_counted_not_averaged_and_coverage_counts_two_sigma():

@@ -821,6 +821,7 @@ static void write_outputs(Instance *inst)
     v->payload_mean = s->mean;
     v->pass_payload = s->pass_payload;
     v->pass_payload_sigma = s->pass_sigma;
+    v->pass_protection_level = v->protection_factor * s->pass_sigma;
     v->pass_count = s->pass_count;
     v->truck_payload = s->truck_payload;
     v->truck_remaining = v->truck_target - s->truck_payload;

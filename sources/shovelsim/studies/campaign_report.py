@@ -32,7 +32,10 @@ import numpy as np
 from shovelsim import files
 from shovelsim.errors import ShovelsimError
 
-STATISTICS = ("pass_mean", "pass_std", "pass_p95", "pass_max", "truck_p95", "coverage", "flagged_share")
+STATISTICS = ("pass_mean", "pass_std", "pass_p95", "pass_max", "truck_p95", "coverage", "flagged_share",
+              "misleading", "hazardous", "availability")
+HAZARD = 5.0  # [%] an unflagged error beyond this share of the truth is hazardous (the 10/10/20 policy's scale)
+MIN_BIN = 20  # passes a condition's bin needs before a verdict is drawn from it
 CONDITIONS = {"all": lambda r: True, "brake": lambda r: r["brake"], "nobrake": lambda r: not r["brake"]}
 REPORTED = "reported"
 BASELINE_STATISTICS = ("pass_mean", "pass_p95", "coverage")
@@ -111,6 +114,8 @@ def rows_of(results: list[dict]) -> list[dict]:
                 rows.append({"run": spec["id"], "pass": k, "method": method, "plant": res.get("plant", "?"),
                              "truth": row["payload_true"], "estimate": est.get("payload_estimate"),
                              "sigma": est.get("payload_sigma"), "error": est.get("error_percent"),
+                             "pl": est.get("protection_level"), "from": est.get("from", method),
+                             "flag_reasons": est.get("flag_reasons", []),
                              "flagged": missed or est["flagged"], "missed": missed, "brake": pass_spec["brake_in_swing"],
                              "conditions": conditions, "mount_error_deg": spec["mount_error_deg"],
                              "noise_rms": spec.get("noise_rms"),
@@ -133,7 +138,12 @@ def _trucks(sel: list[dict], passes_per_truck: int) -> list[list[dict]]:
 def _pass_statistics(sel: list[dict]) -> dict:
     trusted = [r for r in sel if not r["flagged"]]
     stats = {"n": len(sel), "flagged": len(sel) - len(trusted), "flagged_share": 100.0 * (len(sel) - len(trusted)) / len(sel),
-             "missed": sum(1 for r in sel if r.get("missed"))}
+             "missed": sum(1 for r in sel if r.get("missed")), "availability": 100.0 * len(trusted) / len(sel),
+             # integrity: trusted passes beyond their protection level (misleading) or beyond HAZARD % (hazardous)
+             "hazardous": sum(1 for r in trusted if r["error"] is not None and abs(r["error"]) > HAZARD)}
+    with_level = [r for r in trusted if r.get("pl") is not None]
+    if with_level:
+        stats["misleading"] = sum(1 for r in with_level if abs(r["estimate"] - r["truth"]) > r["pl"])
     if trusted:
         err = np.array([r["error"] for r in trusted])
         stats.update({"pass_mean": float(err.mean()), "pass_std": float(err.std()),
@@ -165,8 +175,7 @@ def _groups(rows: list[dict]) -> list[tuple[str, str | None]]:
     methods = sorted({r["method"] for r in rows}, key=lambda m: (m != REPORTED, m))
     groups = [(m, None) for m in methods]
     plants = sorted({r["plant"] for r in rows})
-    if len(plants) > 1:
-        groups += [(m, plant) for m in methods for plant in plants]
+    groups += [(m, plant) for m in methods for plant in plants]  # one plant too: its thresholds name it
     return groups
 
 
@@ -239,8 +248,9 @@ def explain(rows: list[dict], key: str, limit, passes_per_truck: int) -> str:
         figures = []
         for label, keep in bins(rows, name):
             subset = [r for r in rows if keep(r)]
-            value = statistics(subset, passes_per_truck).get(f"{method}.{condition}", {}).get(statistic)
-            if value is not None:
+            figure = statistics(subset, passes_per_truck).get(f"{method}.{condition}", {})
+            value = figure.get(statistic)
+            if value is not None and figure.get("n", 0) >= MIN_BIN:  # no verdict from a bin of a few passes
                 figures.append((label, value, _holds(value, limit)))
         missing = [f for f in figures if f[2] is False]
         holding = [f for f in figures if f[2]]
@@ -249,7 +259,7 @@ def explain(rows: list[dict], key: str, limit, passes_per_truck: int) -> str:
             found.append((spread, f"breaks at {', '.join(f'{l} ({v:.2f})' for l, v, _ in missing)}; holds at "
                                   f"{', '.join(f'{l} ({v:.2f})' for l, v, _ in holding)}"))
     if not found:
-        return "misses under every varied condition alone"
+        return f"misses under every varied condition alone (bins of {MIN_BIN} passes or more)"
     found.sort(key=lambda f: -f[0])
     return " | ".join(text for _, text in found[:2])
 
@@ -289,6 +299,22 @@ def breached_lines(verdicts: list[dict]) -> list[str]:
 def check_thresholds(stats: dict, thresholds: dict) -> list[str]:
     """The breached thresholds, one line each (without the explanation, which needs the rows)."""
     return breached_lines(verdict([], stats, thresholds, 0))
+
+
+def wilson(successes: float, n: int, z: float = 1.96) -> tuple[float, float]:
+    """The Wilson score interval [%] of a share of successes out of n (95 % for z = 1.96)."""
+    if n == 0:
+        return 0.0, 100.0
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return 100.0 * max(0.0, centre - half), 100.0 * min(1.0, centre + half)
+
+
+def worst_passes(rows: list[dict], method: str, count: int = 10) -> list[dict]:
+    """The passes of ``method`` with the largest |error| over their protection level (flagged ones too)."""
+    scored = [r for r in rows if r["method"] == method and r.get("pl") and r["estimate"] is not None]
+    return sorted(scored, key=lambda r: -abs(r["estimate"] - r["truth"]) / r["pl"])[:count]
 
 
 def coverage_by_condition(rows: list[dict], method: str) -> list[tuple[str, float, int]]:
@@ -364,7 +390,7 @@ def _method_table(stats: dict, method: str) -> list[list[str]]:
 
 def _reported_table(stats: dict) -> list[list[str]]:
     head = ["plant", "passes", "flagged (missed)", "p95 |err| %", "max |err| %", "mean %", "2-sigma coverage %", "truck p95 %",
-            "incomplete trucks"]
+            "incomplete trucks", "misleading", "hazardous", "availability %"]
     body = []
     for key, s in stats.items():
         label, condition = key.rsplit(".", 1)
@@ -372,8 +398,24 @@ def _reported_table(stats: dict) -> list[list[str]]:
             continue
         body.append([label.split("@")[1] if "@" in label else "all plants", str(s["n"]), f"{s['flagged']} ({s['missed']})",
                      _fmt(s.get("pass_p95")), _fmt(s.get("pass_max")), _fmt(s.get("pass_mean")),
-                     _fmt(s.get("coverage"), "{:.0f}"), _fmt(s.get("truck_p95")), _fmt(s.get("incomplete_trucks"), "{}")])
+                     _fmt(s.get("coverage"), "{:.0f}"), _fmt(s.get("truck_p95")), _fmt(s.get("incomplete_trucks"), "{}"),
+                     _fmt(s.get("misleading"), "{}"), _fmt(s.get("hazardous"), "{}"), _fmt(s.get("availability"), "{:.1f}")])
     return [head] + body
+
+
+def _worst_table(rows: list[dict], method: str) -> list[list[str]]:
+    """The ten passes with the largest |error| over their protection level, with their conditions."""
+    table = [["run", "pass", "plant", "truth t", "error t", "PL t", "|error|/PL", "trusted", "from", "flags",
+              "conditions"]]
+    for r in worst_passes(rows, method):
+        error = r["estimate"] - r["truth"]
+        shown = {k: v for k, v in r["conditions"].items() if k not in ("plant",) and v is not None}
+        text = ", ".join(f"{k} {v / 1e3:.1f} t" if k == "payload_kg" else f"{k} {v / 1e3:.0f} kN" if k.endswith("_N")
+                         else f"{k} {v:.3g}" for k, v in shown.items())
+        table.append([r["run"], str(r["pass"] + 1), r["plant"], f"{r['truth'] / 1e3:.1f}", f"{error / 1e3:+.2f}",
+                      f"{r['pl'] / 1e3:.2f}", f"{abs(error) / r['pl']:.2f}", "no" if r["flagged"] else "yes",
+                      r.get("from", method), "; ".join(r.get("flag_reasons", [])) or "-", text])
+    return table
 
 
 def _verdict_table(verdicts: list[dict]) -> list[list[str]]:
@@ -416,6 +458,9 @@ def _plots(rows: list[dict], out_dir: Path) -> list[Path]:
     paths = [out_dir / "accuracy.png"]
     _savefig(fig, paths[0])
     plt.close(fig)
+    stanford = _stanford(plt, rows, out_dir / "stanford.png")
+    if stanford:
+        paths.append(stanford)
     coverage = coverage_by_condition(rows, REPORTED if any(r["method"] == REPORTED for r in rows) else "method_ii")
     if coverage:
         fig, ax = plt.subplots(figsize=(10, 0.3 * len(coverage) + 1.5))
@@ -431,6 +476,36 @@ def _plots(rows: list[dict], out_dir: Path) -> list[Path]:
         _savefig(fig, paths[-1])
         plt.close(fig)
     return paths
+
+
+def _stanford(plt, rows: list[dict], path: Path) -> Path | None:
+    """A Stanford diagram of the reported payload: |error| against the protection level per pass, the region
+    where the error exceeds it (misleading when the pass is trusted) shaded; flagged passes hollow."""
+    method = REPORTED if any(r["method"] == REPORTED for r in rows) else "method_ii"
+    sel = [r for r in rows if r["method"] == method and r.get("pl") and r["estimate"] is not None]
+    if not sel:
+        return None
+    fig, ax = plt.subplots(figsize=(6.5, 5.5))
+    top = max(max(r["pl"] for r in sel), max(abs(r["estimate"] - r["truth"]) for r in sel)) / 1e3 * 1.1
+    ax.fill_between([0, top], [0, top], [top, top], color="#d62728", alpha=0.12, label="|error| > PL: misleading if trusted")
+    ax.plot([0, top], [0, top], color="k", lw=0.8)
+    for flagged, style in ((False, dict(color="#1f77b4", s=14, label="trusted")),
+                           (True, dict(facecolors="none", edgecolors="#7f7f7f", s=18, label="flagged"))):
+        part = [r for r in sel if r["flagged"] == flagged]
+        if part:
+            ax.scatter([r["pl"] / 1e3 for r in part], [abs(r["estimate"] - r["truth"]) / 1e3 for r in part], **style)
+    misleading = sum(1 for r in sel if not r["flagged"] and abs(r["estimate"] - r["truth"]) > r["pl"])
+    ax.set_xlim(0, top)
+    ax.set_ylim(0, top)
+    ax.set_xlabel("protection level [t]")
+    ax.set_ylabel("|error| [t]")
+    ax.set_title(f"Stanford diagram, {method}: {len(sel)} passes, {misleading} misleading")
+    ax.legend(fontsize=8, loc="upper left")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    _savefig(fig, path)
+    plt.close(fig)
+    return path
 
 
 def _savefig(fig, path: Path) -> None:
@@ -484,13 +559,19 @@ def write(out_dir: Path, campaign_name: str, thresholds: dict, passes_per_truck:
     verdict_line = (f"{len(verdicts) - len(breached)} of {len(verdicts)} thresholds hold"
                     + (f"; breached: {', '.join(v['threshold'] for v in verdicts if not v['holds'])}" if breached else "."))
     sections = [("Verdict", _verdict_table(verdicts)), ("Reported payload per plant", _reported_table(stats))]
+    if any(r.get("pl") for r in rows):
+        worst = REPORTED if REPORTED in {r["method"] for r in rows} else "method_ii"
+        sections.append((f"Worst passes of {worst}: the largest |error| over the protection level",
+                         _worst_table(rows, worst)))
     if changes is not None:
         sections.append((f"Against the baseline {baseline}", [["statistic", "baseline", "now", "change", "z", "significant"]]
                          + [[c["statistic"], f"{c['baseline']:.3f}", f"{c['now']:.3f}", f"{c['change']:+.3f}",
                              f"{c['z']:+.1f}", "yes" if c["significant"] else ""] for c in changes]))
     covered = REPORTED if REPORTED in methods else "method_ii"
-    coverage = [["condition", "passes", "2-sigma coverage %"]] + [[label, str(n), f"{c:.0f}"] for label, c, n in
-                                                                  coverage_by_condition(rows, covered)]
+    coverage = [["condition", "passes", "2-sigma coverage %", "95 % interval (Wilson)"]] + [
+        [label, str(n), f"{c:.0f}", "{:.0f}..{:.0f}".format(*wilson(c * n / 100.0, n))
+         + ("" if n >= MIN_BIN else f" (under {MIN_BIN} passes: no verdict)")]
+        for label, c, n in coverage_by_condition(rows, covered)]
     details = [(f"2-sigma coverage of {covered} per condition", coverage)]
     details += [(f"Method {m}", _method_table(stats, m)) for m in methods]
     cal = summary["self_calibration"]

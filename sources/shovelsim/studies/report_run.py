@@ -153,6 +153,8 @@ def passes(result: master.Result) -> list[dict]:
                 "detected": True, "detected_swing_end_s": float(t[k]),
                 "status_max": int(status.max(initial=0)),
                 "loadpin_held_samples": int(np.count_nonzero(status == 1))}
+            if f"{name}.pass_protection_level" in result.columns:
+                entry["protection_level"] = float(result[f"{name}.pass_protection_level"][k])
             if f"{name}.pass_flags" in result.columns:  # the estimator's own verdict on the pass
                 flags = int(result[f"{name}.pass_flags"][k])
                 entry.update({"flags": flags, "flag_reasons": [text for bit, text in PASS_FLAGS.items() if flags & bit],
@@ -355,7 +357,7 @@ def print_table(s: dict) -> None:
     reported = s["truck"].get("reported")
     head = f"{'pass':>4} {'payload':>8} {'brake':>5} {'Tp load pin':>11} |"
     if reported:
-        head += f" {'REPORTED: estimate  error  sigma':>34} | {'from':<14}|"
+        head += f" {'REPORTED: estimate  error  sigma':>34} | {'PL':>7} | {'from':<14}|"
     for m in methods:
         head += f" {m + ': estimate  error  sigma':>34} |"
     print(head)
@@ -363,7 +365,9 @@ def print_table(s: dict) -> None:
         line = (f"{r['pass']:>4} {r['payload_true'] / 1e3:6.1f} t {'set' if r['hoist_brake_in_swing'] else '-':>5} "
                 + (f"{r['rope_tension_error_percent']:+10.2f}%" if "rope_tension_error_percent" in r else " " * 11) + " |")
         if reported:
-            line += _cell(r["reported"]) + f" {r['reported'].get('method', ''):<14}|"
+            level = r["reported"].get("protection_level")
+            line += _cell(r["reported"]) + (f" {level / 1e3:5.2f} t |" if level is not None else f" {'':>7} |")
+            line += f" {r['reported'].get('method', ''):<14}|"
         for m in methods:
             line += _cell(r["estimates"][m])
         print(line)
