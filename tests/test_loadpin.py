@@ -53,7 +53,7 @@ def test_calibration_surfaces_are_curved_and_gains_match_the_fmu():
     with fmu("LoadPinProcessor") as p:
         assert p.get("gain_x") == pytest.approx(kx, rel=1e-12)
         assert p.get("gain_y") == pytest.approx(ky, rel=1e-12)
-        assert (p.get("grid_loads"), p.get("grid_angles")) == (11, 14)
+        assert (p.get("grid_loads"), p.get("grid_angles")) == (11, len(BETAS))
     P, B = np.meshgrid(LOADS, BETAS)
     linear_error = np.abs(kx * VX - P * np.cos(B)).max() / LOADS[-1]
     assert linear_error > 0.01  # no constant gain fits: the surfaces are curved and cross-sensitive
@@ -277,7 +277,7 @@ def test_noise_levels_after_processing():
 def test_alignment_sensitivity_follows_the_analytic_error():
     dphi = np.arange(-5.0, 5.01, 1.0)
     worst = 0.0
-    for alpha_deg in (56.5, 73.0, 84.0):  # 85 deg at -5 deg puts beta on the grid's edge (66 deg)
+    for alpha_deg in (56.5, 73.0, 84.0):
         ratio = tension_ratio(dphi, alpha_deg)
         half = math.radians(alpha_deg) / 2
         analytic = np.cos(half) / np.cos(half - np.radians(dphi))
@@ -298,8 +298,8 @@ def test_bad_input_holds_the_last_good_value(version):
         assert good["status"] == 0
         cases = [((math.nan, 3.0), 4), ((math.inf, 3.0), 4), ((2.0, -math.inf), 4), ((0.0, 3.0), 2),
                  ((25e-3 * 250, 3.0), 2), ((vm_from_bridge(V[0]), 20.7e-3 * 250), 1)]
-        # just outside the grid: beta 67 deg and P 10.3 MN
-        for P, b in ((3e6, math.radians(67.5)), (10.3e6, math.radians(50))):
+        # just outside the grid: beta 1.5 deg beyond its last angle and P 10.3 MN
+        for P, b in ((3e6, math.radians(BETAS[-1] + 1.5)), (10.3e6, math.radians(50))):
             W = bilinear(P, b)
             cases.append(((vm_from_bridge(W[0]), vm_from_bridge(W[1])), 1))
         for (vx, vy), status in cases:

@@ -25,7 +25,7 @@ CALIBRATION_CSV = ROOT / "models" / "loadpin_calibration.csv"
 HEADER = "beta_deg,load_N,direction,Vx_mV_per_V,Vy_mV_per_V"
 
 # The rig (docs/theory.md section 2): rotations and load steps.
-BETAS_DEG = (24, 30, 36, 40, 42, 44, 46, 48, 50, 52, 54, 56, 60, 66)
+BETAS_DEG = (12, 18, 24, 30, 36, 40, 42, 44, 46, 48, 50, 52, 54, 56, 60, 66, 72, 78)
 MAX_LOAD = 1.0e7   # [N]
 LOAD_STEPS = 10
 FULL_SCALE = 2.0    # [mV/V] bridge sensitivity 2 mV/V (docs/theory.md)
