@@ -37,13 +37,16 @@ enum { STATUS_OK = 0, STATUS_HELD = 1, STATUS_BRAKE = 2, STATUS_INVALID = 3, STA
        STATUS_EDGE = 6 };
 /* pass_flags: what happened in a loaded swing; PASS_UNTRUSTED ones keep the pass out of the truck total. */
 enum { PASS_HELD = 1, PASS_BRAKE = 2, PASS_INVALID = 4, PASS_NUMERIC = 8, PASS_FALLBACK = 16, PASS_EDGE = 32,
-       PASS_PARTIAL = 64 };
+       PASS_PARTIAL = 64, PASS_ALERT = 128 };
 /* PASS_PARTIAL: the input changed mid-swing and the bank restarted: a narrow sigma over the swing's rest, which
  * can be far off (tens of tonnes with a bouncing rope late in the swing), must not be trusted as the pass's. */
-#define PASS_UNTRUSTED (PASS_BRAKE | PASS_EDGE | PASS_PARTIAL)
+/* PASS_ALERT: the protection level exceeds the alert limit: the estimate may be as far off as a truck cannot take. */
+#define PASS_UNTRUSTED (PASS_BRAKE | PASS_EDGE | PASS_PARTIAL | PASS_ALERT)
 enum { BANK_PASS = 0, BANK_TARE = 1 };
 enum { TARE_OFF = 0, TARE_OWN = 1, TARE_FROM_INPUT = 2 };
 enum { TARE_NONE = 0, TARE_CONVERGING = 1, TARE_CONVERGED = 2, TARE_DRIFTED = 3 };
+/* tare_reject_reason (interface description) */
+enum { TARE_REJECT_EDGE = 1, TARE_REJECT_BRAKE = 2, TARE_REJECT_PARTIAL = 3, TARE_REJECT_NO_SAMPLE = 4 };
 static const int STATUS_FLAG[] = {0, PASS_HELD, PASS_BRAKE, PASS_INVALID, PASS_NUMERIC, PASS_FALLBACK, PASS_EDGE};
 
 /* The sample's status, remembered in the running swing's flags. */
@@ -791,7 +794,16 @@ static void update_tare(Instance *inst)
 {
     const Variables *v = &inst->d.v;
     ModelState *s = &inst->d.s;
-    if (s->tare_edge || (s->swing_flags & PASS_UNTRUSTED)) return; /* not a usable empty swing */
+    int reason = s->tare_edge ? TARE_REJECT_EDGE
+                 : (s->swing_flags & PASS_BRAKE)   ? TARE_REJECT_BRAKE
+                 : (s->swing_flags & PASS_PARTIAL) ? TARE_REJECT_PARTIAL
+                 : (s->swing_flags & PASS_UNTRUSTED) ? TARE_REJECT_EDGE
+                                                     : 0;
+    if (reason) { /* not a usable empty swing: counted, and why */
+        s->tare_rejected++;
+        s->tare_reject_reason = reason;
+        return;
+    }
     double r = s->tare_estimate_sigma * s->tare_estimate_sigma;
     s->tare_var += v->tare_drift * v->tare_drift;
     double gain = s->tare_var / (s->tare_var + r);
@@ -817,6 +829,8 @@ static void write_outputs(Instance *inst)
     v->tare = s->tare;
     v->tare_sigma = sqrt(s->tare_var);
     v->tare_count = s->tare_count;
+    v->tare_rejected = s->tare_rejected;
+    v->tare_reject_reason = s->tare_reject_reason;
     v->tare_status = s->tare_status;
     v->payload_mean = s->mean;
     v->pass_payload = s->pass_payload;
@@ -893,7 +907,10 @@ static void latch_pass(Instance *inst)
     s->pass_payload = s->payload;
     s->pass_sigma = s->sigma;
     s->pass_count++;
+    const Variables *v = &inst->d.v;
     if (s->at_edge) s->swing_flags |= PASS_EDGE;
+    if (v->protection_factor * s->sigma > v->alert_limit * fmax(fabs(s->payload), v->alert_floor))
+        s->swing_flags |= PASS_ALERT;
     s->pass_flags = s->swing_flags;
     s->pass_method = s->bank_method;
     s->pass_trusted = (s->swing_flags & PASS_UNTRUSTED) == 0;
@@ -956,6 +973,9 @@ static void process_sample(Instance *inst, double dt)
     if (return_ended && s->bank_running && s->bank_mode == BANK_TARE) {
         s->bank_running = false;
         update_tare(inst);
+    } else if (return_ended && v->tare_mode == TARE_OWN) { /* an empty swing the tare's bank never saw */
+        s->tare_rejected++;
+        s->tare_reject_reason = TARE_REJECT_NO_SAMPLE;
     }
     if (ended && s->bank_mode == BANK_PASS) latch_pass(inst);
     write_outputs(inst);

@@ -35,6 +35,7 @@ typedef struct {
     double tare_estimate, tare_estimate_sigma; /* the latest empty swing's [kg] */
     bool tare_edge, at_edge;              /* the latest estimate lies on its hypotheses' edge */
     int tare_count, tare_status;
+    int tare_rejected, tare_reject_reason; /* empty swings the tare did not take, and why the latest */
     Bank bank;
     int group_reference[MAX_FILTERS];     /* the filter whose Phi propagates it: the group's likeliest */
     double tension_mean;     /* the rope tension's running mean [N] */

@@ -28,9 +28,10 @@ METHODS = {1: "motor current", 2: "Method II", 3: "Method III"}
 # The PayloadEstimator's pass_flags bits (interface description).
 PASS_FLAGS = {1: "held load-pin value used", 2: "hoist brake set with the drive torque as input",
               4: "invalid measurements skipped", 8: "a filter restarted", 16: "load pin failed: motor current",
-              32: "at the edge of the hypothesis range", 64: "the input changed mid-swing: only the swing's rest seen"}
+              32: "at the edge of the hypothesis range", 64: "the input changed mid-swing: only the swing's rest seen",
+              128: "protection level beyond the alert limit"}
 PARTIAL = 64
-UNTRUSTED_REASONS = (PASS_FLAGS[2], PASS_FLAGS[32], PASS_FLAGS[64], "untrusted input")
+UNTRUSTED_REASONS = (PASS_FLAGS[2], PASS_FLAGS[32], PASS_FLAGS[64], PASS_FLAGS[128], "untrusted input")
 LOADED_SWING = 2
 EDGE = 0.5  # [s] left out at both ends of a swing when comparing tensions (FIR delay, transients)
 
@@ -155,6 +156,13 @@ def passes(result: master.Result) -> list[dict]:
                 "loadpin_held_samples": int(np.count_nonzero(status == 1))}
             if f"{name}.pass_protection_level" in result.columns:
                 entry["protection_level"] = float(result[f"{name}.pass_protection_level"][k])
+            if f"{name}.tare_count" in result.columns:  # the tare the pass was taken with (no flag: a mark)
+                entry["tare"] = {"count": int(result[f"{name}.tare_count"][k]),
+                                 "status": int(result[f"{name}.tare_status"][k]),
+                                 "untared": int(result[f"{name}.tare_count"][k]) == 0}
+                if f"{name}.tare_rejected" in result.columns:
+                    entry["tare"].update(rejected=int(result[f"{name}.tare_rejected"][k]),
+                                         reject_reason=int(result[f"{name}.tare_reject_reason"][k]))
             if f"{name}.pass_flags" in result.columns:  # the estimator's own verdict on the pass
                 flags = int(result[f"{name}.pass_flags"][k])
                 entry.update({"flags": flags, "flag_reasons": [text for bit, text in PASS_FLAGS.items() if flags & bit],
