@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -140,14 +139,11 @@ def _campaign(args) -> int:
 
 
 def _report(args) -> int:
-    from shovelsim import files
-    with files.FolderLock(args.dir, "a campaign") if (args.dir / "campaign.json").is_file() else _nothing():
-        return _report_locked(args)
-
-
-def _nothing():
     import contextlib
-    return contextlib.nullcontext()
+    from shovelsim import files
+    campaign_folder = (args.dir / "campaign.json").is_file()  # not one: _report_locked says so in one line
+    with files.FolderLock(args.dir, "a campaign") if campaign_folder else contextlib.nullcontext():
+        return _report_locked(args)
 
 
 def _report_locked(args) -> int:

@@ -60,6 +60,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from shovelsim import files
 from shovelsim.errors import ShovelsimError, exit_reason
 from shovelsim.sim.scenario import SAFE_NAME, _short
 
@@ -129,7 +130,6 @@ class CampaignInterrupted(KeyboardInterrupt):
 def claim_folder(out_dir: Path, name: str) -> Path:
     """The campaign's output folder, checked before any run: absent, empty, or this campaign's (its campaign.json
     names it). Another campaign's folder, or one with other files, is refused (nothing in it would be safe)."""
-    from shovelsim import files
     from shovelsim.studies.campaign_report import ReportError, campaign_info
 
     out_dir = Path(out_dir)
@@ -433,12 +433,6 @@ def _cycle_text(spec: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _write_atomically(path: Path, text: str) -> None:
-    temporary = path.with_name(path.name + ".tmp")
-    temporary.write_text(text)
-    os.replace(temporary, path)
-
-
 def read_result(run_dir: Path) -> dict | None:
     """A run's result.json, or None when it is missing or unreadable (then the run is run again)."""
     try:
@@ -566,7 +560,7 @@ def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: str, engi
         out = {"spec": spec, "passes": rows, "wall_time_s": result.wall_time, "engine": engines.choose(sc, engine),
                "plant": sc.fmus[sc.role("plant")].path.stem,
                "reported": sc.raw["scenario"].get("reported"), "parameters_applied": applied, **extra}
-        _write_atomically(run_dir / "result.json", json.dumps(out) + "\n")
+        files.write_text(run_dir / "result.json", json.dumps(out) + "\n")
         (run_dir / "error.txt").unlink(missing_ok=True)
         return out
     except KeyboardInterrupt:  # SIGTERM in a worker (Terminated): this run's cleanup has run; the worker ends
@@ -612,7 +606,7 @@ def run(campaign: Campaign, out_dir: Path, workers: int | None = None, progress:
     out_dir = Path(out_dir)
     specs = run_specs(campaign, engine)
     (out_dir / "runs").mkdir(parents=True, exist_ok=True)
-    _write_atomically(out_dir / "campaign.json", json.dumps(
+    files.write_text(out_dir / "campaign.json", json.dumps(
         {"name": campaign.name, "file": str(Path(campaign.path).resolve()), "runs": specs}, indent=1) + "\n")
     todo = [s for s in specs if read_result(out_dir / "runs" / s["id"]) is None]
     failed = 0

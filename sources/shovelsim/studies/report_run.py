@@ -11,10 +11,8 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 import shutil
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
