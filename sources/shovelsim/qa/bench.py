@@ -197,6 +197,8 @@ def engines(scenario_file: str = "truck-loading.toml", stop_time: float = 30.0, 
             done = subprocess.run([sys.executable, "-c", script, *args], capture_output=True, text=True, timeout=1800)
             if done.returncode != 0:
                 walls[name] = math.nan
+                print(f"bench: {name} failed: {(done.stderr.strip().splitlines() or ['no message'])[-1]}",
+                      file=sys.stderr)
             elif name == "FMU container (fmpy)":
                 with np.load(out) as data:
                     walls[name] = float(data["seconds"])
@@ -212,7 +214,8 @@ def _container_job(sc, folder, names: list[str], out, profiling: bool = False) -
     from shovelsim.sim import engine
     from shovelsim.sim import export_fmu
     job = {"fmu": str(export_fmu.export(sc, folder / "system.fmu", profiling=profiling)), "stop_time": sc.stop_time,
-           "interval": sc.record_interval, "names": names, "start_values": engine._start_values(sc), "out": str(out)}
+           "interval": sc.record_interval, "names": names, "start_values": engine._start_values(sc), "out": str(out),
+           "unzipdir": str(folder / "fmu")}
     return [engine._CHILD, json.dumps(job)]
 
 
@@ -234,6 +237,8 @@ def container_profile(scenario_file: str = "truck-loading.toml", stop_time: floa
         script, job = _container_job(sc, Path(folder), list(counters.values()), out, profiling=True)
         done = subprocess.run([sys.executable, "-c", script, job], capture_output=True, text=True, timeout=1800)
         if done.returncode != 0:
+            print(f"bench: the profiled container failed: {(done.stderr.strip().splitlines() or ['no message'])[-1]}",
+                  file=sys.stderr)
             return {"stop_time": stop_time, "wall_time": math.nan, "steps": {}}
         with np.load(out) as data:
             steps = {name: stop_time / float(data[counter][-1]) for name, counter in counters.items()}

@@ -83,7 +83,7 @@ def checked(name, status):
 unzipdir = None
 try:
     md = fmpy.read_model_description(job["fmu"])
-    unzipdir = fmpy.extract(job["fmu"], job["unzipdir"])  # inside the parent's scratch folder, which it removes
+    unzipdir = fmpy.extract(job["fmu"], job.get("unzipdir"))  # inside the parent's scratch folder, which it removes
     fmu = fmpy.instantiate_fmu(unzipdir, md, fmi_type="CoSimulation", logger=log)
     started = time.perf_counter()
     fmu.setupExperiment(startTime=0.0)
