@@ -75,10 +75,9 @@ def _marker(folder: Path) -> dict | None:
     return doc if isinstance(doc, dict) else None
 
 
-def claim_folder(folder: Path, kind: str, legacy: set[str] = frozenset()) -> Path:
-    """The real folder to write ``kind``'s output into, checked before any work: ``folder`` (or the folder a
-    symbolic link names) is absent, empty, marked as ``kind``'s output, or holds only ``legacy`` files (what
-    an earlier version wrote without a marker). OutputError otherwise, naming a file that would be lost."""
+def output_folder(folder: Path) -> tuple[Path, list[str]]:
+    """The real folder ``folder`` names (a symbolic link followed) and its entries ([] when absent): OutputError for
+    a loop of links, a file, a folder that cannot be read."""
     folder = Path(folder)
     try:
         os.stat(folder)
@@ -89,17 +88,28 @@ def claim_folder(folder: Path, kind: str, legacy: set[str] = frozenset()) -> Pat
     real = Path(os.path.realpath(folder))
     if real.exists() and not real.is_dir():
         raise OutputError(f"--out {folder}: exists and is not a folder")
-    if real.is_dir():
-        try:
-            entries = sorted(p.name for p in real.iterdir())
-        except OSError as err:
-            raise OutputError(f"--out {folder}: cannot be read ({reason(err)})") from err
-        marker = _marker(real)
-        ours = marker is not None and marker.get("kind") == kind
-        foreign = [name for name in entries if name not in legacy and name != MARKER]
-        if entries and not ours and foreign:
-            raise OutputError(f"--out {folder}: holds files that are not a shovelsim {kind}'s ({', '.join(foreign[:3])}"
-                              f"{', ...' if len(foreign) > 3 else ''}): choose an empty or new folder")
+    try:
+        return real, sorted(p.name for p in real.iterdir()) if real.is_dir() else []
+    except OSError as err:
+        raise OutputError(f"--out {folder}: cannot be read ({reason(err)})") from err
+
+
+def foreign_files(folder: Path, names: list[str], what: str) -> OutputError:
+    """The error for a folder holding files that are not ``what``'s: a few of them named."""
+    return OutputError(f"--out {folder}: holds files that are not {what} ({', '.join(names[:3])}"
+                       f"{', ...' if len(names) > 3 else ''}): choose an empty or new folder")
+
+
+def claim_folder(folder: Path, kind: str, legacy: set[str] = frozenset()) -> Path:
+    """The real folder to write ``kind``'s output into, checked before any work: ``folder`` (or the folder a
+    symbolic link names) is absent, empty, marked as ``kind``'s output, or holds only ``legacy`` files (what
+    an earlier version wrote without a marker). OutputError otherwise, naming a file that would be lost."""
+    real, entries = output_folder(folder)
+    marker = _marker(real) if entries else None
+    ours = marker is not None and marker.get("kind") == kind
+    foreign = [name for name in entries if name not in legacy and name != MARKER]
+    if foreign and not ours:
+        raise foreign_files(Path(folder), foreign, f"a shovelsim {kind}'s")
     return real
 
 

@@ -132,17 +132,11 @@ def claim_folder(out_dir: Path, name: str) -> Path:
     names it). Another campaign's folder, or one with other files, is refused (nothing in it would be safe)."""
     from shovelsim.studies.campaign_report import ReportError, campaign_info
 
-    out_dir = Path(out_dir)
-    real = Path(os.path.realpath(out_dir))
-    if real.exists() and not real.is_dir():
-        raise CampaignError(f"--out {out_dir}: exists and is not a folder")
-    entries = sorted(p.name for p in real.iterdir()) if real.is_dir() else []
+    real, entries = files.output_folder(out_dir)
     if not entries or entries == [files.LOCK]:
         return real
     if "campaign.json" not in entries:
-        others = [e for e in entries if e != files.LOCK]
-        raise CampaignError(f"--out {out_dir}: holds files that are not a campaign's ({', '.join(others[:3])}"
-                            f"{', ...' if len(others) > 3 else ''}): choose an empty or new folder")
+        raise files.foreign_files(Path(out_dir), [e for e in entries if e != files.LOCK], "a campaign's")
     try:
         info = campaign_info(real)
     except ReportError as err:
@@ -166,8 +160,7 @@ def _check_value(path: Path, key: str, value) -> None:
     high = high() if callable(high) else high
     number = as_float(value)
     if not math.isfinite(number) or not low <= number <= high:
-        shown = repr(value) if len(repr(value)) < 40 else f"{repr(value)[:20]}..."
-        raise CampaignError(f"{path}: vary.{key}: {shown} {unit} is outside {low:g}..{high:g} {unit}".replace("  ", " ").rstrip())
+        raise CampaignError(f"{path}: vary.{key}: {_short(value)} {unit} is outside {low:g}..{high:g} {unit}".replace("  ", " ").rstrip())
 
 
 def _check_vary(path: Path, vary: dict, sc) -> None:
