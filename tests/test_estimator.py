@@ -339,7 +339,9 @@ def test_loadpin_fault_falls_back_to_motor_current_and_says_so():
         assert (est.get("status"), est.get("method_used")) == (1, 2)  # a short dropout: the held value
         for _ in range(12):
             est.step(0.01)
-        assert (est.get("status"), est.get("method_used")) == (5, 1)  # longer: motor current
+        assert (est.get("status"), est.get("method_used")) == (7, 2)  # longer, inside the swing: bridged
+        est.step(est.get("loadpin_gap"))
+        assert (est.get("status"), est.get("method_used")) == (5, 1)  # longer than loadpin_gap: motor current
         est.set(hoist_brake=True)
         est.step(0.01)
         assert est.get("status") == 2  # and with the brake set, that is flagged
@@ -423,6 +425,56 @@ def test_the_reported_payload_falls_back_to_motor_current_on_a_wire_break(tmp_pa
         assert reported["from"] == "motor_current" and reported["replaces"] == "method_ii"
         assert not reported["flagged"] and abs(reported["error_percent"]) < 2.0, reported
         assert report_run.summary(result)["truck"]["reported"]["untrusted_passes"] == 0
+
+
+def test_a_transient_load_pin_fault_inside_the_swing_is_bridged_not_a_restart(tmp_path):
+    """The x loop's wire is out for 1 s mid-swing (an intermittent connection), longer than loadpin_grace: Method II
+    skips those samples and carries on with the likelihoods it had (flag 256, status 7), instead of restarting on motor
+    current (64): the pass stays Method II's, trusted, within its protection level of the truth, its sigma wider
+    than the same pass's without the fault (it saw less of the swing). A fault longer than loadpin_gap restarts."""
+    def method_ii(break_time, duration, gap=None):
+        sc = single_pass_scenario(tmp_path, 80000.0)
+        sc.fmus["loadpin"].parameters.update(wire_break_time_x=break_time, wire_break_duration_x=duration)
+        if gap is not None:
+            sc.fmus["method_ii"].parameters["loadpin_gap"] = gap
+        result = master.run(sc, progress=False)
+        (row,) = report_run.passes(result)
+        return row, result
+    clean, _ = method_ii(-1.0, 0.0)
+    row, result = method_ii(11.0, 1.0)
+    assert row["swing_start_s"] < 11.0 < row["swing_end_s"] - 3.0
+    own, base = row["estimates"]["method_ii"], clean["estimates"]["method_ii"]
+    assert own["flags"] & 256 and not own["flags"] & (16 | 64) and not own["flagged"], own
+    assert own["method"] == "Method II" and row["reported"]["from"] == "method_ii"
+    assert 7 in set(result["method_ii.status"].astype(int))
+    assert abs(own["payload_estimate"] - 80000.0) < own["protection_level"]
+    assert own["payload_sigma"] > base["payload_sigma"]
+    row, _ = method_ii(11.0, 1.0, gap=0.5)  # the same fault beyond a shorter gap: the bank restarts, flagged
+    assert row["estimates"]["method_ii"]["flags"] & 64 and row["estimates"]["method_ii"]["flagged"]
+
+
+def test_the_motor_current_sigma_carries_the_hoist_frictions_error(tmp_path):
+    """Injected: the plant's hoist friction twice the estimator's model (the field envelope's x2). The motor-current
+    estimate moves by what the friction term of its sigma predicts (friction_uncertainty 1: the term is then the
+    whole excess; the square difference of sigmas with and without it), within a factor 1.6."""
+    nominal = {f"{name}.hoist_{k}": default for name in ("plant", "motor_current")
+               for k, default in (("coulomb", machine.fmu_defaults()["hoist_coulomb"]),
+                                  ("viscous", machine.fmu_defaults()["hoist_viscous"]))}
+
+    def motor_current(plant_factor, uncertainty):
+        matched = {**MATCHED, **nominal, "motor_current.friction_uncertainty": uncertainty,
+                   "plant.hoist_coulomb": plant_factor * nominal["plant.hoist_coulomb"],
+                   "plant.hoist_viscous": plant_factor * nominal["plant.hoist_viscous"]}
+        sc = single_pass_scenario(tmp_path, 80000.0, matched=matched)
+        sc.fmus["motor_current"].parameters.update(hoist_coulomb=nominal["motor_current.hoist_coulomb"],
+                                                   hoist_viscous=nominal["motor_current.hoist_viscous"])
+        (row,) = report_run.passes(master.run(sc, progress=False))
+        return row["estimates"]["motor_current"]
+    base, doubled, bare = motor_current(1.0, 1.0), motor_current(2.0, 1.0), motor_current(1.0, 0.0)
+    shift = abs(doubled["payload_estimate"] - base["payload_estimate"])
+    term = math.sqrt(base["payload_sigma"] ** 2 - bare["payload_sigma"] ** 2)
+    assert 300.0 < shift  # the friction's excess is visible (0.4 % of the pass at least)
+    assert term / 1.6 < shift < 1.6 * term, (shift, term)
 
 
 # ---- automatic tare ----------------------------------------------------------------------------------------

@@ -313,6 +313,41 @@ def test_bad_input_holds_the_last_good_value(version):
         assert again["status"] == 0 and again["T"] == good["T"]
 
 
+@pytest.mark.parametrize("filter_position", [1, 2])
+def test_the_filtered_outputs_say_settling_until_the_filter_holds_good_samples_only(filter_position):
+    """After the start and after a fault the FIR still holds what came before (its zero start, a held value):
+    filtered_status is 5 for fir_order samples, then 0, and from then on the filtered tension of a constant load is
+    the unfiltered one (the FIR's gain at DC is 1), so no value the filter has not finished with is called good."""
+    with fmu("LoadPinProcessor", filter_position=filter_position) as p:
+        order = int(p.get("fir_order"))
+        V = bilinear(3e6, math.radians(55))
+        good = (vm_from_bridge(V[0]), vm_from_bridge(V[1]))
+
+        def settle():
+            for k in range(order):
+                assert process(p, *good)["status"] == 0 and p.get("filtered_status") == 5, k
+            r = process(p, *good)
+            assert p.get("filtered_status") == 0
+            assert p.get("rope_tension_filtered") == pytest.approx(r["T"], rel=1e-9)
+        settle()
+        for _ in range(3):  # a loop fault: the sample's status, then settling again
+            process(p, 0.0, good[1])
+            assert p.get("filtered_status") == 2
+        settle()
+
+
+def test_sensor_intermittent_wire_and_a_pin_turning_in_its_bore():
+    with fmu("LoadPinSensor", noise_rms=0.0, wire_break_time_x=0.005, wire_break_duration_x=0.003,
+             mount_turn_time=0.004, mount_turn=math.radians(2.0), force_x=1e6, force_y=2e6) as s:
+        currents, angles = [], []
+        for _ in range(10):
+            s.step(1e-3)
+            currents.append(s.get("current_x"))
+            angles.append(s.get("load_angle_true"))
+        assert [c == 0.0 for c in currents] == [False] * 4 + [True] * 3 + [False] * 3  # broken 5..8 ms only
+        assert angles[2] - angles[4] == pytest.approx(math.radians(2.0), abs=1e-12)  # turned from 4 ms on
+
+
 def test_status_before_any_good_sample_is_zero_output():
     with fmu("LoadPinProcessor", Vm_x=0.0, Vm_y=0.0) as p:
         assert p.get("status") == 2 and p.get("rope_tension") == 0.0 and p.get("wrap_angle") == 0.0

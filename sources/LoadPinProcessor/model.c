@@ -24,7 +24,8 @@
 #include "fmi/fmu_glue.h"
 #include "model/calibration.h"
 
-enum { STATUS_OK = 0, STATUS_OUT_OF_RANGE = 1, STATUS_LOOP_FAULT = 2, STATUS_NOT_CONVERGED = 3, STATUS_INVALID = 4 };
+enum { STATUS_OK = 0, STATUS_OUT_OF_RANGE = 1, STATUS_LOOP_FAULT = 2, STATUS_NOT_CONVERGED = 3, STATUS_INVALID = 4,
+       STATUS_SETTLING = 5 /* filtered_status only */ };
 enum { LOOP_OK = 0, LOOP_BELOW = 1, LOOP_ABOVE = 2, LOOP_FAIL_LOW = 3, LOOP_FAIL_HIGH = 4, LOOP_NAN = 5 };
 enum { SOLVER_ALGORITHM_1 = 1, SOLVER_PROJECTED_NEWTON = 2 };
 enum { TABLE_BILINEAR = 1, TABLE_CUBIC = 2 };
@@ -424,6 +425,8 @@ static void process_sample(Instance *inst)
         memcpy(s->good, result, sizeof result);
         s->have_good = true;
     }
+    s->good_run = status == STATUS_OK ? (s->good_run < FIR_MAX_TAPS ? s->good_run + 1 : FIR_MAX_TAPS) : 0;
+    v->filtered_status = status != STATUS_OK ? status : (s->good_run <= (int)v->fir_order ? STATUS_SETTLING : STATUS_OK);
     /* On a fault every force output holds the last good value (zero before the first one). */
     v->pin_force = s->good[0];
     v->load_angle = s->good[1];

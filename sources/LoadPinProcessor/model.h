@@ -15,6 +15,7 @@ typedef struct {
     Fir fir_bridge[2];             /* filter_position 2 */
     double good_filtered[2];        /* last good filtered Tp [N], alpha [rad] (filter_position 2) */
     bool have_good;     /* a good sample has been seen */
+    int good_run;       /* consecutive good samples (up to FIR_MAX_TAPS): the filter has flushed a fault once past its order */
     double good[4];     /* last good P [N], beta [rad], Tp [N], alpha [rad] */
     double good_bridge[2];
     double kinematic_history[FIR_MAX_TAPS]; /* kinematic_rope_angle [rad], newest at kinematic_head */

@@ -55,7 +55,8 @@ static void update_outputs(Instance *inst, double t)
         fy = 0.0;
     }
     double force = hypot(fx, fy);
-    double beta = atan2(fy, fx) - v->mount_angle;
+    double turned = v->mount_turn_time >= 0.0 && t >= v->mount_turn_time ? v->mount_turn : 0.0;
+    double beta = atan2(fy, fx) - (v->mount_angle + turned);
     /* Far beyond the reference force the bridges are saturated anyway; limiting the force here keeps the
      * polynomial finite (at 1e300 N its terms overflow to inf - inf = NaN). */
     force = fmin(force, FORCE_LIMIT_FACTOR * v->reference_force);
@@ -66,6 +67,7 @@ static void update_outputs(Instance *inst, double t)
     true_pin(v, force * cos(beta), force * sin(beta), clean);
     double drift[2] = {v->offset_drift_x * t, v->offset_drift_y * t};
     double break_time[2] = {v->wire_break_time_x, v->wire_break_time_y};
+    double break_duration[2] = {v->wire_break_duration_x, v->wire_break_duration_y};
     double out_bridge[2], out_current[2];
     for (int k = 0; k < 2; k++) {
         double bridge = clean[k] * (1.0 + v->noise_rms * s->noise[k]) + drift[k];
@@ -73,7 +75,9 @@ static void update_outputs(Instance *inst, double t)
         double vb = bridge * v->excitation; /* bridge voltage [V] */
         double current = v->current_min + (v->current_max - v->current_min) * vb / v->span_voltage;
         current = clamp(current + s->current_offset[k], v->current_low_limit, v->current_high_limit);
-        if (break_time[k] >= 0.0 && t >= break_time[k]) current = 0.0;
+        bool broken = break_time[k] >= 0.0 && t >= break_time[k] &&
+                      (break_duration[k] <= 0.0 || t < break_time[k] + break_duration[k]);
+        if (broken) current = 0.0;
         out_bridge[k] = bridge;
         out_current[k] = current;
     }

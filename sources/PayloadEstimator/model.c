@@ -34,20 +34,21 @@
 
 enum { METHOD_MOTOR_CURRENT = 1, METHOD_II = 2, METHOD_III = 3 };
 enum { STATUS_OK = 0, STATUS_HELD = 1, STATUS_BRAKE = 2, STATUS_INVALID = 3, STATUS_NUMERIC = 4, STATUS_FALLBACK = 5,
-       STATUS_EDGE = 6 };
+       STATUS_EDGE = 6, STATUS_GAP = 7 };
 /* pass_flags: what happened in a loaded swing; PASS_UNTRUSTED ones keep the pass out of the truck total. */
 enum { PASS_HELD = 1, PASS_BRAKE = 2, PASS_INVALID = 4, PASS_NUMERIC = 8, PASS_FALLBACK = 16, PASS_EDGE = 32,
-       PASS_PARTIAL = 64, PASS_ALERT = 128 };
+       PASS_PARTIAL = 64, PASS_ALERT = 128, PASS_GAP = 256 };
 /* PASS_PARTIAL: the input changed mid-swing and the bank restarted: a narrow sigma over the swing's rest, which
  * can be far off (tens of tonnes with a bouncing rope late in the swing), must not be trusted as the pass's. */
 /* PASS_ALERT: the protection level exceeds the alert limit: the estimate may be as far off as a truck cannot take. */
+/* PASS_GAP: a load-pin fault inside the swing was bridged: its samples were skipped, the estimate is the rest's. */
 #define PASS_UNTRUSTED (PASS_BRAKE | PASS_EDGE | PASS_PARTIAL | PASS_ALERT)
 enum { BANK_PASS = 0, BANK_TARE = 1 };
 enum { TARE_OFF = 0, TARE_OWN = 1, TARE_FROM_INPUT = 2 };
 enum { TARE_NONE = 0, TARE_CONVERGING = 1, TARE_CONVERGED = 2, TARE_DRIFTED = 3 };
 /* tare_reject_reason (interface description) */
 enum { TARE_REJECT_EDGE = 1, TARE_REJECT_BRAKE = 2, TARE_REJECT_PARTIAL = 3, TARE_REJECT_NO_SAMPLE = 4 };
-static const int STATUS_FLAG[] = {0, PASS_HELD, PASS_BRAKE, PASS_INVALID, PASS_NUMERIC, PASS_FALLBACK, PASS_EDGE};
+static const int STATUS_FLAG[] = {0, PASS_HELD, PASS_BRAKE, PASS_INVALID, PASS_NUMERIC, PASS_FALLBACK, PASS_EDGE, PASS_GAP};
 
 /* The sample's status, remembered in the running swing's flags. */
 static void set_status(Instance *inst, int status)
@@ -350,6 +351,20 @@ static void reset_bank(Instance *inst, const double z[7], const double r_diag[7]
     s->at_edge = false;
     s->nis_sum = 0.0;
     s->nis_count = 0;
+    s->in_gap = s->resume = false;
+    s->hoist_friction_sum = s->hoist_torque_sum = 0.0;
+}
+
+/* After a bridged load-pin fault: every filter restarts from this measurement, as at the swing's start, but the
+ * likelihoods gathered before the fault are kept (the skipped samples add nothing to them). */
+static void resume_bank(Instance *inst, const double z[7], const double r_diag[7])
+{
+    ModelState *s = &inst->d.s;
+    Bank *bank = &s->bank;
+    for (int j = 0; j < s->n; j++)
+        for (int i = 0; i < NX; i++) bank->x[i][j] = z[i];
+    for (int g = 0; g < groups(inst); g++) reset_covariance(bank, g, r_diag);
+    s->resume = false;
 }
 
 /* The process noise Qd over dt, one for every filter, at the measured state x: white acceleration of density
@@ -663,7 +678,12 @@ static void estimate(Instance *inst)
     double nis_ratio = s->nis_count > 0 ? s->nis_sum / (double)s->nis_count / (double)v->measurements : 1.0;
     double suspended = fmax(payload + s->attachment_mass, 0.0);
     double bias = v->method_used == METHOD_MOTOR_CURRENT ? 0.0 : v->rope_tension_bias_sigma;
-    double systematic = hypot(bias, v->model_error) * suspended;
+    /* The hoist drive's torque as the input: the rope tension is off by the friction's error, a share
+     * friction_uncertainty of the model's friction over the swing's drive torque. */
+    double friction = s->bank_method == METHOD_MOTOR_CURRENT && s->hoist_torque_sum > 0.0
+                          ? v->friction_uncertainty * s->hoist_friction_sum / s->hoist_torque_sum
+                          : 0.0;
+    double systematic = sqrt(bias * bias + v->model_error * v->model_error + friction * friction) * suspended;
     double total = sqrt(sigma * sigma * fmax(1.0, nis_ratio) + systematic * systematic);
     bool edge = best == 0 || best == n - 1; /* the likelihood still rises at the range's end: beyond it */
     if (s->bank_mode == BANK_TARE) {
@@ -887,6 +907,9 @@ static double choose_input(Instance *inst, Inputs *u, double dt)
         if (s->loadpin_bad_time <= v->loadpin_grace && s->held_tension > 0.0) {
             u->tension = s->held_tension; /* a short dropout: the last good value */
             set_status(inst, STATUS_HELD);
+        } else if (s->bank_running && s->bank_method == u->method && s->loadpin_bad_time <= v->loadpin_gap) {
+            s->in_gap = true; /* a transient fault inside a swing: skip its samples, keep the swing's likelihoods */
+            set_status(inst, STATUS_GAP);
         } else {
             u->method = METHOD_MOTOR_CURRENT;
             set_status(inst, STATUS_FALLBACK);
@@ -967,8 +990,15 @@ static void process_sample(Instance *inst, double dt)
         s->bank_method = u.method;
         s->swing_flags |= PASS_PARTIAL;
         reset_bank(inst, z, r_diag, s->bank_mode);
+    } else if (s->bank_running && s->in_gap) {
+        s->in_gap = false;
+        s->resume = v->status == STATUS_GAP; /* the next good sample restarts the filters */
+    } else if (s->bank_running && s->resume) {
+        resume_bank(inst, z, r_diag); /* from this measurement: the next sample predicts and updates */
     } else if (s->bank_running) {
         update_bank(inst, &u, z, r_diag, m, dt);
+        s->hoist_friction_sum += fabs(friction(v->hoist_speed, v->hoist_coulomb, v->hoist_viscous, v->friction_speed));
+        s->hoist_torque_sum += fabs(u.hoist);
     }
     if (return_ended && s->bank_running && s->bank_mode == BANK_TARE) {
         s->bank_running = false;

@@ -62,6 +62,9 @@ typedef struct {
     bool last_truck_change;
     double loadpin_bad_time; /* how long the load pin has not been ok [s] */
     double held_tension;     /* its last good rope tension [N] */
+    bool in_gap;             /* the running bank is bridging a load-pin fault: its samples are skipped */
+    bool resume;             /* the fault has ended: the bank's filters restart from the measurement, likelihoods kept */
+    double hoist_friction_sum, hoist_torque_sum; /* |model friction|, |drive torque| over the bank's samples [N m] */
     double field[3];         /* low-passed field currents: swing, crowd, hoist [A] */
     bool field_started;
     double start_time;       /* [s] */

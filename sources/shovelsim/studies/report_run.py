@@ -27,7 +27,7 @@ METHODS = {1: "motor current", 2: "Method II", 3: "Method III"}
 PASS_FLAGS = {1: "held load-pin value used", 2: "hoist brake set with the drive torque as input",
               4: "invalid measurements skipped", 8: "a filter restarted", 16: "load pin failed: motor current",
               32: "at the edge of the hypothesis range", 64: "the input changed mid-swing: only the swing's rest seen",
-              128: "protection level beyond the alert limit"}
+              128: "protection level beyond the alert limit", 256: "a load-pin fault bridged: its samples skipped"}
 PARTIAL = 64
 UNTRUSTED_REASONS = (PASS_FLAGS[2], PASS_FLAGS[32], PASS_FLAGS[64], PASS_FLAGS[128], "untrusted input")
 LOADED_SWING = 2
