@@ -35,12 +35,14 @@ loadpin-demo: fmus
 bench: fmus
 	$(VENV)/bin/shovelsim bench
 
-# The shipped campaigns, both run whatever the first's verdict: the nominal machine (default.toml) and what
-# nobody has measured (field-envelope.toml); exits non-zero when a threshold of either is breached.
+# The shipped campaigns, each run whatever the others' verdicts: the nominal machine (default.toml), what
+# nobody has measured (field-envelope.toml) and the load-pin chain's faults beyond it (faults.toml); exits
+# non-zero when a threshold of any is breached.
 campaign: fmus
 	status=0; \
-	$(VENV)/bin/shovelsim campaign scenarios/campaigns/default.toml || status=1; \
-	$(VENV)/bin/shovelsim campaign scenarios/campaigns/field-envelope.toml || status=1; \
+	for c in default field-envelope faults; do \
+	    $(VENV)/bin/shovelsim campaign scenarios/campaigns/$$c.toml || status=1; \
+	done; \
 	exit $$status
 
 # valgrind memcheck of every C FMU's lifecycle, the closed loop under ASan/UBSan (needs valgrind),

@@ -100,6 +100,10 @@ def test_campaign_command_exits_non_zero_naming_the_breached_threshold(tmp_path,
     (lambda s: s.replace("[thresholds]", '"plant.dipper_mass" = [-5.0]\n[thresholds]'), r"vary\.plant\.dipper_mass: -5\.0 kg is below its minimum"),
     (lambda s: s.replace('name = "t"', 'name = "../../escape"'), r"campaign\.name: '\.\./\.\./escape' is not a folder name"),
     (lambda s: s.replace("runs = 3", "runs = 3\nlead_in_swings = -1"), r"campaign\.lead_in_swings must be 0 or more"),
+    (lambda s: s.replace("runs = 3", "runs = 3\nlead_in_swings = 1").replace("[thresholds]", "lead_in_swings = [0, 1]\n[thresholds]"),
+     r"lead_in_swings is given in both \[campaign\] and \[vary\]"),
+    (lambda s: s.replace("[thresholds]", "lead_in_swings = { min = 0, max = 1 }\n[thresholds]"), r"a count takes a list"),
+    (lambda s: s.replace("[thresholds]", "lead_in_swings = [0, 5]\n[thresholds]"), r"vary\.lead_in_swings: 5 is outside 0\.\.4"),
 ])
 def test_broken_campaign_files_give_one_clear_line(tmp_path, change, message):
     path = write(tmp_path)
@@ -348,6 +352,23 @@ def test_a_lead_in_swing_gives_the_first_pass_its_tare(tmp_path):
         errors[lead_in] = row["estimates"]["method_ii"]["error_percent"]
     assert errors[0] > 1.5  # the dipper's 1.5 t read as payload
     assert abs(errors[1]) < 0.3 * errors[0], errors
+
+
+def test_lead_in_swings_drawn_per_run_give_each_run_its_own_cold_or_warm_start(tmp_path):
+    """vary.lead_in_swings draws it per run (a shift's cold start in some runs): each run's cycle table has that many
+    empty swings first, the report's conditions carry it, and a campaign that does not vary it keeps its runs' ids."""
+    path = write(tmp_path)
+    before = [s["id"] for s in campaign.run_specs(campaign.load(path))]
+    path.write_text(path.read_text().replace("runs = 3", "runs = 12").replace("[thresholds]",
+                                                                          "lead_in_swings = [0, 2]\n[thresholds]"))
+    specs = campaign.run_specs(campaign.load(path))
+    leads = [s.get("lead_in_swings", 0) for s in specs]
+    assert set(leads) == {0, 2}
+    for spec, lead in zip(specs, leads):
+        rows = campaign._cycle_text(spec).splitlines()[1:]
+        assert [r.split(",")[1] == "0.0" for r in rows[:lead + 1]] == [True] * lead + [False]
+    path.write_text(path.read_text().replace("runs = 12", "runs = 3").replace("lead_in_swings = [0, 2]\n", ""))
+    assert [s["id"] for s in campaign.run_specs(campaign.load(path))] == before
 
 
 @pytest.mark.skipif(shutil.which("chromium") is None, reason="needs Debian's chromium (.ci/run installs it)")

@@ -477,6 +477,30 @@ def test_the_motor_current_sigma_carries_the_hoist_frictions_error(tmp_path):
     assert term / 1.6 < shift < 1.6 * term, (shift, term)
 
 
+def test_a_ringing_rope_widens_the_sigma_and_a_damped_one_does_not(tmp_path):
+    """One 140 deg pass on the Exudyn plant, untared (the dipper as modelled), Method II beside a twin without the
+    ringing term (bounce_error 0): with a rope beyond the envelope (damping 0.02, EA -23 %) the term is a sizeable
+    part of the sigma, with the machine file's rope (0.1) it is nothing; either way the truth is within the
+    protection level."""
+    cycle = tmp_path / "cycle.csv"
+    cycle.write_text("pass,payload_kg,dig_s,dig_resistance_N,swing_deg,brake_in_swing,dump_s,new_truck\n"
+                     "1,90000,6.0,200000,140,0,2.5,1\n")
+    terms, bare_sigma = {}, {}
+    for damping, stiffness in ((0.02, 3.84e8), (0.1, 5.0e8)):
+        sc = scenario.load(scenario.default_scenario().parent / "truck-loading-exudyn.toml",
+                           {"operator.cycle_file": str(cycle), "plant.rope_damping_ratio": damping,
+                            "plant.rope_stiffness": stiffness, "method_ii.tare_mode": 0, "method_iii.method": 2,
+                            "method_iii.tare_mode": 0, "method_iii.bounce_error": 0.0})
+        sc.stop_time = 24.0
+        (row,) = report_run.passes(master.run(sc, progress=False))
+        own, bare = row["estimates"]["method_ii"], row["estimates"]["method_iii"]
+        assert own["payload_estimate"] == pytest.approx(bare["payload_estimate"], abs=1.0)  # the sigma's term only
+        assert abs(own["payload_estimate"] - 90000.0) < own["protection_level"], own
+        terms[damping] = math.sqrt(own["payload_sigma"] ** 2 - bare["payload_sigma"] ** 2)
+        bare_sigma[damping] = bare["payload_sigma"]
+    assert terms[0.02] > 0.2 * bare_sigma[0.02] and terms[0.02] > 10.0 * terms[0.1], terms
+
+
 # ---- automatic tare ----------------------------------------------------------------------------------------
 
 def truck_scenario(tmp_path, payloads, overrides):

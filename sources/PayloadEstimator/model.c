@@ -226,6 +226,7 @@ static double bounce_frequency(const Instance *inst, double rope_length)
  * BOUNCE_Q) at the bounce frequency of the latest sample's rope length, so the load pin's broadband noise
  * and the slow dynamic load of the swing stay out, and the running variance of its output. */
 #define BOUNCE_Q 2.0
+#define BOUNCE_TENSION_FLOOR 1e5 /* [N], a fifth of an empty dipper's rope tension */
 static void track_tension(Instance *inst, double tension, double dt)
 {
     const Variables *v = &inst->d.v;
@@ -353,6 +354,8 @@ static void reset_bank(Instance *inst, const double z[7], const double r_diag[7]
     s->nis_count = 0;
     s->in_gap = s->resume = false;
     s->hoist_friction_sum = s->hoist_torque_sum = 0.0;
+    s->bounce_ratio_sum = 0.0;
+    s->bounce_ratio_count = 0;
 }
 
 /* After a bridged load-pin fault: every filter restarts from this measurement, as at the swing's start, but the
@@ -680,10 +683,17 @@ static void estimate(Instance *inst)
     double bias = v->method_used == METHOD_MOTOR_CURRENT ? 0.0 : v->rope_tension_bias_sigma;
     /* The hoist drive's torque as the input: the rope tension is off by the friction's error, a share
      * friction_uncertainty of the model's friction over the swing's drive torque. */
-    double friction = s->bank_method == METHOD_MOTOR_CURRENT && s->hoist_torque_sum > 0.0
-                          ? v->friction_uncertainty * s->hoist_friction_sum / s->hoist_torque_sum
+    double friction = s->bank_method == METHOD_MOTOR_CURRENT && s->hoist_friction_sum > 0.0
+                          ? v->friction_uncertainty * s->hoist_friction_sum /
+                                fmax(s->hoist_torque_sum, s->hoist_friction_sum) /* a torque smaller than the
+                                                                                     friction: all of it */
                           : 0.0;
-    double systematic = sqrt(bias * bias + v->model_error * v->model_error + friction * friction) * suspended;
+    /* A rope ringing hard (lightly damped, soft) biases what the rigid model makes of the swing, to second order in
+     * the bounce: bounce_error times the swing's mean square of the bounce over the mean tension. */
+    double ringing = s->bounce_ratio_count > 0 ? v->bounce_error * s->bounce_ratio_sum / (double)s->bounce_ratio_count
+                                               : 0.0;
+    double systematic =
+        sqrt(bias * bias + v->model_error * v->model_error + friction * friction + ringing * ringing) * suspended;
     double total = sqrt(sigma * sigma * fmax(1.0, nis_ratio) + systematic * systematic);
     bool edge = best == 0 || best == n - 1; /* the likelihood still rises at the range's end: beyond it */
     if (s->bank_mode == BANK_TARE) {
@@ -999,6 +1009,10 @@ static void process_sample(Instance *inst, double dt)
         update_bank(inst, &u, z, r_diag, m, dt);
         s->hoist_friction_sum += fabs(friction(v->hoist_speed, v->hoist_coulomb, v->hoist_viscous, v->friction_speed));
         s->hoist_torque_sum += fabs(u.hoist);
+        /* (a braked hoist's drive torque, the tension of a failed pin, is about 0: the floor keeps the ratio bounded) */
+        double mean_tension = fmax(s->tension_mean, BOUNCE_TENSION_FLOOR);
+        s->bounce_ratio_sum += fmin(1.0, bounce_variance(inst) / (mean_tension * mean_tension));
+        s->bounce_ratio_count++;
     }
     if (return_ended && s->bank_running && s->bank_mode == BANK_TARE) {
         s->bank_running = false;

@@ -65,6 +65,8 @@ typedef struct {
     bool in_gap;             /* the running bank is bridging a load-pin fault: its samples are skipped */
     bool resume;             /* the fault has ended: the bank's filters restart from the measurement, likelihoods kept */
     double hoist_friction_sum, hoist_torque_sum; /* |model friction|, |drive torque| over the bank's samples [N m] */
+    double bounce_ratio_sum; /* sum over the bank's samples of (bounce rms / mean tension)^2, and their count */
+    int64_t bounce_ratio_count;
     double field[3];         /* low-passed field currents: swing, crowd, hoist [A] */
     bool field_started;
     double start_time;       /* [s] */

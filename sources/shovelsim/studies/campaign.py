@@ -29,7 +29,8 @@
 ``lead_in_swings`` (default 0) starts each run with that many empty swings (truck and back, 90 deg),
 as every truck but a shift's first starts after the previous truck's last return swing: the estimator's
 tare has its first empty swing before the first pass. They are not passes of the run and take
-``STOP_TIME_PER_PASS`` each on top of ``stop_time``. 0 is a shift's cold start.
+``STOP_TIME_PER_PASS`` each on top of ``stop_time``. 0 is a shift's cold start. ``[vary]`` may draw it per run
+instead (``lead_in_swings = [0, 1, 1, 1]``: a quarter of the runs a cold start).
 
 ``method`` is an estimator instance of the scenario or ``reported`` (the scenario's reported payload);
 ``condition`` is ``all``, ``brake``, ``nobrake``; statistics are listed in
@@ -65,10 +66,11 @@ from shovelsim.errors import ShovelsimError, exit_reason
 from shovelsim.sim.scenario import SAFE_NAME, _short
 
 PASS_VARIABLES = ("payload_kg", "swing_deg", "brake_in_swing", "dig_resistance_N")
-RUN_VARIABLES = ("mount_error_deg", "noise_seed", "plant", "noise_rms")
+RUN_VARIABLES = ("mount_error_deg", "noise_seed", "plant", "noise_rms", "lead_in_swings")
 VARIABLES = PASS_VARIABLES + RUN_VARIABLES
 DEFAULTS = {"payload_kg": 100000.0, "swing_deg": 90.0, "brake_in_swing": False, "dig_resistance_N": 150000.0,
-            "mount_error_deg": 0.0, "noise_seed": 1, "plant": None, "noise_rms": None}
+            "mount_error_deg": 0.0, "noise_seed": 1, "plant": None, "noise_rms": None,
+            "lead_in_swings": None}  # None: the campaign's lead_in_swings
 PLANTS = ("ShovelPlantRigid", "ShovelPlantExudyn")
 STOP_TIME_PER_PASS = 24.0  # [s] dig, loaded swing, dump, return and a margin
 LEAD_IN_ROW = "0.0,3.0,0.0,90.0,0,1.0"  # an empty swing: payload, dig_s, resistance, swing_deg, brake, dump_s
@@ -94,6 +96,7 @@ VALUE_RULES = {
     "mount_error_deg": (float, -30.0, 30.0, "deg"),
     "noise_seed": (int, 0, 2**31 - 1, ""),
     "noise_rms": (float, 0.0, 1.0, ""),  # the LoadPinSensor's noise_rms bounds
+    "lead_in_swings": (int, 0, MAX_LEAD_IN_SWINGS, ""),  # per run: 0 is a shift's cold start
 }
 
 
@@ -329,6 +332,10 @@ def load(path: str | Path) -> Campaign:
     except ScenarioError as err:
         raise CampaignError(f"{path}: campaign.scenario: {err}") from err
     _check_vary(path, vary, sc)
+    if "lead_in_swings" in vary and "lead_in_swings" in head:
+        raise CampaignError(f"{path}: lead_in_swings is given in both [campaign] and [vary]: keep one")
+    if isinstance(vary.get("lead_in_swings"), dict):
+        raise CampaignError(f"{path}: vary.lead_in_swings: a count takes a list ([0, 1]), not a range")
     thresholds = doc.get("thresholds", {})
     if not isinstance(thresholds, dict):
         raise CampaignError(f"{path}: thresholds must be a table")
@@ -346,8 +353,12 @@ def _draw(rng, choice):
     return float(rng.uniform(choice["min"], choice["max"]))
 
 
-def _normalise(spec: dict) -> dict:
+def _normalise(spec: dict, campaign: Campaign) -> dict:
     spec["noise_seed"] = int(spec["noise_seed"])
+    lead_in = spec.pop("lead_in_swings")  # kept only when not 0: a run without one has no such key
+    lead_in = campaign.lead_in_swings if lead_in is None else int(lead_in)
+    if lead_in:
+        spec["lead_in_swings"] = lead_in
     for p in spec["passes"]:
         p["brake_in_swing"] = bool(p["brake_in_swing"])
     return spec
@@ -380,7 +391,7 @@ def run_specs(campaign: Campaign, engine: str = "auto") -> list[dict]:
                     "parameters": {k: chosen[k] for k in campaign.parameters},
                     "passes": [{k: chosen.get(k, DEFAULTS[k]) for k in PASS_VARIABLES}
                                for _ in range(campaign.passes_per_run)]}
-            specs.append(_normalise(spec))
+            specs.append(_normalise(spec, campaign))
     else:
         for i in range(campaign.runs):
             spec = {"number": i, **{k: DEFAULTS[k] for k in RUN_VARIABLES}, "parameters": {}, "passes": []}
@@ -392,11 +403,9 @@ def run_specs(campaign: Campaign, engine: str = "auto") -> list[dict]:
                     spec[key] = _draw(rng, campaign.vary[key])
             for key in campaign.parameters:
                 spec["parameters"][key] = _draw(rng, campaign.vary[key])
-            specs.append(_normalise(spec))
+            specs.append(_normalise(spec, campaign))
     fingerprint = {**_fingerprint(campaign), "engine": engine}
     for spec in specs:
-        if campaign.lead_in_swings:
-            spec["lead_in_swings"] = campaign.lead_in_swings
         digest = hashlib.sha256(json.dumps([spec, fingerprint], sort_keys=True).encode()).hexdigest()[:10]
         spec["id"] = f"{spec['number']:04d}-{digest}"
     return specs

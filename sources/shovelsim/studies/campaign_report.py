@@ -102,6 +102,7 @@ def rows_of(results: list[dict]) -> list[dict]:
             conditions = {"payload_kg": pass_spec["payload_kg"], "swing_deg": pass_spec["swing_deg"],
                           "dig_resistance_N": pass_spec["dig_resistance_N"],
                           "mount_error_deg": spec["mount_error_deg"], "noise_rms": spec.get("noise_rms"),
+                          "lead_in_swings": spec.get("lead_in_swings", 0),
                           "plant": res.get("plant", "?"),
                           **{k: res.get("parameters_applied", spec.get("parameters", {})).get(k)
                              for k in spec.get("parameters", {})}}
