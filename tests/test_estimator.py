@@ -256,15 +256,19 @@ def test_with_a_rigid_rope_the_bounce_allowance_changes_method_ii_by_less_than_a
 def test_fewer_covariances_read_as_every_filter_its_own(groups):
     """The rigid plant, default noise and friction, the first two passes: every method's per-pass estimate with 8
     covariance groups and with one covariance for the bank, within 0.1 % of the payload of the bank of independent
-    EKFs (covariance_groups = n_filters, the published algorithm: the oracle)."""
+    EKFs (covariance_groups = n_filters, the published algorithm: the oracle); every trusted estimate (a braked swing
+    read from the drive torque is flagged, and no estimate)."""
     names = ("method_ii", "method_iii", "motor_current")
     estimates = {}
     for count in (64, groups):
         sc = scenario.load(scenario.default_scenario(), {f"{name}.covariance_groups": count for name in names})
         sc.stop_time = 50.0
         rows = [r for r in report_run.passes(master.run(sc, progress=False)) if r["estimates"]["method_ii"]["detected"]]
-        estimates[count] = [(r["payload_true"], [r["estimates"][n]["payload_estimate"] for n in names]) for r in rows]
+        # a braked swing with the drive torque as the input is no estimate (flagged 2): left out
+        estimates[count] = [(r["payload_true"], [r["estimates"][n]["payload_estimate"] for n in names
+                                                 if not r["estimates"][n]["flags"] & 2]) for r in rows]
     assert len(estimates[64]) == len(estimates[groups]) >= 2
+    assert sum(len(own) for _, own in estimates[64]) >= 4
     for (truth, own), (_, fewer) in zip(estimates[64], estimates[groups]):
         assert np.allclose(fewer, own, rtol=0, atol=1e-3 * truth), (truth, own, fewer)
 
@@ -463,6 +467,7 @@ def test_the_motor_current_sigma_carries_the_hoist_frictions_error(tmp_path):
 
     def motor_current(plant_factor, uncertainty):
         matched = {**MATCHED, **nominal, "motor_current.friction_uncertainty": uncertainty,
+                   "motor_current.friction_learning": False,  # the prior's term (learning: the test below)
                    "plant.hoist_coulomb": plant_factor * nominal["plant.hoist_coulomb"],
                    "plant.hoist_viscous": plant_factor * nominal["plant.hoist_viscous"]}
         sc = single_pass_scenario(tmp_path, 80000.0, matched=matched)
@@ -475,6 +480,29 @@ def test_the_motor_current_sigma_carries_the_hoist_frictions_error(tmp_path):
     term = math.sqrt(base["payload_sigma"] ** 2 - bare["payload_sigma"] ** 2)
     assert 300.0 < shift  # the friction's excess is visible (0.4 % of the pass at least)
     assert term / 1.6 < shift < 1.6 * term, (shift, term)
+
+
+def test_the_hoist_friction_learned_against_the_load_pin_recovers_an_injected_factor():
+    """The shipped truck loading (rigid plant, noise on) with the plant's hoist friction as modelled and twice it:
+    the scale the estimators learn while the pin is good moves by the injected factor (1.0 within 0.1), each
+    within its own sigma of the truth; the motor-current passes after the first (whose swing comes before the third
+    block) then read as with the friction as modelled."""
+    learned, errors = {}, {}
+    for factor in (1.0, 2.0):
+        defaults = machine.fmu_defaults()
+        sc = scenario.load(scenario.default_scenario(), {"plant.hoist_coulomb": factor * defaults["hoist_coulomb"],
+                                                         "plant.hoist_viscous": factor * defaults["hoist_viscous"]})
+        sc.record += [("motor_current", "hoist_friction_scale"), ("motor_current", "hoist_friction_scale_sigma"),
+                      ("motor_current", "hoist_friction_blocks")]
+        result = master.run(sc, progress=False)
+        scale, sigma = (float(result[f"motor_current.hoist_friction_{k}"][-1]) for k in ("scale", "scale_sigma"))
+        assert result["motor_current.hoist_friction_blocks"][-1] >= 10 and sigma < 0.5  # below the prior's
+        assert abs(scale - factor) < 2.0 * sigma, (factor, scale, sigma)
+        learned[factor] = scale
+        errors[factor] = [p["estimates"]["motor_current"]["error_percent"] for p in report_run.passes(result)[1:]
+                          if not p["estimates"]["motor_current"]["flags"] & 2]  # the first before 3 blocks
+    assert learned[2.0] - learned[1.0] == pytest.approx(1.0, abs=0.1), learned
+    assert np.allclose(errors[2.0], errors[1.0], atol=0.3), errors
 
 
 def test_a_ringing_rope_widens_the_sigma_and_a_damped_one_does_not(tmp_path):

@@ -78,6 +78,33 @@ static double friction_slope(double t, double coulomb, double viscous, double sm
     return coulomb * (1.0 - t * t) / smoothing + viscous;
 }
 
+/* The hoist friction learned against the load pin (friction_learning): blocks of FRICTION_BLOCK samples with the
+ * drum turning faster than FRICTION_MIN_SPEED friction_speeds, from FRICTION_MIN_BLOCKS blocks on. */
+#define FRICTION_BLOCK 200
+#define FRICTION_MIN_SPEED 4.0
+#define FRICTION_MIN_BLOCKS 3
+
+static bool friction_learned(const Instance *inst)
+{
+    return inst->d.v.friction_learning && inst->d.s.friction_blocks >= FRICTION_MIN_BLOCKS;
+}
+
+/* The model's hoist friction times this: the learned scale, else 1. */
+static double hoist_friction_scale(const Instance *inst)
+{
+    return friction_learned(inst) ? inst->d.s.friction_scale : 1.0;
+}
+
+/* Relative standard deviation of the hoist friction in use: the learned blocks' spread (what a new swing's friction
+ * may be off by: sd sqrt(1 + 1/n)), else friction_uncertainty. */
+static double hoist_friction_sigma(const Instance *inst)
+{
+    const ModelState *s = &inst->d.s;
+    if (!friction_learned(inst)) return inst->d.v.friction_uncertainty;
+    double n = (double)s->friction_blocks;
+    return sqrt(s->friction_scale_m2 / (n - 1.0) * (1.0 + 1.0 / n));
+}
+
 /* A filter-state-sized block of lanes: NX rows. */
 typedef Lanes LaneState[NX];
 
@@ -102,6 +129,7 @@ static void dynamics(const Instance *inst, LaneState x, const Inputs *u, double 
     const double k = v->hoist_ratio, jh = v->hoist_inertia, sr = v->swing_ratio, cr = v->crowd_ratio;
     const double smoothing = v->friction_speed;
     const bool rope_force = u->method == METHOD_II; /* else the hoist drive through the drum's inertia */
+    const double hoist_scale = hoist_friction_scale(inst);
     double swing_tanh[LANES], crowd_tanh[LANES], drum_tanh[LANES] = {0}, drum_speed[LANES], fh[LANES] = {0};
     EACH_LANE {
         swing_tanh[lane] = tanh(sr * qd[0][lane] / smoothing);
@@ -122,7 +150,8 @@ static void dynamics(const Instance *inst, LaneState x, const Inputs *u, double 
         for (int i = 0; i < 3; i++) EACH_LANE rhs[i][lane] -= u->tension * grad[i][lane];
     } else {
         EACH_LANE drum_tanh[lane] = tanh(drum_speed[lane] / smoothing);
-        EACH_LANE fh[lane] = friction_at(drum_speed[lane], drum_tanh[lane], v->hoist_coulomb, v->hoist_viscous);
+        EACH_LANE fh[lane] = friction_at(drum_speed[lane], drum_tanh[lane], hoist_scale * v->hoist_coulomb,
+                                         hoist_scale * v->hoist_viscous);
         for (int i = 0; i < 3; i++) {
             for (int j = 0; j < 3; j++) EACH_LANE A[3 * i + j][lane] += jh * k * k * grad[i][lane] * grad[j][lane];
             EACH_LANE rhs[i][lane] += -k * grad[i][lane] * (u->hoist - fh[lane]) -
@@ -146,7 +175,8 @@ static void dynamics(const Instance *inst, LaneState x, const Inputs *u, double 
     Lanes B[3 * NX], dqdd[3 * NX], dfh[NX], dgrad_qdd[NX] = {{0}}; /* dgrad_qdd[c] = (d grad / d x_c) . q'' */
     double fh_slope[LANES] = {0};
     if (!rope_force)
-        EACH_LANE fh_slope[lane] = friction_slope(drum_tanh[lane], v->hoist_coulomb, v->hoist_viscous, smoothing);
+        EACH_LANE fh_slope[lane] = friction_slope(drum_tanh[lane], hoist_scale * v->hoist_coulomb,
+                                                  hoist_scale * v->hoist_viscous, smoothing);
     for (int c = 0; c < 3; c++) {
         Lanes *dA = t + SHOVEL_TERM_DA_DQ + 9 * c;
         double dgrad_qd[LANES]; /* (d grad / d q_c) . q' */
@@ -684,7 +714,7 @@ static void estimate(Instance *inst)
     /* The hoist drive's torque as the input: the rope tension is off by the friction's error, a share
      * friction_uncertainty of the model's friction over the swing's drive torque. */
     double friction = s->bank_method == METHOD_MOTOR_CURRENT && s->hoist_friction_sum > 0.0
-                          ? v->friction_uncertainty * s->hoist_friction_sum /
+                          ? hoist_friction_sigma(inst) * s->hoist_friction_sum /
                                 fmax(s->hoist_torque_sum, s->hoist_friction_sum) /* a torque smaller than the
                                                                                      friction: all of it */
                           : 0.0;
@@ -862,6 +892,9 @@ static void write_outputs(Instance *inst)
     v->tare_rejected = s->tare_rejected;
     v->tare_reject_reason = s->tare_reject_reason;
     v->tare_status = s->tare_status;
+    v->hoist_friction_scale = hoist_friction_scale(inst);
+    v->hoist_friction_scale_sigma = hoist_friction_sigma(inst);
+    v->hoist_friction_blocks = (int32_t)fmin((double)s->friction_blocks, 2147483647.0);
     v->payload_mean = s->mean;
     v->pass_payload = s->pass_payload;
     v->pass_payload_sigma = s->pass_sigma;
@@ -899,6 +932,40 @@ static Inputs drive_inputs(Instance *inst, double dt)
     return u;
 }
 
+/* While the load pin is good and the hoist brake off, the drum's equation k (tau - f - J omega') = T gives the
+ * friction the drive sees, f = tau - T / k - J omega'; per block its least-squares scale to the model's
+ * friction, then the blocks' mean and spread. The pin's tension comes tension_delay late (the processor's FIR):
+ * the drive's torque and speed are held back as long, so the two sides of the equation are of one instant. */
+static void learn_hoist_friction(Instance *inst, const Inputs *u, bool loadpin_ok, double dt)
+{
+    const Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
+    s->drive_head = (s->drive_head + 1) % (FRICTION_DELAY_MAX + 1);
+    s->drive_history[s->drive_head][0] = u->hoist;
+    s->drive_history[s->drive_head][1] = v->hoist_speed;
+    if (s->drive_count <= FRICTION_DELAY_MAX) s->drive_count++;
+    int delay = (int)fmin(fmax(round(v->tension_delay / dt), 0.0), FRICTION_DELAY_MAX - 1);
+    if (!v->friction_learning || !loadpin_ok || v->hoist_brake || s->drive_count < delay + 2) return;
+    const double *now = s->drive_history[(s->drive_head - delay + 2 * (FRICTION_DELAY_MAX + 1)) % (FRICTION_DELAY_MAX + 1)];
+    const double *before = s->drive_history[(s->drive_head - delay - 1 + 2 * (FRICTION_DELAY_MAX + 1)) %
+                                            (FRICTION_DELAY_MAX + 1)];
+    double torque = now[0], speed = now[1];
+    if (!(fabs(speed) > FRICTION_MIN_SPEED * v->friction_speed)) return;
+    double model = friction(speed, v->hoist_coulomb, v->hoist_viscous, v->friction_speed);
+    double observed = torque - v->rope_tension / v->hoist_ratio - v->hoist_inertia * (speed - before[1]) / dt;
+    s->friction_block_mm += model * model;
+    s->friction_block_mo += model * observed;
+    if (++s->friction_block_count < FRICTION_BLOCK) return;
+    if (s->friction_block_mm > 0.0) {
+        double scale = s->friction_block_mo / s->friction_block_mm, mean = s->friction_scale;
+        s->friction_blocks++;
+        s->friction_scale += (scale - mean) / (double)s->friction_blocks;
+        s->friction_scale_m2 += (scale - mean) * (scale - s->friction_scale);
+    }
+    s->friction_block_mm = s->friction_block_mo = 0.0;
+    s->friction_block_count = 0;
+}
+
 /* The load pin's state: a short dropout holds its last good tension, a longer one falls back to motor
  * current; the brake flags the methods whose input is the drive torque. Returns the tension the phase
  * detection and the bounce see. */
@@ -913,6 +980,7 @@ static double choose_input(Instance *inst, Inputs *u, double dt)
     } else {
         s->loadpin_bad_time += dt;
     }
+    learn_hoist_friction(inst, u, loadpin_ok, dt);
     if (u->method != METHOD_MOTOR_CURRENT && !loadpin_ok) {
         if (s->loadpin_bad_time <= v->loadpin_grace && s->held_tension > 0.0) {
             u->tension = s->held_tension; /* a short dropout: the last good value */
@@ -1007,7 +1075,8 @@ static void process_sample(Instance *inst, double dt)
         resume_bank(inst, z, r_diag); /* from this measurement: the next sample predicts and updates */
     } else if (s->bank_running) {
         update_bank(inst, &u, z, r_diag, m, dt);
-        s->hoist_friction_sum += fabs(friction(v->hoist_speed, v->hoist_coulomb, v->hoist_viscous, v->friction_speed));
+        s->hoist_friction_sum += hoist_friction_scale(inst) *
+                                 fabs(friction(v->hoist_speed, v->hoist_coulomb, v->hoist_viscous, v->friction_speed));
         s->hoist_torque_sum += fabs(u.hoist);
         /* (a braked hoist's drive torque, the tension of a failed pin, is about 0: the floor keeps the ratio bounded) */
         double mean_tension = fmax(s->tension_mean, BOUNCE_TENSION_FLOOR);

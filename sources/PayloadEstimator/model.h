@@ -8,6 +8,7 @@
 #include "lib/shovel_model.h"
 
 #define MAX_FILTERS 128
+#define FRICTION_DELAY_MAX 16 /* samples the drive's signals can be held back to meet the load pin's (its FIR's delay) */
 #define NX 6 /* state: q = (theta1, theta2, d3), q' */
 
 /* The filters' states over the hypotheses, each quantity one row of MAX_FILTERS (the estimator's lanes read
@@ -67,6 +68,14 @@ typedef struct {
     double hoist_friction_sum, hoist_torque_sum; /* |model friction|, |drive torque| over the bank's samples [N m] */
     double bounce_ratio_sum; /* sum over the bank's samples of (bounce rms / mean tension)^2, and their count */
     int64_t bounce_ratio_count;
+    /* The hoist friction learned against the load pin: per block of moving samples the least-squares scale of the
+     * model's friction to the observed one, then their mean and spread over the blocks (Welford). */
+    double friction_block_mm, friction_block_mo; /* sums of f_model^2 and f_model f_observed [N^2 m^2] */
+    int friction_block_count;
+    int64_t friction_blocks;
+    double friction_scale, friction_scale_m2;
+    double drive_history[FRICTION_DELAY_MAX + 1][2]; /* the latest samples' hoist torque [N m] and speed [rad/s] */
+    int drive_head, drive_count;
     double field[3];         /* low-passed field currents: swing, crowd, hoist [A] */
     bool field_started;
     double start_time;       /* [s] */
