@@ -571,6 +571,30 @@ def test_tare_recovers_an_injected_dipper_mass_error_within_three_return_swings(
     assert result["method_ii.tare_status"][-1] in (1, 2)  # within the plausible envelope: no drift flag
 
 
+def test_empty_swings_with_the_load_pin_out_for_much_of_them_are_not_taken_for_the_tare(tmp_path):
+    """Beyond the envelope's corner (Exudyn plant, rope damping 0.015 and EA -30 %, 300 kN digging, 120-130 t passes):
+    the rope recoils from each dump nearly slack, the pin's force leaves its calibrated range for much of the empty
+    swing, and what the bank sees between reads the attachment tonnes off with a narrow sigma. Taken, the tare makes
+    the next pass misleading (beyond its protection level); refused (reason 5), the pass keeps the untared sigma
+    and the truth is within its protection level."""
+    cycle = tmp_path / "cycle.csv"
+    cycle.write_text("pass,payload_kg,dig_s,dig_resistance_N,swing_deg,brake_in_swing,dump_s,new_truck\n"
+                     "1,130000,6.0,300000,150,0,2.5,1\n2,120000,6.0,300000,45,1,2.5,0\n")
+    rows = {}
+    for limit in (1.0, 0.15):  # no limit, and the default's
+        sc = scenario.load(scenario.default_scenario().parent / "truck-loading-exudyn.toml",
+                           {"operator.cycle_file": str(cycle), "plant.rope_damping_ratio": 0.015,
+                            "plant.rope_stiffness": 3.5e8, "loadpin.noise_rms": 0.09,
+                            "method_ii.tare_gap_limit": limit})
+        sc.stop_time = 50.0
+        result = master.run(sc, progress=False)
+        rows[limit] = report_run.passes(result)[1]["estimates"]["method_ii"], result
+    taken, refused = rows[1.0][0], rows[0.15][0]
+    assert taken["tare"]["count"] >= 1 and abs(taken["payload_estimate"] - 120000.0) > taken["protection_level"]
+    assert refused["tare"]["count"] == 0 and refused["tare"]["rejected"] >= 1 and refused["tare"]["reject_reason"] == 5
+    assert abs(refused["payload_estimate"] - 120000.0) < refused["protection_level"], refused
+
+
 def test_a_dipper_changed_beyond_the_plausible_envelope_raises_the_drift_flag(tmp_path):
     """6 % heavier than the model (past tare_drift_limit's 5 %): tare_status 3 once the tare has moved there."""
     dipper_error = 0.06 * P["dipper_mass"]

@@ -47,7 +47,8 @@ enum { BANK_PASS = 0, BANK_TARE = 1 };
 enum { TARE_OFF = 0, TARE_OWN = 1, TARE_FROM_INPUT = 2 };
 enum { TARE_NONE = 0, TARE_CONVERGING = 1, TARE_CONVERGED = 2, TARE_DRIFTED = 3 };
 /* tare_reject_reason (interface description) */
-enum { TARE_REJECT_EDGE = 1, TARE_REJECT_BRAKE = 2, TARE_REJECT_PARTIAL = 3, TARE_REJECT_NO_SAMPLE = 4 };
+enum { TARE_REJECT_EDGE = 1, TARE_REJECT_BRAKE = 2, TARE_REJECT_PARTIAL = 3, TARE_REJECT_NO_SAMPLE = 4,
+       TARE_REJECT_PIN_OUT = 5 };
 static const int STATUS_FLAG[] = {0, PASS_HELD, PASS_BRAKE, PASS_INVALID, PASS_NUMERIC, PASS_FALLBACK, PASS_EDGE, PASS_GAP};
 
 /* The sample's status, remembered in the running swing's flags. */
@@ -386,6 +387,7 @@ static void reset_bank(Instance *inst, const double z[7], const double r_diag[7]
     s->hoist_friction_sum = s->hoist_torque_sum = 0.0;
     s->bounce_ratio_sum = 0.0;
     s->bounce_ratio_count = 0;
+    s->bank_samples = s->pin_out_samples = 0;
 }
 
 /* After a bridged load-pin fault: every filter restarts from this measurement, as at the swing's start, but the
@@ -854,10 +856,12 @@ static void update_tare(Instance *inst)
 {
     const Variables *v = &inst->d.v;
     ModelState *s = &inst->d.s;
+    double pin_out = s->bank_samples > 0 ? (double)s->pin_out_samples / (double)s->bank_samples : 0.0;
     int reason = s->tare_edge ? TARE_REJECT_EDGE
                  : (s->swing_flags & PASS_BRAKE)   ? TARE_REJECT_BRAKE
                  : (s->swing_flags & PASS_PARTIAL) ? TARE_REJECT_PARTIAL
                  : (s->swing_flags & PASS_UNTRUSTED) ? TARE_REJECT_EDGE
+                 : pin_out > v->tare_gap_limit     ? TARE_REJECT_PIN_OUT
                                                      : 0;
     if (reason) { /* not a usable empty swing: counted, and why */
         s->tare_rejected++;
@@ -892,6 +896,7 @@ static void write_outputs(Instance *inst)
     v->tare_rejected = s->tare_rejected;
     v->tare_reject_reason = s->tare_reject_reason;
     v->tare_status = s->tare_status;
+    v->ringing = s->bounce_ratio_count > 0 ? s->bounce_ratio_sum / (double)s->bounce_ratio_count : 0.0;
     v->hoist_friction_scale = hoist_friction_scale(inst);
     v->hoist_friction_scale_sigma = hoist_friction_sigma(inst);
     v->hoist_friction_blocks = (int32_t)fmin((double)s->friction_blocks, 2147483647.0);
@@ -1082,6 +1087,10 @@ static void process_sample(Instance *inst, double dt)
         double mean_tension = fmax(s->tension_mean, BOUNCE_TENSION_FLOOR);
         s->bounce_ratio_sum += fmin(1.0, bounce_variance(inst) / (mean_tension * mean_tension));
         s->bounce_ratio_count++;
+    }
+    if (s->bank_running) { /* how much of the bank's swing the load pin was out (held or bridged) */
+        s->bank_samples++;
+        if (v->status == STATUS_HELD || v->status == STATUS_GAP) s->pin_out_samples++;
     }
     if (return_ended && s->bank_running && s->bank_mode == BANK_TARE) {
         s->bank_running = false;

@@ -68,6 +68,7 @@ typedef struct {
     double hoist_friction_sum, hoist_torque_sum; /* |model friction|, |drive torque| over the bank's samples [N m] */
     double bounce_ratio_sum; /* sum over the bank's samples of (bounce rms / mean tension)^2, and their count */
     int64_t bounce_ratio_count;
+    int64_t bank_samples, pin_out_samples; /* the running bank's samples, and those with the load pin not ok */
     /* The hoist friction learned against the load pin: per block of moving samples the least-squares scale of the
      * model's friction to the observed one, then their mean and spread over the blocks (Welford). */
     double friction_block_mm, friction_block_mo; /* sums of f_model^2 and f_model f_observed [N^2 m^2] */
