@@ -106,6 +106,12 @@ static double hoist_friction_sigma(const Instance *inst)
     return sqrt(s->friction_scale_m2 / (n - 1.0) * (1.0 + 1.0 / n));
 }
 
+/* The running bank's mean square relative bounce, (bounce rms / mean tension)^2 over its samples (output ringing). */
+static double mean_ringing(const ModelState *s)
+{
+    return s->bounce_ratio_count > 0 ? s->bounce_ratio_sum / (double)s->bounce_ratio_count : 0.0;
+}
+
 /* A filter-state-sized block of lanes: NX rows. */
 typedef Lanes LaneState[NX];
 
@@ -722,8 +728,7 @@ static void estimate(Instance *inst)
                           : 0.0;
     /* A rope ringing hard (lightly damped, soft) biases what the rigid model makes of the swing, to second order in
      * the bounce: bounce_error times the swing's mean square of the bounce over the mean tension. */
-    double ringing = s->bounce_ratio_count > 0 ? v->bounce_error * s->bounce_ratio_sum / (double)s->bounce_ratio_count
-                                               : 0.0;
+    double ringing = v->bounce_error * mean_ringing(s);
     double systematic =
         sqrt(bias * bias + v->model_error * v->model_error + friction * friction + ringing * ringing) * suspended;
     double total = sqrt(sigma * sigma * fmax(1.0, nis_ratio) + systematic * systematic);
@@ -896,7 +901,7 @@ static void write_outputs(Instance *inst)
     v->tare_rejected = s->tare_rejected;
     v->tare_reject_reason = s->tare_reject_reason;
     v->tare_status = s->tare_status;
-    v->ringing = s->bounce_ratio_count > 0 ? s->bounce_ratio_sum / (double)s->bounce_ratio_count : 0.0;
+    v->ringing = mean_ringing(s);
     v->hoist_friction_scale = hoist_friction_scale(inst);
     v->hoist_friction_scale_sigma = hoist_friction_sigma(inst);
     v->hoist_friction_blocks = (int32_t)fmin((double)s->friction_blocks, 2147483647.0);
