@@ -721,16 +721,17 @@ static void estimate(Instance *inst)
     double bias = v->method_used == METHOD_MOTOR_CURRENT ? 0.0 : v->rope_tension_bias_sigma;
     /* The hoist drive's torque as the input: the rope tension is off by the friction's error, a share
      * friction_uncertainty of the model's friction over the swing's drive torque. */
-    double friction = s->bank_method == METHOD_MOTOR_CURRENT && s->hoist_friction_sum > 0.0
-                          ? hoist_friction_sigma(inst) * s->hoist_friction_sum /
-                                fmax(s->hoist_torque_sum, s->hoist_friction_sum) /* a torque smaller than the
-                                                                                     friction: all of it */
-                          : 0.0;
+    double friction_error = s->bank_method == METHOD_MOTOR_CURRENT && s->hoist_friction_sum > 0.0
+                                ? hoist_friction_sigma(inst) * s->hoist_friction_sum /
+                                      fmax(s->hoist_torque_sum, s->hoist_friction_sum) /* a torque below the
+                                                                                           friction: all of it */
+                                : 0.0;
     /* A rope ringing hard (lightly damped, soft) biases what the rigid model makes of the swing, to second order in
      * the bounce: bounce_error times the swing's mean square of the bounce over the mean tension. */
     double ringing = v->bounce_error * mean_ringing(s);
     double systematic =
-        sqrt(bias * bias + v->model_error * v->model_error + friction * friction + ringing * ringing) * suspended;
+        sqrt(bias * bias + v->model_error * v->model_error + friction_error * friction_error + ringing * ringing) *
+        suspended;
     double total = sqrt(sigma * sigma * fmax(1.0, nis_ratio) + systematic * systematic);
     bool edge = best == 0 || best == n - 1; /* the likelihood still rises at the range's end: beyond it */
     if (s->bank_mode == BANK_TARE) {
@@ -946,6 +947,12 @@ static Inputs drive_inputs(Instance *inst, double dt)
  * friction the drive sees, f = tau - T / k - J omega'; per block its least-squares scale to the model's
  * friction, then the blocks' mean and spread. The pin's tension comes tension_delay late (the processor's FIR):
  * the drive's torque and speed are held back as long, so the two sides of the equation are of one instant. */
+/* The drive's torque and speed `back` samples before the latest (0 <= back <= FRICTION_DELAY_MAX). */
+static const double *drive_sample(const ModelState *s, int back)
+{
+    return s->drive_history[(s->drive_head - back + FRICTION_DELAY_MAX + 1) % (FRICTION_DELAY_MAX + 1)];
+}
+
 static void learn_hoist_friction(Instance *inst, const Inputs *u, bool loadpin_ok, double dt)
 {
     const Variables *v = &inst->d.v;
@@ -956,9 +963,7 @@ static void learn_hoist_friction(Instance *inst, const Inputs *u, bool loadpin_o
     if (s->drive_count <= FRICTION_DELAY_MAX) s->drive_count++;
     int delay = (int)fmin(fmax(round(v->tension_delay / dt), 0.0), FRICTION_DELAY_MAX - 1);
     if (!v->friction_learning || !loadpin_ok || v->hoist_brake || s->drive_count < delay + 2) return;
-    const double *now = s->drive_history[(s->drive_head - delay + 2 * (FRICTION_DELAY_MAX + 1)) % (FRICTION_DELAY_MAX + 1)];
-    const double *before = s->drive_history[(s->drive_head - delay - 1 + 2 * (FRICTION_DELAY_MAX + 1)) %
-                                            (FRICTION_DELAY_MAX + 1)];
+    const double *now = drive_sample(s, delay), *before = drive_sample(s, delay + 1);
     double torque = now[0], speed = now[1];
     if (!(fabs(speed) > FRICTION_MIN_SPEED * v->friction_speed)) return;
     double model = friction(speed, v->hoist_coulomb, v->hoist_viscous, v->friction_speed);
@@ -991,12 +996,14 @@ static double choose_input(Instance *inst, Inputs *u, double dt)
         s->loadpin_bad_time += dt;
     }
     learn_hoist_friction(inst, u, loadpin_ok, dt);
+    s->pin_out = false;
     if (u->method != METHOD_MOTOR_CURRENT && !loadpin_ok) {
         if (s->loadpin_bad_time <= v->loadpin_grace && s->held_tension > 0.0) {
             u->tension = s->held_tension; /* a short dropout: the last good value */
+            s->pin_out = true;
             set_status(inst, STATUS_HELD);
         } else if (s->bank_running && s->bank_method == u->method && s->loadpin_bad_time <= v->loadpin_gap) {
-            s->in_gap = true; /* a transient fault inside a swing: skip its samples, keep the swing's likelihoods */
+            s->in_gap = s->pin_out = true; /* a transient fault in a swing: skip its samples, keep the likelihoods */
             set_status(inst, STATUS_GAP);
         } else {
             u->method = METHOD_MOTOR_CURRENT;
@@ -1080,7 +1087,7 @@ static void process_sample(Instance *inst, double dt)
         reset_bank(inst, z, r_diag, s->bank_mode);
     } else if (s->bank_running && s->in_gap) {
         s->in_gap = false;
-        s->resume = v->status == STATUS_GAP; /* the next good sample restarts the filters */
+        s->resume = true; /* the next good sample restarts the filters */
     } else if (s->bank_running && s->resume) {
         resume_bank(inst, z, r_diag); /* from this measurement: the next sample predicts and updates */
     } else if (s->bank_running) {
@@ -1095,7 +1102,7 @@ static void process_sample(Instance *inst, double dt)
     }
     if (s->bank_running) { /* how much of the bank's swing the load pin was out (held or bridged) */
         s->bank_samples++;
-        if (v->status == STATUS_HELD || v->status == STATUS_GAP) s->pin_out_samples++;
+        if (s->pin_out) s->pin_out_samples++;
     }
     if (return_ended && s->bank_running && s->bank_mode == BANK_TARE) {
         s->bank_running = false;

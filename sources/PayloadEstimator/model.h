@@ -64,6 +64,7 @@ typedef struct {
     double loadpin_bad_time; /* how long the load pin has not been ok [s] */
     double held_tension;     /* its last good rope tension [N] */
     bool in_gap;             /* the running bank is bridging a load-pin fault: its samples are skipped */
+    bool pin_out;            /* this sample's load-pin value is a held one or bridged over */
     bool resume;             /* the fault has ended: the bank's filters restart from the measurement, likelihoods kept */
     double hoist_friction_sum, hoist_torque_sum; /* |model friction|, |drive torque| over the bank's samples [N m] */
     double bounce_ratio_sum; /* sum over the bank's samples of (bounce rms / mean tension)^2, and their count */
