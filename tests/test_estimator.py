@@ -410,11 +410,13 @@ def test_a_125_t_overload_is_estimated_within_one_percent_and_the_range_edge_is_
 
 @pytest.mark.parametrize("brake", [False, True])
 def test_the_reported_payload_falls_back_to_motor_current_on_a_wire_break(tmp_path, brake):
-    """The x loop's wire breaks in the loaded swing: Method II's estimator restarts its bank on motor current, which
-    sees only the swing's rest: flagged (64). The reported payload is then the motor-current estimator's beside
-    it, which saw the whole swing: trusted with the brake free; with the brake set every estimate is flagged."""
+    """The x loop's wire breaks in the loaded swing, the processor's one-bridge mode off: Method II's estimator restarts
+    its bank on motor current, which sees only the swing's rest: flagged (64). The reported payload is then the
+    motor-current estimator's beside it, which saw the whole swing: trusted with the brake free; with the brake set
+    every estimate is flagged."""
     sc = single_pass_scenario(tmp_path, 80000.0, brake=brake)
     sc.fmus["loadpin"].parameters["wire_break_time_x"] = 11.0  # about 2 s into the loaded swing
+    sc.fmus["processor"].parameters["one_bridge"] = False
     result = master.run(sc, progress=False)
     (row,) = report_run.passes(result)
     assert row["swing_start_s"] < 11.0 < row["swing_end_s"] - 3.0
@@ -431,14 +433,60 @@ def test_the_reported_payload_falls_back_to_motor_current_on_a_wire_break(tmp_pa
         assert report_run.summary(result)["truck"]["reported"]["untrusted_passes"] == 0
 
 
+@pytest.mark.parametrize("wire", ["x", "y"])
+def test_a_wire_break_leaves_method_ii_on_one_bridge_without_a_restart(tmp_path, wire):
+    """The same break, of either loop, with the processor's one-bridge mode (the default): the tension comes from the
+    other bridge with the kinematic rope angle (processor status 6), and Method II carries on without a restart (flag
+    512, status 8, no 16 or 64), with the hoist brake set too (the pin bypasses the brake), its estimate within its
+    protection level of the truth. A shift's first pass gives the drive check no reference yet (5 blocks of hoisting
+    with both bridges): one bridge for longer than loadpin_gap unchecked is untrusted (2048)."""
+    sc = single_pass_scenario(tmp_path, 80000.0, brake=True)
+    sc.fmus["loadpin"].parameters[f"wire_break_time_{wire}"] = 11.0
+    result = master.run(sc, progress=False)
+    (row,) = report_run.passes(result)
+    own = row["estimates"]["method_ii"]
+    assert own["flags"] & 512 and not own["flags"] & (16 | 64 | 256), own
+    assert own["method"] == "Method II" and row["reported"]["from"] == "method_ii"
+    assert 8 in set(result["method_ii.status"].astype(int)) and 6 in set(result["processor.status"].astype(int))
+    assert abs(own["payload_estimate"] - 80000.0) < own["protection_level"]
+    assert own["flags"] & 2048 and own["flagged"]
+
+
+@pytest.mark.parametrize("turn_deg", [0.0, -5.0])
+def test_on_one_bridge_the_hoist_drive_catches_a_pin_turning_in_its_bore(turn_deg):
+    """The shipped truck loading, the y wire broken from 40 s: the x bridge alone, whose tension the self-calibration
+    can no longer check. The pin then turns in its bore by 5 deg at 60 s (x alone: the tension about 12 % low). The
+    drive check (the drum's equation against the pin) says the pin disagrees with the drive and every later pass
+    on one bridge is untrusted (1024); without the turn it never says so, and every trusted pass is within its
+    protection level."""
+    sc = scenario.load(scenario.default_scenario(), {"loadpin.wire_break_time_y": 40.0, "loadpin.mount_turn_time": 60.0,
+                                                     "loadpin.mount_turn": math.radians(turn_deg)})
+    sc.record.append(("method_ii", "pin_disagrees"))
+    result = master.run(sc, progress=False)
+    rows = report_run.passes(result)
+    disagrees = result["method_ii.pin_disagrees"].astype(bool)
+    after = [r["estimates"]["method_ii"] for r in rows if r["swing_start_s"] > 75.0]
+    assert after
+    if turn_deg:
+        assert disagrees.any() and 60.0 < result.time[np.flatnonzero(disagrees)[0]] < 75.0
+        assert all(e["flags"] & 1024 and e["flagged"] for e in after)
+    else:
+        assert not disagrees.any()
+    for r in rows:
+        e = r["estimates"]["method_ii"]
+        assert e["flagged"] or abs(e["payload_estimate"] - r["payload_true"]) < e["protection_level"], e
+
+
 def test_a_transient_load_pin_fault_inside_the_swing_is_bridged_not_a_restart(tmp_path):
-    """The x loop's wire is out for 1 s mid-swing (an intermittent connection), longer than loadpin_grace: Method II
+    """The x loop's wire is out for 1 s mid-swing (an intermittent connection; the processor's one-bridge mode off, as
+    with both loops out), longer than loadpin_grace: Method II
     skips those samples and carries on with the likelihoods it had (flag 256, status 7), instead of restarting on motor
     current (64): the pass stays Method II's, trusted, within its protection level of the truth, its sigma wider
     than the same pass's without the fault (it saw less of the swing). A fault longer than loadpin_gap restarts."""
     def method_ii(break_time, duration, gap=None):
         sc = single_pass_scenario(tmp_path, 80000.0)
         sc.fmus["loadpin"].parameters.update(wire_break_time_x=break_time, wire_break_duration_x=duration)
+        sc.fmus["processor"].parameters["one_bridge"] = False  # else the y bridge carries the tension alone
         if gap is not None:
             sc.fmus["method_ii"].parameters["loadpin_gap"] = gap
         result = master.run(sc, progress=False)

@@ -348,6 +348,79 @@ def test_sensor_intermittent_wire_and_a_pin_turning_in_its_bore():
         assert angles[2] - angles[4] == pytest.approx(math.radians(2.0), abs=1e-12)  # turned from 4 ms on
 
 
+# ---- one bridge ----------------------------------------------------------------------------------
+
+def pin_voltages(P, beta):
+    """The noise-free sensor's loop voltages for pin force P [N] at load angle beta [rad] in the pin frame."""
+    theta = beta + PSI2
+    with fmu("LoadPinSensor", noise_rms=0.0, conditioner_accuracy=0.0, force_x=P * math.cos(theta),
+             force_y=P * math.sin(theta)) as s:
+        return list(s.get("Vm_x", "Vm_y"))
+
+
+@pytest.mark.parametrize("lost", [0, 1])
+def test_one_bridge_gives_the_tension_with_the_kinematic_angle(lost):
+    """One loop out (its wire broken: 0 V) and the kinematic rope angle valid: the other bridge alone gives the
+    tension (status 6), within 0.3 % of the force balance of the truth, P / (2 cos(alpha/2)), as both bridges do.
+    Out of range where the load lies nearly across the remaining bridge's axis (cos 75 deg < 0.3 for x); a loop
+    fault without a kinematic angle, or with one_bridge off; a loop out of range is no failure."""
+    with fmu("LoadPinProcessor") as p:
+        for P, beta_deg in ((3e6, 55.0), (1.2e6, 44.5), (7e6, 30.0), (4e6, 66.0), (3e6, 75.0)):
+            beta = math.radians(beta_deg)
+            alpha = 2 * (beta - PHI)  # no mounting offset, no swing
+            truth = P / (2 * math.cos(alpha / 2))
+            vm = pin_voltages(P, beta)
+            p.set(kinematic_rope_angle=alpha, kinematic_valid=True)
+            both = process(p, *vm)
+            vm[lost] = 0.0
+            one = process(p, *vm)
+            assert both["status"] == 0 and both["T"] == pytest.approx(truth, rel=3e-3)
+            if beta_deg == 75.0 and lost == 1:  # x alone, the load 75 deg off its axis
+                assert one["status"] == 1 and one["T"] == both["T"]  # held
+                continue
+            assert one["status"] == 6, beta_deg
+            assert one["T"] == pytest.approx(truth, rel=3e-3) and one["alpha"] == pytest.approx(alpha, abs=1e-12)
+            assert one["P"] == pytest.approx(P, rel=3e-3) and one["beta"] == pytest.approx(beta, abs=1e-3)
+            p.set(kinematic_valid=False)
+            assert process(p, *vm)["status"] == 2
+    # a loop out of range (above 20.5 mA: the load beyond the span) is a reading, not a failure: no one bridge
+    with fmu("LoadPinProcessor") as p:
+        vm = pin_voltages(3e6, math.radians(55.0))
+        vm[lost] = 20.7e-3 * 250
+        p.set(kinematic_rope_angle=2 * (math.radians(55.0) - PHI), kinematic_valid=True)
+        assert process(p, *vm)["status"] == 1
+    with fmu("LoadPinProcessor", one_bridge=False) as p:
+        vm = pin_voltages(3e6, math.radians(55.0))
+        vm[lost] = 0.0
+        p.set(kinematic_rope_angle=2 * (math.radians(55.0) - PHI), kinematic_valid=True)
+        assert process(p, *vm)["status"] == 2
+
+
+def test_one_bridge_in_the_chain_its_noise_and_an_intermittent_wire():
+    """The chain with the kinematic reference, filter_position 2. The y wire broken from 1 s: filtered_status 6 from
+    then on; noise off, the filtered tension within 0.25 % of the truth in every steady window (both bridges: the
+    table's own 0.1 %); at the default noise within 1.5 % and its noise 0.8..1.6 times both bridges' in the same
+    windows (the estimator's one_bridge_noise is 1.3). The x wire out for 1 s at 20 s: the filtered tension never
+    stops: 6 during it and for the filter's length after, never a fault or settling."""
+    def run(**sensor):
+        return run_chain(progress=False, kinematic=True, sensor_parameters=sensor,
+                         processor_parameters={"filter_position": 2})
+    quiet = run(noise_rms=0.0, wire_break_time_y=1.0)
+    assert np.all(quiet.columns["filtered_status"][quiet.time > 1.2] == 6)
+    for window in steady_statistics(quiet):
+        assert abs(window["tension_error_filtered_percent"]) < 0.25, window
+    both, one = steady_statistics(run()), steady_statistics(run(wire_break_time_y=1.0))
+    for b, o in zip(both, one):
+        assert abs(o["tension_error_filtered_percent"]) < 1.5, o
+        assert 0.8 < o["tension_noise_filtered_percent"] / b["tension_noise_filtered_percent"] < 1.6, (b, o)
+    flicker = run(wire_break_time_x=20.0, wire_break_duration_x=1.0)
+    status, time = flicker.columns["filtered_status"], flicker.time
+    after_start = time > 1.0
+    assert set(np.unique(status[after_start]).astype(int)) == {0, 6}
+    out = time[(status == 6) & after_start]
+    assert 20.0 <= out[0] < 20.03 and 21.0 < out[-1] < 21.2
+
+
 def test_status_before_any_good_sample_is_zero_output():
     with fmu("LoadPinProcessor", Vm_x=0.0, Vm_y=0.0) as p:
         assert p.get("status") == 2 and p.get("rope_tension") == 0.0 and p.get("wrap_angle") == 0.0

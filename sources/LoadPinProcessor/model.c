@@ -25,7 +25,7 @@
 #include "model/calibration.h"
 
 enum { STATUS_OK = 0, STATUS_OUT_OF_RANGE = 1, STATUS_LOOP_FAULT = 2, STATUS_NOT_CONVERGED = 3, STATUS_INVALID = 4,
-       STATUS_SETTLING = 5 /* filtered_status only */ };
+       STATUS_SETTLING = 5 /* filtered_status only */, STATUS_ONE_BRIDGE = 6 };
 enum { LOOP_OK = 0, LOOP_BELOW = 1, LOOP_ABOVE = 2, LOOP_FAIL_LOW = 3, LOOP_FAIL_HIGH = 4, LOOP_NAN = 5 };
 enum { SOLVER_ALGORITHM_1 = 1, SOLVER_PROJECTED_NEWTON = 2 };
 enum { TABLE_BILINEAR = 1, TABLE_CUBIC = 2 };
@@ -44,6 +44,10 @@ enum { ALIGNMENT_CONVERGED = 0, ALIGNMENT_CONVERGING = 1, ALIGNMENT_NO_REFERENCE
 #define NE43_EDGE_TOLERANCE 1e-12
 
 #define RESIDUAL_SCALE 1e3 /* V/V -> mV/V */
+
+/* One bridge alone: the load's projection on its axis (cos beta for x, sin beta for y) no smaller than this, or
+ * the bridge says too little about the load (the tension's error grows as 1 / projection). */
+#define ONE_BRIDGE_MIN_PROJECTION 0.3
 
 static int classify_current(double current)
 {
@@ -229,6 +233,82 @@ static double angle_correction(const Instance *inst, double force, double *varia
     return s->offset + k * s->zero_angle;
 }
 
+/* The pin's force (P, beta) in the pin frame that a rope resultant of magnitude R along the legs' bisector
+ * theta [rad, boom plane] gives (the sheave's centripetal force c = m w^2 r taken off towards the cabin). */
+static void pin_force_of(const Instance *inst, double resultant, double theta, double centripetal, double *force,
+                         double *beta)
+{
+    double fx = resultant * cos(theta) - centripetal, fy = resultant * sin(theta);
+    *force = hypot(fx, fy);
+    *beta = atan2(fy, fx) - (inst->d.v.psi2 + angle_correction(inst, *force, NULL));
+}
+
+/* Stage II with one bridge (the other loop out): the kinematic rope angle gives the resultant's direction, the
+ * legs' bisector psi1 + alpha/2, so one bridge output tells its magnitude R. */
+typedef struct {
+    const Instance *inst;
+    int channel;        /* 0 x, 1 y */
+    double theta;       /* [rad] the resultant's direction in the boom plane */
+    double centripetal; /* [N] the sheave's m w^2 r */
+    double target;      /* the bridge output [mV/V] */
+} OneBridge;
+
+/* The residual Phi_channel(P(R), beta(R)) - V [mV/V] at resultant R [N], with the pin force and load angle there
+ * and whether they lie on the calibrated grid. */
+static double one_bridge_residual(const OneBridge *ob, double resultant, double *force, double *beta, bool *inside)
+{
+    const Variables *v = &ob->inst->d.v;
+    const Grid2 *g = &ob->inst->d.s.table;
+    double value[2];
+    pin_force_of(ob->inst, resultant, ob->theta, ob->centripetal, force, beta);
+    *inside = *force >= g->x[0] && *force <= g->x[g->nx - 1] && *beta >= g->y[0] && *beta <= g->y[g->ny - 1];
+    if (v->table_model == TABLE_CUBIC) grid2_eval_cubic(g, *force, *beta, value, NULL);
+    else grid2_eval(g, *force, *beta, value, NULL);
+    return value[ob->channel] * RESIDUAL_SCALE - ob->target;
+}
+
+/* Newton's method on R from the least-squares gain's seed, the step halved until the residual falls. Out of
+ * range when the solution leaves the calibrated grid or the load lies nearly across the bridge's axis. */
+static int solve_one_bridge(const Instance *inst, int channel, double bridge, double kinematic_alpha, double w2,
+                            double *force, double *beta, int *iterations)
+{
+    const Variables *v = &inst->d.v;
+    const ModelState *s = &inst->d.s;
+    double p_max = s->table.x[s->table.nx - 1], tol = v->tolerance * RESIDUAL_SCALE;
+    OneBridge ob = {inst, channel, v->psi1 + 0.5 * kinematic_alpha, v->sheave_mass * w2 * v->sheave_swing_radius,
+                    bridge * RESIDUAL_SCALE};
+    *iterations = 0;
+    double nominal_beta = ob.theta - v->psi2;
+    double projection = channel == 0 ? cos(nominal_beta) : sin(nominal_beta);
+    double resultant = fabs(projection) > 0.0 ? s->gain[channel] * bridge / projection : NAN;
+    if (!(resultant >= v->min_pin_force && resultant <= 1.2 * p_max)) return STATUS_OUT_OF_RANGE;
+    bool inside;
+    double r = one_bridge_residual(&ob, resultant, force, beta, &inside);
+    int it = 0;
+    while (fabs(r) >= tol && it < v->max_iterations) {
+        it++;
+        double h = 1e-6 * p_max, unused_force, unused_beta;
+        bool unused_inside;
+        double slope = (one_bridge_residual(&ob, resultant + h, &unused_force, &unused_beta, &unused_inside) - r) / h;
+        if (!(fabs(slope) > 0.0)) break;
+        double step = -r / slope, lambda = 1.0, trial = resultant, r_trial = INFINITY;
+        for (int halving = 0; halving < 40; halving++, lambda *= 0.5) {
+            trial = fmin(1.2 * p_max, fmax(v->min_pin_force, resultant + lambda * step));
+            r_trial = one_bridge_residual(&ob, trial, &unused_force, &unused_beta, &unused_inside);
+            if (fabs(r_trial) < fabs(r)) break;
+        }
+        if (!(fabs(r_trial) < fabs(r))) break; /* no descent left */
+        resultant = trial;
+        r = r_trial;
+    }
+    r = one_bridge_residual(&ob, resultant, force, beta, &inside); /* the force and angle at the solution */
+    *iterations = it;
+    projection = channel == 0 ? cos(*beta) : sin(*beta);
+    if (!inside || *force < v->min_pin_force || fabs(projection) < ONE_BRIDGE_MIN_PROJECTION)
+        return STATUS_OUT_OF_RANGE;
+    return fabs(r) < tol ? STATUS_OK : STATUS_NOT_CONVERGED;
+}
+
 /* Stage III: result = (P, beta, Tp, alpha); alpha from the pin (mounting angle psi2 + offset) or,
  * with rope_angle_source 2 and a valid kinematic angle, the given kinematic one. */
 static int force_balance(const Instance *inst, double force, double beta, double kinematic_alpha,
@@ -324,10 +404,10 @@ static void self_calibrate(Instance *inst, const double bridge[2], double raw_fo
     }
 }
 
-/* One sample: stage I to III, the filters, the self-calibration. */
-/* Stage I: the two loop currents to bridge outputs, the NE 43 check of each; a faulty loop holds the last
- * good bridge outputs. Returns the sample's status (invalid input, then loop fault, then out of range). */
-static int read_loops(Instance *inst, double bridge[2])
+/* Stage I: the two loop currents to bridge outputs, the NE 43 check of each; a faulty loop holds its last good
+ * bridge output. usable[k]: loop k is in its measuring range. Returns the sample's status (invalid input, then
+ * loop fault, then out of range). */
+static int read_loops(Instance *inst, double bridge[2], bool usable[2])
 {
     Variables *v = &inst->d.v;
     ModelState *s = &inst->d.s;
@@ -343,16 +423,18 @@ static int read_loops(Instance *inst, double bridge[2])
         else if (loop[k] != LOOP_OK) channel_status = STATUS_OUT_OF_RANGE;
         static const int rank[] = {0, 1, 2, 0, 3};
         if (rank[channel_status] > rank[status]) status = channel_status;
+        bool failed = channel_status == STATUS_INVALID || channel_status == STATUS_LOOP_FAULT;
+        if (failed) bridge[k] = s->good_bridge[k];
+        else s->good_bridge[k] = bridge[k];
+        usable[k] = loop[k] == LOOP_OK;
+        s->channel_run[k] = usable[k] ? (s->channel_run[k] < FIR_MAX_TAPS ? s->channel_run[k] + 1 : FIR_MAX_TAPS) : 0;
+        /* failed, and its filter not yet flushed since (a loop out of range is a reading beyond the span, e.g. a
+         * rope nearly slack: not a failure, and no reason for one bridge) */
+        if (failed) s->channel_failed[k] = true;
+        else if (s->channel_run[k] > (int)v->fir_order) s->channel_failed[k] = false;
     }
     v->loop_state_x = loop[0];
     v->loop_state_y = loop[1];
-    if (status == STATUS_INVALID || status == STATUS_LOOP_FAULT) {
-        bridge[0] = s->good_bridge[0];
-        bridge[1] = s->good_bridge[1];
-    } else {
-        s->good_bridge[0] = bridge[0];
-        s->good_bridge[1] = bridge[1];
-    }
     v->bridge_x = bridge[0];
     v->bridge_y = bridge[1];
     return status;
@@ -378,37 +460,95 @@ static bool track_kinematic_angle(Instance *inst, double *delayed, bool *delayed
     return kinematic_ok;
 }
 
-/* The filtered outputs: the FIR on tension and angle (filter_position 1), or on the last good bridge
- * outputs, then solved again with the kinematic angle as old as the filter's delay (2). */
-static void filter_outputs(Instance *inst, double kinematic_delayed, bool delayed_ok)
+/* Whether a bridge alone may give the tension: one_bridge on and a kinematic rope angle to give its direction. */
+static bool one_bridge_allowed(const Variables *v, bool kinematic_ok) { return v->one_bridge && kinematic_ok; }
+
+/* filtered_status from the sample's status and the runs of good samples behind the filter. */
+static int filtered_status_of(const Instance *inst, int status)
+{
+    const ModelState *s = &inst->d.s;
+    if (status != STATUS_OK && status != STATUS_ONE_BRIDGE) return status;
+    return s->good_run <= (int)inst->d.v.fir_order ? STATUS_SETTLING : STATUS_OK;
+}
+
+/* The filtered outputs: the FIR on tension and angle (filter_position 1), or on each bridge's last good output,
+ * then solved again with the kinematic angle as old as the filter's delay (2): from both bridges once both
+ * filters hold their loop's live samples only, else from the one that does (one_bridge). Sets filtered_status. */
+static void filter_outputs(Instance *inst, int status, double kinematic_delayed, bool delayed_ok)
 {
     Variables *v = &inst->d.v;
     ModelState *s = &inst->d.s;
+    int order = (int)v->fir_order;
     if (v->filter_position == 1) {
         v->rope_tension_filtered = fir_filter(&s->fir_tension, s->good[2]);
         v->rope_angle_filtered = fir_filter(&s->fir_angle, s->good[3]);
+        int filtered = filtered_status_of(inst, status);
+        v->filtered_status = filtered == STATUS_OK && s->one_bridge_age <= order ? STATUS_ONE_BRIDGE : filtered;
         return;
     }
     double filtered_bridge[2] = {fir_filter(&s->fir_bridge[0], s->good_bridge[0]),
                                  fir_filter(&s->fir_bridge[1], s->good_bridge[1])};
+    bool flushed[2] = {s->channel_run[0] > order, s->channel_run[1] > order};
     double filtered_force, filtered_beta, again[4];
     int unused;
-    if (solve_pin(inst, filtered_bridge, &filtered_force, &filtered_beta, &unused) == STATUS_OK &&
-        force_balance(inst, filtered_force, filtered_beta, kinematic_delayed, delayed_ok, again) == STATUS_OK) {
-        s->good_filtered[0] = again[2];
-        s->good_filtered[1] = again[3];
+    if (flushed[0] && flushed[1]) {
+        if (solve_pin(inst, filtered_bridge, &filtered_force, &filtered_beta, &unused) == STATUS_OK &&
+            force_balance(inst, filtered_force, filtered_beta, kinematic_delayed, delayed_ok, again) == STATUS_OK) {
+            s->good_filtered[0] = again[2];
+            s->good_filtered[1] = again[3];
+            s->filtered_channel = -1;
+        }
+        v->filtered_status = filtered_status_of(inst, status);
+    } else if (flushed[0] != flushed[1] && s->channel_failed[flushed[0] ? 1 : 0] && status != STATUS_OUT_OF_RANGE &&
+               one_bridge_allowed(v, delayed_ok)) {
+        int channel = flushed[0] ? 0 : 1; /* the other loop has failed, or is back and its filter not flushed yet */
+        int solved = solve_one_bridge(inst, channel, filtered_bridge[channel], kinematic_delayed,
+                                      swing_rate_squared(v), &filtered_force, &filtered_beta, &unused);
+        if (solved == STATUS_OK)
+            solved = force_balance(inst, filtered_force, filtered_beta, kinematic_delayed, true, again);
+        if (solved == STATUS_OK) {
+            s->good_filtered[0] = again[2];
+            s->good_filtered[1] = again[3];
+            s->filtered_channel = channel;
+            s->filtered_beta = filtered_beta;
+            s->filtered_bridge = filtered_bridge[channel];
+        }
+        v->filtered_status = solved == STATUS_OK ? STATUS_ONE_BRIDGE : solved;
+    } else { /* no bridge's filter holds live samples only */
+        v->filtered_status = status != STATUS_OK && status != STATUS_ONE_BRIDGE ? status : STATUS_SETTLING;
     }
     v->rope_tension_filtered = s->good_filtered[0];
     v->rope_angle_filtered = s->good_filtered[1];
 }
 
+/* The filtered tension's relative error from the angle correction's uncertainty: through the pin's angle
+ * (rope_angle_source 1: tan(alpha/2) per radian), none with the kinematic angle from both bridges, and through
+ * the bridge's projection with one bridge (tan beta for x, cot beta for y), with that bridge's zero error over its
+ * output on top (with both, the zero errors turn the angle: the self-calibration's zero-offset angle). */
+static double tension_bias_sigma(const Instance *inst, bool kinematic_tension)
+{
+    const Variables *v = &inst->d.v;
+    const ModelState *s = &inst->d.s;
+    double correction_var;
+    angle_correction(inst, s->good[0], &correction_var);
+    double sd = sqrt(fmax(correction_var, 0.0));
+    if (s->filtered_channel >= 0) { /* the filtered tension (or the value it holds) is one bridge's */
+        double t = tan(s->filtered_beta), output = fabs(s->filtered_bridge);
+        double angle = (s->filtered_channel == 0 ? fabs(t) : 1.0 / fmax(fabs(t), 1e-6)) * sd;
+        double zero = v->bridge_zero_sigma * v->span_voltage / v->excitation / fmax(output, 1e-9);
+        return fmin(hypot(angle, zero), 1.0);
+    }
+    return kinematic_tension ? 0.0 : fabs(tan(0.5 * s->good[3])) * sd;
+}
+
+/* One sample: stage I to III, the filters, the self-calibration. */
 static void process_sample(Instance *inst)
 {
     Variables *v = &inst->d.v;
     ModelState *s = &inst->d.s;
     double bridge[2], kinematic_delayed;
-    bool delayed_ok;
-    int status = read_loops(inst, bridge);
+    bool usable[2], delayed_ok;
+    int status = read_loops(inst, bridge, usable);
     bool kinematic_ok = track_kinematic_angle(inst, &kinematic_delayed, &delayed_ok);
 
     int iterations = 0;
@@ -418,22 +558,38 @@ static void process_sample(Instance *inst)
         status = solve_pin(inst, bridge, &raw_force, &raw_beta, &iterations);
         if (status == STATUS_OK)
             status = force_balance(inst, raw_force, raw_beta, v->kinematic_rope_angle, kinematic_ok, result);
+    } else if (usable[0] != usable[1] && s->channel_failed[usable[0] ? 1 : 0] && one_bridge_allowed(v, kinematic_ok)) {
+        int channel = usable[0] ? 0 : 1; /* the other loop has failed */
+        status = solve_one_bridge(inst, channel, bridge[channel], v->kinematic_rope_angle, swing_rate_squared(v),
+                                  &raw_force, &raw_beta, &iterations);
+        if (status == STATUS_OK)
+            status = force_balance(inst, raw_force, raw_beta, v->kinematic_rope_angle, true, result);
+        if (status == STATUS_OK) {
+            status = STATUS_ONE_BRIDGE;
+            if (v->filter_position == 1) {
+                s->filtered_channel = channel;
+                s->filtered_beta = raw_beta;
+                s->filtered_bridge = bridge[channel];
+            }
+        }
     }
     v->iterations = iterations;
     v->status = status;
-    if (status == STATUS_OK) {
+    bool good = status == STATUS_OK || status == STATUS_ONE_BRIDGE;
+    if (good) {
         memcpy(s->good, result, sizeof result);
         s->have_good = true;
     }
-    s->good_run = status == STATUS_OK ? (s->good_run < FIR_MAX_TAPS ? s->good_run + 1 : FIR_MAX_TAPS) : 0;
-    v->filtered_status = status != STATUS_OK ? status : (s->good_run <= (int)v->fir_order ? STATUS_SETTLING : STATUS_OK);
+    s->good_run = good ? (s->good_run < FIR_MAX_TAPS ? s->good_run + 1 : FIR_MAX_TAPS) : 0;
+    s->one_bridge_age = status == STATUS_ONE_BRIDGE ? 0 : (s->one_bridge_age < FIR_MAX_TAPS ? s->one_bridge_age + 1 : FIR_MAX_TAPS);
+    if (v->filter_position == 1 && s->one_bridge_age > (int)v->fir_order) s->filtered_channel = -1; /* flushed */
     /* On a fault every force output holds the last good value (zero before the first one). */
     v->pin_force = s->good[0];
     v->load_angle = s->good[1];
     v->rope_tension = s->good[2];
     v->rope_angle = s->good[3];
     v->wrap_angle = s->have_good ? M_PI - s->good[3] : 0.0;
-    filter_outputs(inst, kinematic_delayed, delayed_ok);
+    filter_outputs(inst, status, kinematic_delayed, delayed_ok);
     if (v->self_calibration && status == STATUS_OK && kinematic_ok && raw_force >= v->alignment_min_force) {
         self_calibrate(inst, bridge, raw_force, raw_beta);
     } else { /* a block holds consecutive good samples only */
@@ -444,13 +600,10 @@ static void process_sample(Instance *inst)
     v->mount_offset_sigma = sqrt(s->align_var[0][0]);
     v->mount_angle = v->psi2 + s->offset;
     v->zero_offset_angle = s->zero_angle;
-    double correction_var;
-    angle_correction(inst, s->good[0], &correction_var);
     v->alignment_status = s->alignment_status;
     v->alignment_jumps = s->alignment_jumps;
     v->alignment_samples = (int32_t)fmin((double)s->alignment_samples, 2147483647.0);
-    bool kinematic_tension = v->rope_angle_source == ANGLE_KINEMATIC && kinematic_ok;
-    v->rope_tension_bias_sigma = kinematic_tension ? 0.0 : fabs(tan(0.5 * s->good[3])) * sqrt(fmax(correction_var, 0.0));
+    v->rope_tension_bias_sigma = tension_bias_sigma(inst, v->rope_angle_source == ANGLE_KINEMATIC && kinematic_ok);
 }
 
 FmuStatus model_initialize(Instance *inst)
@@ -510,6 +663,8 @@ FmuStatus model_initialize(Instance *inst)
     s->align_var[0][0] = v->mount_offset_start_sigma * v->mount_offset_start_sigma;
     s->align_var[1][1] = v->zero_offset_sigma * v->zero_offset_sigma;
     s->alignment_status = ALIGNMENT_NO_REFERENCE;
+    s->filtered_channel = -1;
+    s->one_bridge_age = FIR_MAX_TAPS;
     s->start_time = inst->d.time;
     s->next_sample = 1;
     process_sample(inst); /* the sample at the start time */

@@ -18,6 +18,12 @@ typedef struct {
     int good_run;       /* consecutive good samples (up to FIR_MAX_TAPS): the filter has flushed a fault once past its order */
     double good[4];     /* last good P [N], beta [rad], Tp [N], alpha [rad] */
     double good_bridge[2];
+    int channel_run[2]; /* consecutive samples (up to FIR_MAX_TAPS) each loop was in its measuring range */
+    bool channel_failed[2]; /* a loop has failed (broken wire, short, NaN), its filter not yet flushed since */
+    int one_bridge_age; /* samples since the latest one-bridge sample (filter_position 1), FIR_MAX_TAPS at most */
+    int filtered_channel; /* the bridge the filtered tension was solved from alone (0 x, 1 y), -1 both */
+    double filtered_beta;   /* [rad] its load angle */
+    double filtered_bridge; /* [V/V] the bridge output it was solved from */
     double kinematic_history[FIR_MAX_TAPS]; /* kinematic_rope_angle [rad], newest at kinematic_head */
     int kinematic_head, kinematic_count;
     /* Self-calibration of the mounting offset: a Kalman filter on a random walk. */

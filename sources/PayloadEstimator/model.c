@@ -34,22 +34,30 @@
 
 enum { METHOD_MOTOR_CURRENT = 1, METHOD_II = 2, METHOD_III = 3 };
 enum { STATUS_OK = 0, STATUS_HELD = 1, STATUS_BRAKE = 2, STATUS_INVALID = 3, STATUS_NUMERIC = 4, STATUS_FALLBACK = 5,
-       STATUS_EDGE = 6, STATUS_GAP = 7 };
+       STATUS_EDGE = 6, STATUS_GAP = 7, STATUS_ONE_BRIDGE = 8, STATUS_DISAGREES = 9 };
 /* pass_flags: what happened in a loaded swing; PASS_UNTRUSTED ones keep the pass out of the truck total. */
 enum { PASS_HELD = 1, PASS_BRAKE = 2, PASS_INVALID = 4, PASS_NUMERIC = 8, PASS_FALLBACK = 16, PASS_EDGE = 32,
-       PASS_PARTIAL = 64, PASS_ALERT = 128, PASS_GAP = 256 };
+       PASS_PARTIAL = 64, PASS_ALERT = 128, PASS_GAP = 256, PASS_ONE_BRIDGE = 512, PASS_DISAGREES = 1024,
+       PASS_UNCHECKED = 2048 };
 /* PASS_PARTIAL: the input changed mid-swing and the bank restarted: a narrow sigma over the swing's rest, which
  * can be far off (tens of tonnes with a bouncing rope late in the swing), must not be trusted as the pass's. */
 /* PASS_ALERT: the protection level exceeds the alert limit: the estimate may be as far off as a truck cannot take. */
 /* PASS_GAP: a load-pin fault inside the swing was bridged: its samples were skipped, the estimate is the rest's. */
-#define PASS_UNTRUSTED (PASS_BRAKE | PASS_EDGE | PASS_PARTIAL | PASS_ALERT)
+/* PASS_ONE_BRIDGE: the load pin gave the tension from one bridge (the other's loop out): noisier (one_bridge_noise),
+ * its bias (the bridge's zero, the direction the kinematics give) in the sigma. */
+/* PASS_DISAGREES: on one bridge the pin's tension left the hoist drive's (drive_check_limit): the pin may have turned
+ * in its bore, which one bridge cannot tell. PASS_UNCHECKED: on one bridge before the drive check had a reference. */
+#define PASS_UNTRUSTED (PASS_BRAKE | PASS_EDGE | PASS_PARTIAL | PASS_ALERT | PASS_DISAGREES | PASS_UNCHECKED)
 enum { BANK_PASS = 0, BANK_TARE = 1 };
 enum { TARE_OFF = 0, TARE_OWN = 1, TARE_FROM_INPUT = 2 };
 enum { TARE_NONE = 0, TARE_CONVERGING = 1, TARE_CONVERGED = 2, TARE_DRIFTED = 3 };
 /* tare_reject_reason (interface description) */
 enum { TARE_REJECT_EDGE = 1, TARE_REJECT_BRAKE = 2, TARE_REJECT_PARTIAL = 3, TARE_REJECT_NO_SAMPLE = 4,
        TARE_REJECT_PIN_OUT = 5 };
-static const int STATUS_FLAG[] = {0, PASS_HELD, PASS_BRAKE, PASS_INVALID, PASS_NUMERIC, PASS_FALLBACK, PASS_EDGE, PASS_GAP};
+static const int STATUS_FLAG[] = {0,         PASS_HELD, PASS_BRAKE, PASS_INVALID,   PASS_NUMERIC,
+                                  PASS_FALLBACK, PASS_EDGE, PASS_GAP, PASS_ONE_BRIDGE, PASS_DISAGREES};
+/* The LoadPinProcessor's filtered_status values that carry a tension: ok, and one bridge (noisier). */
+enum { LOADPIN_OK = 0, LOADPIN_ONE_BRIDGE = 6 };
 
 /* The sample's status, remembered in the running swing's flags. */
 static void set_status(Instance *inst, int status)
@@ -62,6 +70,7 @@ typedef struct {
     double swing, crowd, hoist; /* motor torques [N m] (hoist: both motors) */
     double swing_gain, crowd_gain, hoist_gain; /* d torque / d armature current [N m/A] */
     double tension;             /* measured rope tension [N] */
+    double tension_noise;       /* its standard deviation relative to its value */
     int method;
 } Inputs;
 
@@ -94,6 +103,31 @@ static bool friction_learned(const Instance *inst)
 static double hoist_friction_scale(const Instance *inst)
 {
     return friction_learned(inst) ? inst->d.s.friction_scale : 1.0;
+}
+
+/* The drive check (check_pin_against_drive): a reference of DRIVE_CHECK_MIN_BLOCKS blocks with both bridges. */
+#define DRIVE_CHECK_MIN_BLOCKS 5
+
+static bool drive_check_ready(const Instance *inst)
+{
+    return inst->d.s.check_blocks >= DRIVE_CHECK_MIN_BLOCKS && inst->d.s.check_one_blocks > 0;
+}
+
+/* The one-bridge blocks' mean relative difference of pin and drive since the switch, less the reference's. */
+static double drive_disagreement(const Instance *inst)
+{
+    const ModelState *s = &inst->d.s;
+    return s->check_one_blocks > 0 ? s->check_one_sum / (double)s->check_one_blocks - s->check_mean : 0.0;
+}
+
+/* Its standard deviation: the reference blocks' spread, for one block (the blocks of a swing are not independent:
+ * their mean is held to a single block's spread), and the reference mean's. */
+static double drive_disagreement_sigma(const Instance *inst)
+{
+    const ModelState *s = &inst->d.s;
+    if (s->check_blocks < 2) return INFINITY;
+    double n = (double)s->check_blocks;
+    return sqrt(s->check_m2 / (n - 1.0) * (1.0 + 1.0 / n));
 }
 
 /* Relative standard deviation of the hoist friction in use: the learned blocks' spread (what a new swing's friction
@@ -394,6 +428,8 @@ static void reset_bank(Instance *inst, const double z[7], const double r_diag[7]
     s->bounce_ratio_sum = 0.0;
     s->bounce_ratio_count = 0;
     s->bank_samples = s->pin_out_samples = 0;
+    s->bias_sum = 0.0;
+    s->bias_count = 0;
 }
 
 /* After a bridged load-pin fault: every filter restarts from this measurement, as at the swing's start, but the
@@ -445,7 +481,7 @@ static bool process_noise(const Instance *inst, const double x[NX], const Inputs
         {v->swing_ratio, 0.0, 0.0, torque_sd[0]},
         {0.0, 0.0, v->crowd_ratio, torque_sd[1]},
         {-k * grad[0], -k * grad[1], -k * grad[2], u->method == METHOD_II ? 0.0 : torque_sd[2]},
-        {-grad[0], -grad[1], -grad[2], u->method == METHOD_II ? v->tension_noise * u->tension : 0.0}};
+        {-grad[0], -grad[1], -grad[2], u->method == METHOD_II ? u->tension_noise * u->tension : 0.0}};
     double chol[9];
     if (!mat_cholesky(3, A, chol, NULL)) return false;
     for (int i = 0; i < 4; i++) {
@@ -718,7 +754,10 @@ static void estimate(Instance *inst)
      * its expectation m), and the systematic errors on the equivalent suspended mass. */
     double nis_ratio = s->nis_count > 0 ? s->nis_sum / (double)s->nis_count / (double)v->measurements : 1.0;
     double suspended = fmax(payload + s->attachment_mass, 0.0);
-    double bias = v->method_used == METHOD_MOTOR_CURRENT ? 0.0 : v->rope_tension_bias_sigma;
+    /* The load pin's bias over the swing: its mean sigma (an error common to the samples it affects). */
+    double bias = s->bank_method == METHOD_MOTOR_CURRENT ? 0.0
+                  : s->bias_count > 0                   ? s->bias_sum / (double)s->bias_count
+                                                        : v->rope_tension_bias_sigma;
     /* The hoist drive's torque as the input: the rope tension is off by the friction's error, a share
      * friction_uncertainty of the model's friction over the swing's drive torque. */
     double friction_error = s->bank_method == METHOD_MOTOR_CURRENT && s->hoist_friction_sum > 0.0
@@ -906,6 +945,9 @@ static void write_outputs(Instance *inst)
     v->hoist_friction_scale = hoist_friction_scale(inst);
     v->hoist_friction_scale_sigma = hoist_friction_sigma(inst);
     v->hoist_friction_blocks = (int32_t)fmin((double)s->friction_blocks, 2147483647.0);
+    v->drive_disagreement = drive_disagreement(inst);
+    v->drive_disagreement_sigma = fmin(drive_disagreement_sigma(inst), 1e30);
+    v->pin_disagrees = s->pin_disagrees;
     v->payload_mean = s->mean;
     v->pass_payload = s->pass_payload;
     v->pass_payload_sigma = s->pass_sigma;
@@ -953,7 +995,38 @@ static const double *drive_sample(const ModelState *s, int back)
     return s->drive_history[(s->drive_head - back + FRICTION_DELAY_MAX + 1) % (FRICTION_DELAY_MAX + 1)];
 }
 
-static void learn_hoist_friction(Instance *inst, const Inputs *u, bool loadpin_ok, double dt)
+/* The drive check: the pin's and the drive's tension over a block, k (tau - s f - J omega') with the learned friction
+ * scale s. With both bridges the blocks' relative differences make the reference (once the friction is learned);
+ * on one bridge (no self-calibration: a pin turning in its bore goes unseen) their mean since the switch is held
+ * against it, and beyond drive_check_limit standard deviations the pin disagrees with the drive. */
+static void check_pin_against_drive(Instance *inst, bool one_bridge, double drive_tension)
+{
+    const Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
+    if (s->check_count > 0 && s->check_one_bridge != one_bridge) /* a block holds one mode */
+        s->check_pin_sum = s->check_drive_sum = 0.0, s->check_count = 0;
+    s->check_one_bridge = one_bridge;
+    s->check_pin_sum += v->rope_tension;
+    s->check_drive_sum += drive_tension;
+    if (++s->check_count < FRICTION_BLOCK) return;
+    double difference = (s->check_pin_sum - s->check_drive_sum) / fmax(s->check_pin_sum, 1.0);
+    s->check_pin_sum = s->check_drive_sum = 0.0;
+    s->check_count = 0;
+    if (!one_bridge) {
+        if (v->friction_learning && !friction_learned(inst)) return; /* the friction scale still moving */
+        double mean = s->check_mean;
+        s->check_blocks++;
+        s->check_mean += (difference - mean) / (double)s->check_blocks;
+        s->check_m2 += (difference - mean) * (difference - s->check_mean);
+        return;
+    }
+    s->check_one_blocks++;
+    s->check_one_sum += difference;
+    if (drive_check_ready(inst) && fabs(drive_disagreement(inst)) > v->drive_check_limit * drive_disagreement_sigma(inst))
+        s->pin_disagrees = true;
+}
+
+static void learn_hoist_friction(Instance *inst, const Inputs *u, bool loadpin_ok, bool one_bridge, double dt)
 {
     const Variables *v = &inst->d.v;
     ModelState *s = &inst->d.s;
@@ -961,13 +1034,21 @@ static void learn_hoist_friction(Instance *inst, const Inputs *u, bool loadpin_o
     s->drive_history[s->drive_head][0] = u->hoist;
     s->drive_history[s->drive_head][1] = v->hoist_speed;
     if (s->drive_count <= FRICTION_DELAY_MAX) s->drive_count++;
+    if (!one_bridge) { /* both bridges back: the one-bridge blocks start again at the next switch */
+        s->check_one_blocks = 0;
+        s->check_one_sum = 0.0;
+        if (loadpin_ok) s->pin_disagrees = false;
+    }
     int delay = (int)fmin(fmax(round(v->tension_delay / dt), 0.0), FRICTION_DELAY_MAX - 1);
-    if (!v->friction_learning || !loadpin_ok || v->hoist_brake || s->drive_count < delay + 2) return;
+    if (!loadpin_ok || v->hoist_brake || s->drive_count < delay + 2) return;
     const double *now = drive_sample(s, delay), *before = drive_sample(s, delay + 1);
     double torque = now[0], speed = now[1];
     if (!(fabs(speed) > FRICTION_MIN_SPEED * v->friction_speed)) return;
     double model = friction(speed, v->hoist_coulomb, v->hoist_viscous, v->friction_speed);
-    double observed = torque - v->rope_tension / v->hoist_ratio - v->hoist_inertia * (speed - before[1]) / dt;
+    double inertia = v->hoist_inertia * (speed - before[1]) / dt;
+    check_pin_against_drive(inst, one_bridge, v->hoist_ratio * (torque - inertia - hoist_friction_scale(inst) * model));
+    if (!v->friction_learning || one_bridge) return; /* learned against both bridges only */
+    double observed = torque - v->rope_tension / v->hoist_ratio - inertia;
     s->friction_block_mm += model * model;
     s->friction_block_mo += model * observed;
     if (++s->friction_block_count < FRICTION_BLOCK) return;
@@ -988,14 +1069,16 @@ static double choose_input(Instance *inst, Inputs *u, double dt)
 {
     Variables *v = &inst->d.v;
     ModelState *s = &inst->d.s;
-    bool loadpin_ok = v->loadpin_status == 0 && isfinite(v->rope_tension) && v->rope_tension > 0.0;
+    bool one_bridge = v->loadpin_status == LOADPIN_ONE_BRIDGE;
+    bool loadpin_ok = (v->loadpin_status == LOADPIN_OK || one_bridge) && isfinite(v->rope_tension) && v->rope_tension > 0.0;
+    u->tension_noise = v->tension_noise * (one_bridge ? v->one_bridge_noise : 1.0);
     if (loadpin_ok) {
         s->loadpin_bad_time = 0.0;
         s->held_tension = v->rope_tension;
     } else {
         s->loadpin_bad_time += dt;
     }
-    learn_hoist_friction(inst, u, loadpin_ok, dt);
+    learn_hoist_friction(inst, u, loadpin_ok, one_bridge, dt);
     s->pin_out = false;
     if (u->method != METHOD_MOTOR_CURRENT && !loadpin_ok) {
         if (s->loadpin_bad_time <= v->loadpin_grace && s->held_tension > 0.0) {
@@ -1009,6 +1092,15 @@ static double choose_input(Instance *inst, Inputs *u, double dt)
             u->method = METHOD_MOTOR_CURRENT;
             set_status(inst, STATUS_FALLBACK);
         }
+    }
+    if (loadpin_ok && one_bridge && u->method != METHOD_MOTOR_CURRENT) {
+        set_status(inst, STATUS_ONE_BRIDGE);
+        s->one_bridge_time += dt;
+        if (s->pin_disagrees) set_status(inst, STATUS_DISAGREES);
+        /* an episode no longer than a bridged fault (loadpin_gap) needs no check, as a bridged one does not */
+        else if (!drive_check_ready(inst) && s->one_bridge_time > v->loadpin_gap) s->swing_flags |= PASS_UNCHECKED;
+    } else if (loadpin_ok) {
+        s->one_bridge_time = 0.0;
     }
     if (u->method != METHOD_II && v->hoist_brake) set_status(inst, STATUS_BRAKE); /* the drive torque is not the rope's */
     v->method_used = u->method;
@@ -1068,7 +1160,7 @@ static void process_sample(Instance *inst, double dt)
     }
     z[6] = u.tension;
     /* Method III: the rigid model's tension has no bounce either. */
-    r_diag[6] = pow(v->tension_noise * fmax(fabs(u.tension), 1e5), 2) + bounce_variance(inst);
+    r_diag[6] = pow(u.tension_noise * fmax(fabs(u.tension), 1e5), 2) + bounce_variance(inst);
     bool started, ended, return_started, return_ended;
     detect(inst, z[3], tension, dt, &started, &ended, &return_started, &return_ended);
     if (v->tare_mode == TARE_FROM_INPUT && isfinite(v->tare_input) && isfinite(v->tare_input_sigma)) {
@@ -1091,6 +1183,12 @@ static void process_sample(Instance *inst, double dt)
     } else if (s->bank_running && s->resume) {
         resume_bank(inst, z, r_diag); /* from this measurement: the next sample predicts and updates */
     } else if (s->bank_running) {
+        if (isfinite(v->rope_tension_bias_sigma)) {
+            /* on one bridge the pin is good to what the drive check can vouch for: its sigma on top */
+            double check = v->loadpin_status == LOADPIN_ONE_BRIDGE ? fmin(drive_disagreement_sigma(inst), 1.0) : 0.0;
+            s->bias_sum += u.method == METHOD_MOTOR_CURRENT ? 0.0 : hypot(v->rope_tension_bias_sigma, check);
+            s->bias_count++;
+        }
         update_bank(inst, &u, z, r_diag, m, dt);
         s->hoist_friction_sum += hoist_friction_scale(inst) *
                                  fabs(friction(v->hoist_speed, v->hoist_coulomb, v->hoist_viscous, v->friction_speed));

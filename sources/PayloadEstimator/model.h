@@ -70,6 +70,8 @@ typedef struct {
     double bounce_ratio_sum; /* sum over the bank's samples of (bounce rms / mean tension)^2, and their count */
     int64_t bounce_ratio_count;
     int64_t bank_samples, pin_out_samples; /* the running bank's samples, and those with the load pin not ok */
+    double bias_sum; /* the running bank's sum of the load pin's rope_tension_bias_sigma, over bias_count samples */
+    int64_t bias_count;
     /* The hoist friction learned against the load pin: per block of moving samples the least-squares scale of the
      * model's friction to the observed one, then their mean and spread over the blocks (Welford). */
     double friction_block_mm, friction_block_mo; /* sums of f_model^2 and f_model f_observed [N^2 m^2] */
@@ -77,6 +79,18 @@ typedef struct {
     int64_t friction_blocks;
     double friction_scale, friction_scale_m2;
     double drive_history[FRICTION_DELAY_MAX + 1][2]; /* the latest samples' hoist torque [N m] and speed [rad/s] */
+    /* The hoist drive as a second tension sensor (the drive check): per block of moving samples the pin's and the
+     * drive's tension summed, their relative difference; with both bridges its mean and spread over the blocks
+     * (Welford), on one bridge the blocks' mean since the switch. */
+    double check_pin_sum, check_drive_sum; /* [N] */
+    int check_count;
+    bool check_one_bridge;   /* the running block's mode */
+    int64_t check_blocks;    /* both bridges' blocks */
+    double check_mean, check_m2;
+    int64_t check_one_blocks; /* one bridge's blocks since the switch */
+    double check_one_sum;
+    bool pin_disagrees;      /* on one bridge the pin has left the drive: latched until both bridges are back */
+    double one_bridge_time;  /* [s] since the load pin went on one bridge */
     int drive_head, drive_count;
     double field[3];         /* low-passed field currents: swing, crowd, hoist [A] */
     bool field_started;

@@ -27,7 +27,9 @@ METHODS = {1: "motor current", 2: "Method II", 3: "Method III"}
 PASS_FLAGS = {1: "held load-pin value used", 2: "hoist brake set with the drive torque as input",
               4: "invalid measurements skipped", 8: "a filter restarted", 16: "load pin failed: motor current",
               32: "at the edge of the hypothesis range", 64: "the input changed mid-swing: only the swing's rest seen",
-              128: "protection level beyond the alert limit", 256: "a load-pin fault bridged: its samples skipped"}
+              128: "protection level beyond the alert limit", 256: "a load-pin fault bridged: its samples skipped",
+              512: "the load pin on one bridge", 1024: "on one bridge the pin disagreed with the hoist drive",
+              2048: "on one bridge, not yet checked against the hoist drive"}
 PARTIAL = 64
 UNTRUSTED_REASONS = (PASS_FLAGS[2], PASS_FLAGS[32], PASS_FLAGS[64], PASS_FLAGS[128], "untrusted input")
 LOADED_SWING = 2
@@ -177,11 +179,13 @@ def passes(result: master.Result) -> list[dict]:
 
 
 def reported_entry(estimates: dict, reported: str) -> dict:
-    """The pass's reported payload: the ``reported`` estimator's; but where its bank restarted mid-swing (the load
-    pin failed for good: flag 64, untrusted), the first other estimator's that saw the whole swing and is trusted
-    (the motor-current estimator beside it), with ``replaces`` saying whose it stands for. Else the flagged one."""
+    """The pass's reported payload: the ``reported`` estimator's; but where it is untrusted (its bank restarted
+    mid-swing when the load pin failed for good, flag 64; on one bridge the pin unchecked or at odds with the hoist
+    drive, 2048 and 1024; its protection level beyond the alert limit, 128), the first other estimator's that saw
+    the whole swing and is trusted (the motor-current estimator beside it), with ``replaces`` saying whose it stands
+    for. Else the flagged one."""
     own = estimates[reported]
-    if own.get("flags", 0) & PARTIAL:
+    if own.get("flagged", False):
         for name, entry in estimates.items():
             if name != reported and entry.get("payload_estimate") is not None and not entry.get("flagged", True) \
                     and not entry.get("flags", 0) & PARTIAL:
