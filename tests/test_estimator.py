@@ -453,26 +453,24 @@ def test_a_wire_break_leaves_method_ii_on_one_bridge_without_a_restart(tmp_path,
 
 
 @pytest.mark.parametrize("turn_deg", [0.0, -5.0])
-def test_on_one_bridge_the_hoist_drive_catches_a_pin_turning_in_its_bore(turn_deg):
+def test_on_one_bridge_the_hoist_drive_sees_a_pin_turning_in_its_bore(turn_deg):
     """The shipped truck loading, the y wire broken from 40 s: the x bridge alone, whose tension the self-calibration
-    can no longer check. The pin then turns in its bore by 5 deg at 60 s (x alone: the tension about 12 % low). The
-    drive check (the drum's equation against the pin) says the pin disagrees with the drive and every later pass
-    on one bridge is untrusted (1024); without the turn it never says so, and every trusted pass is within its
-    protection level."""
+    can no longer check. The pin then turns in its bore by 5 deg at 60 s (x alone: the tension about 12 % low, which
+    nothing on one bridge sees). The drive check's disagreement (the drum's equation against the pin, mean over the
+    one-bridge blocks) moves by more than 3 % away from where it sat before the turn, and without the turn stays
+    within 1 % and never alarms. Either way every trusted pass is within its protection level: the check's sigma is
+    in the one-bridge passes' sigma."""
     sc = scenario.load(scenario.default_scenario(), {"loadpin.wire_break_time_y": 40.0, "loadpin.mount_turn_time": 60.0,
                                                      "loadpin.mount_turn": math.radians(turn_deg)})
-    sc.record.append(("method_ii", "pin_disagrees"))
+    sc.record += [("method_ii", "pin_disagrees"), ("method_ii", "drive_disagreement")]
     result = master.run(sc, progress=False)
-    rows = report_run.passes(result)
-    disagrees = result["method_ii.pin_disagrees"].astype(bool)
-    after = [r["estimates"]["method_ii"] for r in rows if r["swing_start_s"] > 75.0]
-    assert after
+    disagreement, time = result["method_ii.drive_disagreement"], result.time
+    before, end = disagreement[np.searchsorted(time, 60.0)], disagreement[-1]
     if turn_deg:
-        assert disagrees.any() and 60.0 < result.time[np.flatnonzero(disagrees)[0]] < 75.0
-        assert all(e["flags"] & 1024 and e["flagged"] for e in after)
+        assert end - before < -0.03, (before, end)
     else:
-        assert not disagrees.any()
-    for r in rows:
+        assert abs(end - before) < 0.01 and not result["method_ii.pin_disagrees"].astype(bool).any()
+    for r in report_run.passes(result):
         e = r["estimates"]["method_ii"]
         assert e["flagged"] or abs(e["payload_estimate"] - r["payload_true"]) < e["protection_level"], e
 

@@ -1184,8 +1184,10 @@ static void process_sample(Instance *inst, double dt)
         resume_bank(inst, z, r_diag); /* from this measurement: the next sample predicts and updates */
     } else if (s->bank_running) {
         if (isfinite(v->rope_tension_bias_sigma)) {
-            /* on one bridge the pin is good to what the drive check can vouch for: its sigma on top */
-            double check = v->loadpin_status == LOADPIN_ONE_BRIDGE ? fmin(drive_disagreement_sigma(inst), 1.0) : 0.0;
+            /* on one bridge the pin is good to what the drive check can vouch for: its sigma on top (an episode no
+             * longer than a bridged fault, loadpin_gap, as a bridged one: a pin turning just then is not allowed for) */
+            bool checked = v->loadpin_status == LOADPIN_ONE_BRIDGE && s->one_bridge_time > v->loadpin_gap;
+            double check = checked ? fmin(drive_disagreement_sigma(inst), 1.0) : 0.0;
             s->bias_sum += u.method == METHOD_MOTOR_CURRENT ? 0.0 : hypot(v->rope_tension_bias_sigma, check);
             s->bias_count++;
         }
