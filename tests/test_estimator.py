@@ -452,25 +452,40 @@ def test_a_wire_break_leaves_method_ii_on_one_bridge_without_a_restart(tmp_path,
     assert own["flags"] & 2048 and own["flagged"]
 
 
-@pytest.mark.parametrize("turn_deg", [0.0, -5.0])
-def test_on_one_bridge_the_hoist_drive_sees_a_pin_turning_in_its_bore(turn_deg):
-    """The shipped truck loading, the y wire broken from 40 s: the x bridge alone, whose tension the self-calibration
-    can no longer check. The pin then turns in its bore by 5 deg at 60 s (x alone: the tension about 12 % low, which
-    nothing on one bridge sees). The drive check's disagreement (the drum's equation against the pin, mean over the
-    one-bridge blocks) moves by more than 3 % away from where it sat before the turn, and without the turn stays
-    within 1 % and never alarms. Either way every trusted pass is within its protection level: the check's sigma is
-    in the one-bridge passes' sigma."""
-    sc = scenario.load(scenario.default_scenario(), {"loadpin.wire_break_time_y": 40.0, "loadpin.mount_turn_time": 60.0,
-                                                     "loadpin.mount_turn": math.radians(turn_deg)})
-    sc.record += [("method_ii", "pin_disagrees"), ("method_ii", "drive_disagreement")]
+@pytest.mark.parametrize("turn_deg", [0.0, -3.0])
+def test_on_one_bridge_the_hoist_drive_catches_a_pin_turning_in_its_bore(tmp_path, turn_deg):
+    """Two trucks of heavy passes on the shipped rigid truck loading, the y wire broken for good at 120 s (pass 6's
+    dig): the x bridge alone from then on, its tension beyond the self-calibration's reach. By then the drive check
+    has its reference (5 blocks of loaded hoisting with both bridges). Without a turn, the one-bridge passes, braked
+    ones too, are trusted and within their protection level, and the check never alarms. The pin turning by 3 deg in
+    its bore at 140 s (x alone: the tension about 7 % low, which nothing on one bridge sees) is caught before the
+    next pass latches, and every pass after is untrusted (1024)."""
+    cycle = tmp_path / "two-trucks.csv"
+    rows = [(110000, 90, 0, 1), (105000, 90, 0, 0), (110000, 85, 0, 0), (100000, 95, 0, 0),
+            (110000, 90, 0, 1), (105000, 90, 1, 0), (110000, 85, 0, 0), (100000, 95, 1, 0)]
+    cycle.write_text("pass,payload_kg,dig_s,dig_resistance_N,swing_deg,brake_in_swing,dump_s,new_truck\n" + "".join(
+        f"{k},{payload},6.0,150000,{swing},{brake},2.5,{new}\n" for k, (payload, swing, brake, new) in enumerate(rows, 1)))
+    sc = scenario.load(scenario.default_scenario(), {
+        "operator.cycle_file": str(cycle), "loadpin.wire_break_time_y": 120.0, "loadpin.mount_turn_time": 140.0,
+        "loadpin.mount_turn": math.radians(turn_deg)})
+    sc.stop_time = 205.0
+    sc.record.append(("method_ii", "pin_disagrees"))
     result = master.run(sc, progress=False)
-    disagreement, time = result["method_ii.drive_disagreement"], result.time
-    before, end = disagreement[np.searchsorted(time, 60.0)], disagreement[-1]
+    passes = report_run.passes(result)
+    one_bridge = [r for r in passes if r["swing_start_s"] > 120.0]
+    assert len(passes) == 8 and len(one_bridge) == 3
+    assert all(r["estimates"]["method_ii"]["flags"] & 512 for r in one_bridge)
+    disagrees = result["method_ii.pin_disagrees"].astype(bool)
     if turn_deg:
-        assert end - before < -0.03, (before, end)
+        first = result.time[np.flatnonzero(disagrees)[0]]
+        assert 140.0 < first < one_bridge[1]["swing_end_s"]
+        assert all(r["estimates"]["method_ii"]["flags"] & 1024 and r["estimates"]["method_ii"]["flagged"]
+                   for r in one_bridge[1:])
     else:
-        assert abs(end - before) < 0.01 and not result["method_ii.pin_disagrees"].astype(bool).any()
-    for r in report_run.passes(result):
+        assert not disagrees.any()
+        assert not any(r["estimates"]["method_ii"]["flagged"] for r in one_bridge)
+        assert any(r["hoist_brake_in_swing"] for r in one_bridge)
+    for r in passes:
         e = r["estimates"]["method_ii"]
         assert e["flagged"] or abs(e["payload_estimate"] - r["payload_true"]) < e["protection_level"], e
 

@@ -107,17 +107,25 @@ static double hoist_friction_scale(const Instance *inst)
 
 /* The drive check (check_pin_against_drive): a reference of DRIVE_CHECK_MIN_BLOCKS blocks with both bridges. */
 #define DRIVE_CHECK_MIN_BLOCKS 5
+#define DRIVE_CHECK_RECENT 3
+#define DRIVE_CHECK_BLOCK 100 /* samples of loaded hoisting: 1 s */
+#define EMPTY_TENSION_TIME 10.0 /* [s] memory of the empty dipper's tension */
 
 static bool drive_check_ready(const Instance *inst)
 {
     return inst->d.s.check_blocks >= DRIVE_CHECK_MIN_BLOCKS && inst->d.s.check_one_blocks > 0;
 }
 
-/* The one-bridge blocks' mean relative difference of pin and drive since the switch, less the reference's. */
+/* The latest (up to DRIVE_CHECK_RECENT) one-bridge blocks' mean relative difference of pin and drive, less the
+ * reference's: recent blocks only, so that a pin turning long after the switch is not diluted by the blocks before. */
 static double drive_disagreement(const Instance *inst)
 {
     const ModelState *s = &inst->d.s;
-    return s->check_one_blocks > 0 ? s->check_one_sum / (double)s->check_one_blocks - s->check_mean : 0.0;
+    int n = (int)fmin((double)s->check_one_blocks, DRIVE_CHECK_RECENT);
+    if (n == 0) return 0.0;
+    double sum = 0.0;
+    for (int k = 0; k < n; k++) sum += s->check_recent[k];
+    return sum / n - s->check_mean;
 }
 
 /* Its standard deviation: the reference blocks' spread, for one block (the blocks of a swing are not independent:
@@ -995,10 +1003,11 @@ static const double *drive_sample(const ModelState *s, int back)
     return s->drive_history[(s->drive_head - back + FRICTION_DELAY_MAX + 1) % (FRICTION_DELAY_MAX + 1)];
 }
 
-/* The drive check: the pin's and the drive's tension over a block, k (tau - s f - J omega') with the learned friction
- * scale s. With both bridges the blocks' relative differences make the reference (once the friction is learned);
- * on one bridge (no self-calibration: a pin turning in its bore goes unseen) their mean since the switch is held
- * against it, and beyond drive_check_limit standard deviations the pin disagrees with the drive. */
+/* The drive check: the pin's and the drive's tension over a block of loaded hoisting, k (tau - s f - J omega') with
+ * the learned friction scale s, as the least-squares ratio sum(T_drive T_pin) / sum(T_pin^2). With both bridges the
+ * blocks' relative differences make the reference (once the friction is learned); on one bridge (no
+ * self-calibration: a pin turning in its bore goes unseen) the latest blocks' mean is held against it, and beyond
+ * drive_check_limit standard deviations the pin disagrees with the drive. */
 static void check_pin_against_drive(Instance *inst, bool one_bridge, double drive_tension)
 {
     const Variables *v = &inst->d.v;
@@ -1006,10 +1015,10 @@ static void check_pin_against_drive(Instance *inst, bool one_bridge, double driv
     if (s->check_count > 0 && s->check_one_bridge != one_bridge) /* a block holds one mode */
         s->check_pin_sum = s->check_drive_sum = 0.0, s->check_count = 0;
     s->check_one_bridge = one_bridge;
-    s->check_pin_sum += v->rope_tension;
-    s->check_drive_sum += drive_tension;
-    if (++s->check_count < FRICTION_BLOCK) return;
-    double difference = (s->check_pin_sum - s->check_drive_sum) / fmax(s->check_pin_sum, 1.0);
+    s->check_pin_sum += v->rope_tension * v->rope_tension;
+    s->check_drive_sum += drive_tension * v->rope_tension;
+    if (++s->check_count < DRIVE_CHECK_BLOCK) return;
+    double difference = 1.0 - s->check_drive_sum / fmax(s->check_pin_sum, 1.0);
     s->check_pin_sum = s->check_drive_sum = 0.0;
     s->check_count = 0;
     if (!one_bridge) {
@@ -1020,8 +1029,8 @@ static void check_pin_against_drive(Instance *inst, bool one_bridge, double driv
         s->check_m2 += (difference - mean) * (difference - s->check_mean);
         return;
     }
+    s->check_recent[s->check_one_blocks % DRIVE_CHECK_RECENT] = difference;
     s->check_one_blocks++;
-    s->check_one_sum += difference;
     if (drive_check_ready(inst) && fabs(drive_disagreement(inst)) > v->drive_check_limit * drive_disagreement_sigma(inst))
         s->pin_disagrees = true;
 }
@@ -1030,13 +1039,15 @@ static void learn_hoist_friction(Instance *inst, const Inputs *u, bool loadpin_o
 {
     const Variables *v = &inst->d.v;
     ModelState *s = &inst->d.s;
+    if (loadpin_ok && s->phase == DETECT_RETURNING) /* the empty dipper's rope tension, over the return swings */
+        s->empty_tension += (s->empty_tension > 0.0 ? fmin(1.0, dt / EMPTY_TENSION_TIME) : 1.0) *
+                            (v->rope_tension - s->empty_tension);
     s->drive_head = (s->drive_head + 1) % (FRICTION_DELAY_MAX + 1);
     s->drive_history[s->drive_head][0] = u->hoist;
     s->drive_history[s->drive_head][1] = v->hoist_speed;
     if (s->drive_count <= FRICTION_DELAY_MAX) s->drive_count++;
     if (!one_bridge) { /* both bridges back: the one-bridge blocks start again at the next switch */
         s->check_one_blocks = 0;
-        s->check_one_sum = 0.0;
         if (loadpin_ok) s->pin_disagrees = false;
     }
     int delay = (int)fmin(fmax(round(v->tension_delay / dt), 0.0), FRICTION_DELAY_MAX - 1);
@@ -1046,7 +1057,10 @@ static void learn_hoist_friction(Instance *inst, const Inputs *u, bool loadpin_o
     if (!(fabs(speed) > FRICTION_MIN_SPEED * v->friction_speed)) return;
     double model = friction(speed, v->hoist_coulomb, v->hoist_viscous, v->friction_speed);
     double inertia = v->hoist_inertia * (speed - before[1]) / dt;
-    check_pin_against_drive(inst, one_bridge, v->hoist_ratio * (torque - inertia - hoist_friction_scale(inst) * model));
+    /* loaded hoisting only: at the empty dipper's tension the drive's torque is mostly its own losses and the field's
+     * dynamics (measured: blocks of empty hoisting and lowering spread the reference 1.9 % against 0.5 % loaded) */
+    if (s->empty_tension > 0.0 && v->rope_tension > v->drive_check_loaded * s->empty_tension)
+        check_pin_against_drive(inst, one_bridge, v->hoist_ratio * (torque - inertia - hoist_friction_scale(inst) * model));
     if (!v->friction_learning || one_bridge) return; /* learned against both bridges only */
     double observed = torque - v->rope_tension / v->hoist_ratio - inertia;
     s->friction_block_mm += model * model;

@@ -81,16 +81,17 @@ typedef struct {
     double drive_history[FRICTION_DELAY_MAX + 1][2]; /* the latest samples' hoist torque [N m] and speed [rad/s] */
     /* The hoist drive as a second tension sensor (the drive check): per block of moving samples the pin's and the
      * drive's tension summed, their relative difference; with both bridges its mean and spread over the blocks
-     * (Welford), on one bridge the blocks' mean since the switch. */
+     * (Welford), on one bridge the latest blocks'. */
     double check_pin_sum, check_drive_sum; /* [N] */
     int check_count;
     bool check_one_bridge;   /* the running block's mode */
     int64_t check_blocks;    /* both bridges' blocks */
     double check_mean, check_m2;
     int64_t check_one_blocks; /* one bridge's blocks since the switch */
-    double check_one_sum;
+    double check_recent[3];   /* the latest one-bridge blocks' differences (DRIVE_CHECK_RECENT) */
     bool pin_disagrees;      /* on one bridge the pin has left the drive: latched until both bridges are back */
     double one_bridge_time;  /* [s] since the load pin went on one bridge */
+    double empty_tension;    /* [N] the pin's tension in the return swings (low-passed), 0 before the first */
     int drive_head, drive_count;
     double field[3];         /* low-passed field currents: swing, crowd, hoist [A] */
     bool field_started;
