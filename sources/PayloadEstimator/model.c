@@ -107,7 +107,6 @@ static double hoist_friction_scale(const Instance *inst)
 
 /* The drive check (check_pin_against_drive): a reference of DRIVE_CHECK_MIN_BLOCKS blocks with both bridges. */
 #define DRIVE_CHECK_MIN_BLOCKS 5
-#define DRIVE_CHECK_RECENT 3
 #define DRIVE_CHECK_BLOCK 100 /* samples of loaded hoisting: 1 s */
 #define EMPTY_TENSION_TIME 10.0 /* [s] memory of the empty dipper's tension */
 
@@ -1012,8 +1011,10 @@ static void check_pin_against_drive(Instance *inst, bool one_bridge, double driv
 {
     const Variables *v = &inst->d.v;
     ModelState *s = &inst->d.s;
-    if (s->check_count > 0 && s->check_one_bridge != one_bridge) /* a block holds one mode */
-        s->check_pin_sum = s->check_drive_sum = 0.0, s->check_count = 0;
+    if (s->check_count > 0 && s->check_one_bridge != one_bridge) { /* a block holds one mode */
+        s->check_pin_sum = s->check_drive_sum = 0.0;
+        s->check_count = 0;
+    }
     s->check_one_bridge = one_bridge;
     s->check_pin_sum += v->rope_tension * v->rope_tension;
     s->check_drive_sum += drive_tension * v->rope_tension;
@@ -1058,7 +1059,7 @@ static void learn_hoist_friction(Instance *inst, const Inputs *u, bool loadpin_o
     double model = friction(speed, v->hoist_coulomb, v->hoist_viscous, v->friction_speed);
     double inertia = v->hoist_inertia * (speed - before[1]) / dt;
     /* loaded hoisting only: at the empty dipper's tension the drive's torque is mostly its own losses and the field's
-     * dynamics (measured: blocks of empty hoisting and lowering spread the reference 1.9 % against 0.5 % loaded) */
+     * dynamics (measured: the reference's spread 1.9 % per 2 s block with them, 0.7-0.8 % per 1 s block without) */
     if (s->empty_tension > 0.0 && v->rope_tension > v->drive_check_loaded * s->empty_tension)
         check_pin_against_drive(inst, one_bridge, v->hoist_ratio * (torque - inertia - hoist_friction_scale(inst) * model));
     if (!v->friction_learning || one_bridge) return; /* learned against both bridges only */

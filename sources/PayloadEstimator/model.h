@@ -11,6 +11,8 @@
 #define FRICTION_DELAY_MAX 16 /* samples the drive's signals can be held back to meet the load pin's (its FIR's delay) */
 #define NX 6 /* state: q = (theta1, theta2, d3), q' */
 
+#define DRIVE_CHECK_RECENT 3 /* one-bridge blocks the drive check's disagreement is the mean of */
+
 /* The filters' states over the hypotheses, each quantity one row of MAX_FILTERS (the estimator's lanes read
  * consecutive filters: lib/lanes.h). */
 typedef struct {
@@ -88,7 +90,7 @@ typedef struct {
     int64_t check_blocks;    /* both bridges' blocks */
     double check_mean, check_m2;
     int64_t check_one_blocks; /* one bridge's blocks since the switch */
-    double check_recent[3];   /* the latest one-bridge blocks' differences (DRIVE_CHECK_RECENT) */
+    double check_recent[DRIVE_CHECK_RECENT]; /* the latest one-bridge blocks' differences */
     bool pin_disagrees;      /* on one bridge the pin has left the drive: latched until both bridges are back */
     double one_bridge_time;  /* [s] since the load pin went on one bridge */
     double empty_tension;    /* [N] the pin's tension in the return swings (low-passed), 0 before the first */
