@@ -69,11 +69,15 @@ def test_campaign_runs_resumes_and_reports_a_failing_run(tmp_path):
     assert "Failed runs" in (out / "report.md").read_text()
 
 
-def test_campaign_command_exits_non_zero_naming_the_breached_threshold(tmp_path, capsys):
+def test_campaign_command_exits_3_naming_the_breached_threshold(tmp_path, capsys):
+    """A breached threshold is a verdict (exit 3), which CI tells from an error (exit 1: the same file broken)."""
     path = write(tmp_path, limit=1e-6)
     path.write_text(path.read_text().replace("runs = 3", "runs = 1"))
+    broken = tmp_path / "broken.toml"
+    broken.write_text(path.read_text().replace("runs = 1", "runs = -1"))
+    assert cli.main(["campaign", str(broken), "--out", str(tmp_path / "b")]) == cli.EXIT_ERROR == 1
     code = cli.main(["campaign", str(path), "--out", str(tmp_path / "o"), "--workers", "1"])
-    assert code == 1
+    assert code == cli.EXIT_BREACHED == 3
     assert "threshold breached: method_ii.pass_p95" in capsys.readouterr().err
     assert json.loads((tmp_path / "o" / "report.json").read_text())["breached"]
 
@@ -275,7 +279,7 @@ def test_report_baseline_command_exits_non_zero_on_a_change(tmp_path, capsys):
     campaign.run(c, tmp_path / "a", workers=2, progress=False)
     import shutil
     shutil.copytree(tmp_path / "a", tmp_path / "b")
-    assert cli.main(["report", str(tmp_path / "b"), "--baseline", str(tmp_path / "a")]) in (0, 1)
+    assert cli.main(["report", str(tmp_path / "b"), "--baseline", str(tmp_path / "a")]) in (0, 3)
     assert "no significant change" in capsys.readouterr().out
     for result in (tmp_path / "b" / "runs").glob("*/result.json"):  # inject a +3 % error into every estimate
         doc = json.loads(result.read_text())
@@ -284,7 +288,7 @@ def test_report_baseline_command_exits_non_zero_on_a_change(tmp_path, capsys):
                 est["payload_estimate"] *= 1.03
                 est["error_percent"] = (est["payload_estimate"] / row["payload_true"] - 1) * 100
         result.write_text(json.dumps(doc))
-    assert cli.main(["report", str(tmp_path / "b"), "--baseline", str(tmp_path / "a")]) == 1
+    assert cli.main(["report", str(tmp_path / "b"), "--baseline", str(tmp_path / "a")]) == 3
     assert "changed against the baseline: reported.pass_mean" in capsys.readouterr().err
 
 
@@ -408,3 +412,15 @@ def test_ctrl_c_cancels_the_queue_keeps_every_finished_run_and_says_how_to_resum
     c = campaign.load(path)
     assert campaign.run(c, out, workers=1, progress=False) == {"runs": 6, "ran": 6 - len(finished),
                                                                "skipped": len(finished), "failed": 0}
+
+
+def test_version_and_the_exit_codes_in_the_help(capsys):
+    """--version names the package's version (pyproject.toml, as the model descriptions' generationTool); --help
+    lists the exit codes."""
+    from importlib.metadata import version
+    with pytest.raises(SystemExit) as done:
+        cli.main(["--version"])
+    assert done.value.code == 0 and capsys.readouterr().out.strip() == f"shovelsim {version('shovelsim')}"
+    with pytest.raises(SystemExit):
+        cli.main(["--help"])
+    assert "3 a threshold breached" in " ".join(capsys.readouterr().out.split())

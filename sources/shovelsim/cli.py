@@ -22,14 +22,33 @@ def _overrides(items: list[str]) -> dict:
     return out
 
 
+# Exit codes: what a CI job tells apart. argparse's own usage errors exit 2.
+EXIT_OK = 0
+EXIT_ERROR = 1       # bad input, a failed run, a refused folder: nothing to judge
+EXIT_BREACHED = 3    # a verdict: a threshold breached, or a significant change against the baseline
+EXIT_EPILOG = ("exit codes: 0 done (thresholds hold); 1 an error (bad input, a failed run: one line on stderr says "
+               "which); 2 a usage error; 3 a threshold breached or a significant change against --baseline; "
+               "130/143 interrupted (Ctrl-C, SIGTERM)")
+
 ENGINES = ("auto", "container", "master")  # shovelsim.sim.engine.ENGINES, without importing fmpy for --help
 ENGINE_HELP = ("auto (default): the scenario as one FMU container wherever it can be contained, else the Python "
                "master; master: the Python master, every tick visible (debugging)")
 
 
+def _version() -> str:
+    """The package and its version (pyproject.toml), as every model description's generationTool names it."""
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return f"shovelsim {version('shovelsim')}"
+    except PackageNotFoundError:  # run from the sources without installing
+        return "shovelsim (not installed)"
+
+
 def parser() -> argparse.ArgumentParser:
     """The commands and their options."""
-    top = argparse.ArgumentParser(prog="shovelsim", description="On-shovel payload estimation toolkit")
+    top = argparse.ArgumentParser(prog="shovelsim", description="On-shovel payload estimation toolkit",
+                                  epilog=EXIT_EPILOG)
+    top.add_argument("--version", action="version", version=_version())
     sub = top.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("run", help="run a scenario: results.csv, summary.json and plots (make run)")
@@ -57,7 +76,7 @@ def parser() -> argparse.ArgumentParser:
     p = sub.add_parser("report", help="write the accuracy report of a campaign folder")
     p.add_argument("dir", type=Path)
     p.add_argument("--baseline", type=Path, default=None, metavar="OLD_DIR",
-                   help="compare against an earlier campaign folder of the same file; exit 1 on a significant change")
+                   help="compare against an earlier campaign folder of the same file; exit 3 on a significant change")
 
     p = sub.add_parser("export-ssp", help="write a scenario as SSP (SystemStructure.ssd, FMUs, parameter bindings)")
     p.add_argument("scenario", type=Path)
@@ -135,7 +154,7 @@ def _campaign(args) -> int:
         _, breached = campaign_report.write(out, c.name, c.thresholds, c.passes_per_truck)
     print(f"wrote {out / 'report.html'}, {out / 'report.md'}")
     _print_breached(breached)
-    return 1 if breached or counts["failed"] else 0
+    return EXIT_ERROR if counts["failed"] else EXIT_BREACHED if breached else EXIT_OK
 
 
 def _report(args) -> int:
@@ -160,7 +179,7 @@ def _report_locked(args) -> int:
     if summary["runs"] == 0:
         print(f"shovelsim report: {args.dir}: no finished run to report on ({len(summary['failed_runs'])} failed or "
               "not run)", file=sys.stderr)
-        return 1
+        return EXIT_ERROR
     _print_breached(breached)
     changed = []
     if summary["baseline"] is not None:
@@ -171,7 +190,7 @@ def _report_locked(args) -> int:
         if not changed:
             print(f"no significant change against {args.baseline} "
                   f"({len(summary['baseline']['changes'])} statistics compared)")
-    return 1 if breached or changed else 0
+    return EXIT_BREACHED if breached or changed else EXIT_OK
 
 
 def _export_ssp(args) -> int:
@@ -244,18 +263,18 @@ def main(argv: list[str] | None = None) -> int:
         return code
     except RecursionError:
         print(f"shovelsim {args.command}: error: an input nested too deeply to read", file=sys.stderr)
-        return 1
+        return EXIT_ERROR
     except Exception as err:  # one clear line for the user; the traceback is not for them
         from shovelsim.errors import ShovelsimError
         if isinstance(err, OSError) and not isinstance(err, ShovelsimError):
             from shovelsim.files import reason
             where = f"{err.filename}: " if err.filename else ""
             print(f"shovelsim {args.command}: error: {where}{reason(err)}", file=sys.stderr)
-            return 1
+            return EXIT_ERROR
         if isinstance(err, (ShovelsimError, ValueError, ArithmeticError, MemoryError)):
             print(f"shovelsim {args.command}: error: {str(err).splitlines()[0] if str(err) else type(err).__name__}",
                   file=sys.stderr)
-            return 1
+            return EXIT_ERROR
         raise
 
 
