@@ -705,3 +705,25 @@ def test_the_bank_s_avx2_clone_gives_the_baseline_s_bits(tmp_path):
             records.append(np.array(rows))
         assert np.ptp(records[0][:, 0]) > 0.0  # the bank ran
         assert np.array_equal(records[0], records[1]), parameters
+
+
+def test_the_estimates_plot_draws_untrusted_passes_dashed_and_hollow(tmp_path, monkeypatch):
+    """payload_estimates.png: a braked pass, where motor current and Method III are flagged and Method II is not.
+    The flagged estimators' curves are dashed and faint and their latched values hollow; Method II's solid, filled."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    result = master.run(single_pass_scenario(tmp_path, 80000.0, brake=True), progress=False)
+    (row,) = report_run.passes(result)
+    flagged = {m: e["flagged"] for m, e in row["estimates"].items()}
+    assert flagged == {"method_ii": False, "method_iii": True, "motor_current": True}
+    figures = []
+    monkeypatch.setattr(report_run, "_save", lambda plt_, fig, path: figures.append(fig) or path)
+    report_run._plot_estimates(plt, result, tmp_path / "e.png")
+    (ax,) = figures[0].axes
+    for method, untrusted in flagged.items():
+        curve = next(line for line in ax.get_lines() if line.get_label() == method)
+        assert (curve.get_linestyle() == "--") == untrusted and ((curve.get_alpha() or 1.0) < 1.0) == untrusted
+        marker = next(line for line in ax.get_lines() if line.get_marker() == "o" and line.get_color() == curve.get_color())
+        assert (marker.get_markerfacecolor() == "none") == untrusted
+    plt.close(figures[0])

@@ -279,10 +279,12 @@ def _plot_motions(plt, result: master.Result, path: Path) -> Path:
     ax.set_ylabel("swing [deg]")
     ax.legend(handles=ax.get_lines() + legend, loc="upper right", fontsize=8, ncol=2)
     ax = axes[1]
-    ax.plot(t, np.degrees(col("plant", "theta2")), label="handle angle theta2 [deg]")
-    ax.plot(t, col("plant", "d3") * 10, label="crowd extension d3 [dm]")
-    ax.set_ylabel("handle")
-    ax.legend(loc="upper right", fontsize=8)
+    angle, = ax.plot(t, np.degrees(col("plant", "theta2")), color="tab:blue", label="handle angle theta2")
+    ax.set_ylabel("handle angle [deg]")
+    crowd = ax.twinx()  # a length beside an angle: an axis of its own
+    extension, = crowd.plot(t, col("plant", "d3"), color="tab:orange", label="crowd extension d3")
+    crowd.set_ylabel("crowd extension [m]")
+    ax.legend(handles=[angle, extension], loc="upper right", fontsize=8)
     ax = axes[2]
     for axis in ("hoist", "crowd", "swing"):
         ax.plot(t, col("drives", f"{axis}_current"), lw=0.9, label=f"{axis} armature current (per motor)")
@@ -340,15 +342,26 @@ def _plot_estimates(plt, result: master.Result, path: Path) -> Path | None:
         tt = t[sel] - row["swing_start_s"]
         for m, color in zip(methods, colors):
             est, sig = result[f"{m}.payload"][sel] / 1e3, result[f"{m}.payload_sigma"][sel] / 1e3
-            ax.plot(tt, est, color=color, lw=1.2, label=m)
-            ax.fill_between(tt, est - sig, est + sig, color=color, alpha=0.2, lw=0)
+            latched = row["estimates"].get(m, {})
+            untrusted = latched.get("flagged", False)  # drawn dashed and faint, its latched value hollow
+            ax.plot(tt, est, color=color, lw=1.0 if untrusted else 1.2, ls="--" if untrusted else "-",
+                    alpha=0.45 if untrusted else 1.0, label=m)
+            ax.fill_between(tt, est - sig, est + sig, color=color, alpha=0.07 if untrusted else 0.2, lw=0)
+            if latched.get("payload_estimate") is not None:
+                ax.plot(row["swing_end_s"] - row["swing_start_s"], latched["payload_estimate"] / 1e3, "o", ms=6,
+                        color=color, markerfacecolor="none" if untrusted else color)
         ax.axhline(row["payload_true"] / 1e3, color="k", ls="--", lw=1, label="truth")
         ax.set_title(f"pass {row['pass']}" + (" (hoist brake set)" if row["hoist_brake_in_swing"] else ""), fontsize=9)
         ax.set_xlabel("time into the loaded swing [s]")
         ax.set_ylim(0, 130)
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("payload [t]")
-    axes[0][0].legend(fontsize=8, loc="lower right")
+    from matplotlib.lines import Line2D
+    key = [Line2D([], [], color="grey", marker="o", label="latched pass: trusted"),
+           Line2D([], [], color="grey", ls="--", alpha=0.45, marker="o", markerfacecolor="none",
+                  label="untrusted (flagged): dashed, hollow")]
+    handles = [h for h in axes[0][0].get_lines() if not h.get_label().startswith("_")][:len(methods) + 1]
+    axes[0][0].legend(handles=handles + key, fontsize=7, loc="lower right")
     fig.suptitle(f"{result.scenario.name}: payload estimate during each loaded swing, +-1 sigma (cf. report Figure 3.2)")
     return _save(plt, fig, path)
 
