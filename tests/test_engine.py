@@ -165,3 +165,16 @@ def test_a_contained_fmu_failing_in_its_step_is_named_with_its_reason():
         engine.run(sc, "container")
     message = str(err.value)
     assert "plant.fmu: ShovelPlantRigid: " in message and "fmi2DoStep failed" in message and "\n" not in message
+
+
+def test_the_container_engine_shows_progress_over_the_simulated_time(capsys):
+    """As the master engine does: a bar over the simulated seconds, fed by the child's progress lines (every 0.5 s of
+    wall time), on stderr; none with progress off. The record is the same either way."""
+    sc = scenario.load(RIGID)
+    shown = engine.run_container(sc, progress=True)
+    bar = capsys.readouterr().err.replace("\r", "\n")
+    done = [int(m) for m in __import__("re").findall(r"(\d+)/110 s simulated", bar)]
+    assert done and max(done) == 110, bar[-500:]  # to the end
+    quiet = engine.run_container(sc, progress=False)
+    assert "simulated" not in capsys.readouterr().err
+    assert all(np.array_equal(shown[name], quiet[name]) for name in shown.columns)

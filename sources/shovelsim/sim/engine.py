@@ -24,10 +24,12 @@ import re
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from shovelsim.sim import export_fmu
 from shovelsim.sim import master
@@ -56,6 +58,7 @@ import fmpy
 from fmpy import fmi2
 from fmpy.simulation import apply_start_values, settable_in_initialization_mode, settable_in_instantiated
 job = json.loads(sys.argv[1])
+PROGRESS_INTERVAL = 0.5  # [s] of wall time between progress lines
 errors = []  # what the contained FMUs logged at error level ("operator.fmu: ..."), less the container's banner:
 # the first is the cause (a nested FMU's own reason), those after it the containers passing the failure up
 
@@ -114,10 +117,14 @@ try:
             checked(name, getter(component, vrs, count, row0 + row * row_size))
 
     sample(0)
+    report_at = time.perf_counter() + PROGRESS_INTERVAL if job["progress"] else float("inf")
     for k in range(points):
         t, next_point = k * job["interval"], (k + 1) * job["interval"]
         checked("fmi2DoStep", do_step(component, t, next_point - t, fmi2.fmi2True))
         sample(k + 1)
+        if time.perf_counter() >= report_at or (k + 1 == points and job["progress"]):  # the points done, for
+            print(k + 1, flush=True)                                                   # the parent's progress bar
+            report_at += PROGRESS_INTERVAL
     seconds = time.perf_counter() - started
     fmu.terminate()
     fmu.freeInstance()
@@ -158,10 +165,11 @@ def choose(sc: Scenario, engine: str = "auto") -> str:
 
 
 def run(sc: Scenario, engine: str = "auto", progress: bool | None = None) -> master.Result:
-    """Run the scenario to its stop time with the chosen engine (see choose)."""
+    """Run the scenario to its stop time with the chosen engine (see choose); progress: a progress bar (None: for
+    runs longer than 5 s of simulated time, as the master shows it)."""
     if choose(sc, engine) == "master":
         return master.run(sc, progress=progress)
-    return run_container(sc)
+    return run_container(sc, progress=progress)
 
 
 def _structure_key(sc: Scenario) -> str:
@@ -223,10 +231,25 @@ def _end(child: subprocess.Popen, grace: float = 5.0) -> None:
     if child.poll() is None:
         child.terminate()
         try:
-            child.communicate(timeout=grace)
+            child.wait(timeout=grace)
         except subprocess.TimeoutExpired:
             child.kill()
-            child.communicate()
+            child.wait()
+
+
+def _follow_progress(child: subprocess.Popen, sc: Scenario, show: bool) -> threading.Thread:
+    """A thread that reads the child's progress lines (record points done) into a progress bar over the
+    simulated time, as the master engine shows one; it ends with the child's stdout."""
+    def follow():
+        with tqdm(total=sc.stop_time, desc=sc.name, unit="s", disable=not show, leave=False, mininterval=0.5,
+                  bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} s simulated [{elapsed}<{remaining}]") as bar:
+            for line in child.stdout:
+                if line.strip().isdigit():
+                    bar.update(min(int(line) * sc.record_interval, sc.stop_time) - bar.n)
+            bar.refresh()  # the last state, which the bar's rate limit may not have drawn
+    thread = threading.Thread(target=follow, daemon=True)
+    thread.start()
+    return thread
 
 
 FMU_REPORT = re.compile(r"^fmi[23] \w+: ")  # "fmi2 ShovelPlantExudyn: fmi2DoStep: ...": plant_fmu.report
@@ -248,27 +271,35 @@ def _child_reason(stderr: str) -> str:
     return f"{own[0]} ({last})" if own and own[0] not in last else last
 
 
-def run_container(sc: Scenario) -> master.Result:
-    """Run the scenario as its FMU container in a child process; a failure is a ScenarioError."""
+def run_container(sc: Scenario, progress: bool | None = None) -> master.Result:
+    """Run the scenario as its FMU container in a child process; a failure is a ScenarioError. progress: as run's."""
     fmu = container_for(sc)
     names = [f"{i}.{v}" for i, v in sc.record]
+    show = progress if progress is not None else sc.stop_time > 5.0
     started = time.perf_counter()
-    with tempfile.TemporaryDirectory(prefix="shovelsim-run-") as folder:
+    with tempfile.TemporaryDirectory(prefix="shovelsim-run-") as folder, tempfile.TemporaryFile("w+") as errors:
         out = Path(folder) / "record.npz"
         job = {"fmu": str(fmu), "stop_time": sc.stop_time, "step": max(s.step for s in sc.fmus.values()),
                "interval": sc.record_interval, "names": names, "start_values": _start_values(sc), "out": str(out),
-               "unzipdir": str(Path(folder) / "fmu")}
+               "unzipdir": str(Path(folder) / "fmu"), "progress": show}
+        # stderr to a file, stdout (progress lines) read as they come: neither pipe can fill and block the child
         child = subprocess.Popen([sys.executable, "-c", _CHILD, json.dumps(job)], stdout=subprocess.PIPE,
-                                 stderr=subprocess.PIPE, text=True, preexec_fn=_die_with_parent)
+                                 stderr=errors, text=True, preexec_fn=_die_with_parent)
+        follower = _follow_progress(child, sc, show)
         limit = max(600.0, 20.0 * sc.stop_time)
         try:
-            _, stderr = child.communicate(timeout=limit)
+            child.wait(timeout=limit)
         except subprocess.TimeoutExpired as err:
             _end(child)
             raise ScenarioError(f"{sc.path}: the FMU container's run did not end within {limit:.0f} s") from err
         except BaseException:  # a signal here (Ctrl-C, SIGTERM: Terminated): the child ends, cleaning up, first
             _end(child)
             raise
+        finally:
+            follower.join(timeout=5.0)
+            child.stdout.close()
+        errors.seek(0)
+        stderr = errors.read()
         if child.returncode != 0 or not out.exists():
             raise ScenarioError(f"{sc.path}: the FMU container's run failed ({exit_reason(child.returncode)}): "
                                 f"{_child_reason(stderr)}")
