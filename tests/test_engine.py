@@ -178,3 +178,22 @@ def test_the_container_engine_shows_progress_over_the_simulated_time(capsys):
     quiet = engine.run_container(sc, progress=False)
     assert "simulated" not in capsys.readouterr().err
     assert all(np.array_equal(shown[name], quiet[name]) for name in shown.columns)
+
+
+def test_an_input_is_recorded_on_the_container_engine_as_on_the_master():
+    """A container exposes its FMUs' outputs only; an input is recorded by the output that feeds it, one record
+    instant earlier: what the input held over the step before (the master records the input itself). The brake
+    signal the estimator gets agrees with the master's from the first step on (at the start the master records the
+    input's start value); where the record interval is not the container's step it cannot: refused, and auto takes
+    the master."""
+    sc = scenario.load(RIGID)
+    sc.stop_time = 20.0
+    sc.record += [("method_ii", "hoist_brake"), ("method_ii", "hoist_current")]
+    contained, master_run = engine.run(sc, "container", progress=False), engine.run(sc, "master", progress=False)
+    brake = contained["method_ii.hoist_brake"]
+    assert np.ptp(brake) == 1.0 and np.array_equal(brake[1:], master_run["method_ii.hoist_brake"][1:])
+    assert np.array_equal(contained["method_ii.hoist_current"][1:], contained["drives.hoist_current_measured"][:-1])
+    sc.record_interval = 0.02
+    with pytest.raises(ScenarioError, match="records an input .* only with record_interval"):
+        engine.run(sc, "container", progress=False)
+    assert engine.choose(sc, "auto") == "master"  # auto takes the engine that can

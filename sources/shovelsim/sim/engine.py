@@ -147,7 +147,7 @@ def why_not_container(sc: Scenario) -> str | None:
     for name, value in (("record_interval", sc.record_interval), ("stop_time", sc.stop_time)):
         if abs(value / slow - round(value / slow)) > 1e-9 or round(value / slow) < 1:
             return f"{name} = {value:g} s is not a multiple of the container's step, {slow:g} s"
-    return None
+    return _recorded_inputs_reason(sc)
 
 
 def choose(sc: Scenario, engine: str = "auto") -> str:
@@ -274,7 +274,8 @@ def _child_reason(stderr: str) -> str:
 def run_container(sc: Scenario, progress: bool | None = None) -> master.Result:
     """Run the scenario as its FMU container in a child process; a failure is a ScenarioError. progress: as run's."""
     fmu = container_for(sc)
-    names = [f"{i}.{v}" for i, v in sc.record]
+    recorded = {f"{i}.{v}": "{}.{}".format(*export_fmu.recorded_port(sc, i, v)) for i, v in sc.record}
+    names = list(dict.fromkeys(recorded.values()))  # the container's ports
     show = progress if progress is not None else sc.stop_time > 5.0
     started = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="shovelsim-run-") as folder, tempfile.TemporaryFile("w+") as errors:
@@ -309,4 +310,23 @@ def run_container(sc: Scenario, progress: bool | None = None) -> master.Result:
     expected = int(round(sc.stop_time / sc.record_interval)) + 1
     if len(record["time"]) != expected:
         raise ScenarioError(f"{sc.path}: the FMU container recorded {len(record['time'])} instants, not {expected}")
-    return master.Result(sc, np.arange(expected) * sc.record_interval, {n: record[n] for n in names}, wall)
+    return master.Result(sc, np.arange(expected) * sc.record_interval,
+                         {name: _held(record[port]) if port != name else record[port] for name, port in recorded.items()},
+                         wall)
+
+
+def _held(source: np.ndarray) -> np.ndarray:
+    """A recorded input from the output that feeds it: at each instant what the input held over the step before it,
+    the source's value one record instant (one step: _recorded_inputs_reason) earlier; at the start its first value."""
+    return np.concatenate([source[:1], source[:-1]])
+
+
+def _recorded_inputs_reason(sc: Scenario) -> str | None:
+    """The container records an input by its source a record instant earlier, which is the value it held only when
+    the record interval is the container's step: why not, otherwise (the master records any)."""
+    step = max(s.step for s in sc.fmus.values())
+    inputs = [f"{i}.{v}" for i, v in sc.record if export_fmu.recorded_port(sc, i, v) != (i, v)]
+    if inputs and abs(sc.record_interval - step) > 1e-9 * step:
+        return (f"it records an input ({', '.join(inputs[:3])}{' ...' if len(inputs) > 3 else ''}) only with "
+                f"record_interval = its step, {step:g} s, not {sc.record_interval:g} s")
+    return None

@@ -103,12 +103,21 @@ def _assemble(sc: Scenario, stage: Path, name: str, profiling: bool = False):
         else:
             outer.add_link(f"{c.source}.fmu", c.output, f"{c.target}.fmu", c.input)
     linked = {(c.source, c.output) for c in sc.connections if c.source not in fast}
-    for instance, variable in sc.record:
+    for instance, variable in dict.fromkeys(recorded_port(sc, *entry) for entry in sc.record):
         if instance in fast:
             outer.add_output(*from_inner(instance, variable), f"{instance}.{variable}")
         elif (instance, variable) not in linked:  # a linked one is the container's local of that name
             outer.add_output(f"{instance}.fmu", variable, f"{instance}.{variable}")
     return outer
+
+
+def recorded_port(sc: Scenario, instance: str, variable: str) -> tuple[str, str]:
+    """The container's port that records ``instance.variable``: the variable itself, or for a connected input
+    the output that feeds it (a container exposes outputs only; an input holds what its source gave)."""
+    for c in sc.connections:
+        if (c.target, c.input) == (instance, variable):
+            return c.source, c.output
+    return instance, variable
 
 
 def export(sc: Scenario, out: Path, profiling: bool = False) -> Path:
