@@ -215,3 +215,27 @@ def test_a_connector_group_wires_exactly_its_members_written_out_by_hand(tmp_pat
     grouped = {key(c) for c in scenario.load(scenario.default_scenario()).connections}
     written = {key(c) for c in scenario.load(broken(tmp_path, text)).connections}
     assert grouped == written and len(grouped) == 82
+
+
+def test_quiet_verbose_and_a_log_file(tmp_path, capsys):
+    """-q: nothing on stdout, the files written; --log-file: what the command printed, without the progress bars'
+    redraws (with -q the file alone has it); -v: every FMU's messages on stderr (the processor's calibration-table
+    event, at info level, which a plain run does not show), into the log file too; a log file that cannot be opened
+    is one error line before any work."""
+    path = short(tmp_path, stop_time=2.0)
+    assert cli.main(["-q", "run", str(path), "--out", str(tmp_path / "q")]) == 0
+    quiet = capsys.readouterr()
+    assert quiet.out == "" and (tmp_path / "q" / "summary.json").exists()
+    log = tmp_path / "run.log"
+    assert cli.main(["-q", "-v", "--log-file", str(log), "run", str(path), "--out", str(tmp_path / "v"),
+                     "--engine", "master"]) == 0
+    both = capsys.readouterr()
+    assert both.out == "" and "processor: [OK] calibration table" in both.err
+    text = log.read_text()
+    assert "engine: master" in text and "processor: [OK] calibration table" in text and "\r" not in text
+    assert cli.main(["run", str(path), "--out", str(tmp_path / "p"), "--engine", "master"]) == 0
+    assert "calibration table" not in capsys.readouterr().err
+    assert cli.main(["--log-file", str(tmp_path / "no" / "such.log"), "run", str(path),
+                     "--out", str(tmp_path / "n")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "--log-file" in err and "\n" not in err and not (tmp_path / "n").exists()

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import sys
 from pathlib import Path
 
@@ -49,6 +51,12 @@ def parser() -> argparse.ArgumentParser:
     top = argparse.ArgumentParser(prog="shovelsim", description="On-shovel payload estimation toolkit",
                                   epilog=EXIT_EPILOG)
     top.add_argument("--version", action="version", version=_version())
+    top.add_argument("-v", "--verbose", action="store_true",
+                     help="also every message the FMUs log (info and warnings), on stderr")
+    top.add_argument("-q", "--quiet", action="store_true",
+                     help="no progress bars and no report on stdout: errors and warnings only (the files as always)")
+    top.add_argument("--log-file", type=Path, default=None, metavar="FILE",
+                     help="also write what the command prints, and with -v the FMUs' messages, to FILE")
     sub = top.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("run", help="run a scenario: results.csv, summary.json and plots (make run)")
@@ -108,7 +116,7 @@ def parser() -> argparse.ArgumentParser:
 
 def _run(args) -> int:
     from shovelsim.studies.report_run import run
-    run(args.scenario, args.out, _overrides(args.set), engine=args.engine)
+    run(args.scenario, args.out, _overrides(args.set), engine=args.engine, progress=False if args.quiet else None)
     return 0
 
 
@@ -149,7 +157,8 @@ def _campaign(args) -> int:
     out = args.out or Path("out") / "campaigns" / (c.name if args.runs is None else f"{c.name}-{c.runs}-runs")
     out = campaign.claim_folder(out, c.name)
     with files.FolderLock(out, "a campaign"):
-        counts = campaign.run(c, out, workers=args.workers, dask_address=args.dask, engine=args.engine)
+        counts = campaign.run(c, out, workers=args.workers, dask_address=args.dask, engine=args.engine,
+                              progress=not args.quiet)
         print(f"{c.name}: {counts['ran']} runs done, {counts['skipped']} already done, {counts['failed']} failed")
         _, breached = campaign_report.write(out, c.name, c.thresholds, c.passes_per_truck)
     print(f"wrote {out / 'report.html'}, {out / 'report.md'}")
@@ -249,9 +258,21 @@ KEPT = {"run": "nothing written; an earlier output folder is as it was",
 
 
 def main(argv: list[str] | None = None) -> int:
-    from shovelsim.errors import Terminated, raise_on_termination
+    from shovelsim.errors import raise_on_termination
     args = parser().parse_args(argv)
     raise_on_termination()  # SIGTERM ends a command as Ctrl-C does: the same cleanup, exit 143
+    try:
+        log = open(args.log_file, "a", encoding="utf-8") if args.log_file is not None else None
+    except OSError as err:
+        from shovelsim.files import reason
+        print(f"shovelsim {args.command}: error: --log-file {args.log_file}: {reason(err)}", file=sys.stderr)
+        return EXIT_ERROR
+    with log if log else contextlib.nullcontext(), _output(args, log):
+        return _main(args)
+
+
+def _main(args) -> int:
+    from shovelsim.errors import Terminated
     try:
         return COMMANDS[args.command](args)
     except KeyboardInterrupt as err:  # Ctrl-C, or SIGTERM (Terminated); CampaignInterrupted says what it kept
@@ -276,6 +297,45 @@ def main(argv: list[str] | None = None) -> int:
                   file=sys.stderr)
             return EXIT_ERROR
         raise
+
+
+class _Tee:
+    """A stream that also writes, line by line, to a log file (progress bars' redraws, lines with a carriage
+    return, are left out of the file)."""
+
+    def __init__(self, stream, log):
+        self.stream, self.log = stream, log
+
+    def write(self, text: str) -> int:
+        if "\r" not in text:
+            self.log.write(text)
+            self.log.flush()
+        return self.stream.write(text)
+
+    def __getattr__(self, name):
+        return getattr(self.stream, name)
+
+
+@contextlib.contextmanager
+def _output(args, log):
+    """-q: stdout to nowhere (errors and warnings stay on stderr); a log file (--log-file): stdout and stderr copied
+    into it; -v: the FMUs' messages (the logger "shovelsim.fmu") on stderr."""
+    import logging
+    fmu_log = logging.getLogger("shovelsim.fmu")
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    with contextlib.ExitStack() as stack:
+        stdout = stack.enter_context(open(os.devnull, "w")) if args.quiet else sys.stdout
+        if log is not None:
+            stack.enter_context(contextlib.redirect_stderr(_Tee(sys.stderr, log)))
+            stdout = _Tee(stdout, log)  # with -q: into the file only
+        stack.enter_context(contextlib.redirect_stdout(stdout))
+        if args.verbose:
+            handler.setStream(sys.stderr)  # the redirected one: into the log file too
+            fmu_log.addHandler(handler)
+            fmu_log.setLevel(logging.DEBUG)
+            stack.callback(fmu_log.removeHandler, handler)
+        yield
 
 
 def _campaign_info(folder: Path) -> dict:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import re
 import subprocess
@@ -33,6 +34,7 @@ from tqdm import tqdm
 
 from shovelsim.sim import export_fmu
 from shovelsim.sim import master
+from shovelsim.sim.fmu import FMU_LOG, LOG_LEVELS
 from shovelsim.errors import exit_reason
 from shovelsim.paths import BUILD
 from shovelsim.sim.scenario import Scenario, ScenarioError
@@ -59,6 +61,7 @@ from fmpy import fmi2
 from fmpy.simulation import apply_start_values, settable_in_initialization_mode, settable_in_instantiated
 job = json.loads(sys.argv[1])
 PROGRESS_INTERVAL = 0.5  # [s] of wall time between progress lines
+FMU_MESSAGE = "fmu-log "
 errors = []  # what the contained FMUs logged at error level ("operator.fmu: ..."), less the container's banner:
 # the first is the cause (a nested FMU's own reason), those after it the containers passing the failure up
 
@@ -67,6 +70,8 @@ def log(env, instance, status, category, message):
     text = message.decode(errors="replace") if isinstance(message, bytes) else str(message)
     if status >= 3 and not text.endswith("Solver configure...."):
         errors.append(" ".join(text.split()))  # one line: a message may end in a table's row and its newline
+    if job["verbose"]:  # for the parent's log (shovelsim -v), one line each
+        print(FMU_MESSAGE + str(status) + " " + " ".join(text.split()), file=sys.stderr, flush=True)
 
 
 KIND = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean"}
@@ -241,7 +246,11 @@ def _follow_progress(child: subprocess.Popen, sc: Scenario, show: bool) -> threa
     """A thread that reads the child's progress lines (record points done) into a progress bar over the
     simulated time, as the master engine shows one; it ends with the child's stdout."""
     def follow():
-        with tqdm(total=sc.stop_time, desc=sc.name, unit="s", disable=not show, leave=False, mininterval=0.5,
+        if not show:  # no bar at all: even a disabled one takes a multiprocessing lock, which a killed worker leaks
+            for _ in child.stdout:
+                pass
+            return
+        with tqdm(total=sc.stop_time, desc=sc.name, unit="s", leave=False, mininterval=0.5,
                   bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} s simulated [{elapsed}<{remaining}]") as bar:
             for line in child.stdout:
                 if line.strip().isdigit():
@@ -282,7 +291,8 @@ def run_container(sc: Scenario, progress: bool | None = None) -> master.Result:
         out = Path(folder) / "record.npz"
         job = {"fmu": str(fmu), "stop_time": sc.stop_time, "step": max(s.step for s in sc.fmus.values()),
                "interval": sc.record_interval, "names": names, "start_values": _start_values(sc), "out": str(out),
-               "unzipdir": str(Path(folder) / "fmu"), "progress": show}
+               "unzipdir": str(Path(folder) / "fmu"), "progress": show,
+               "verbose": FMU_LOG.isEnabledFor(logging.INFO)}
         # stderr to a file, stdout (progress lines) read as they come: neither pipe can fill and block the child
         child = subprocess.Popen([sys.executable, "-c", _CHILD, json.dumps(job)], stdout=subprocess.PIPE,
                                  stderr=errors, text=True, preexec_fn=_die_with_parent)
@@ -301,6 +311,7 @@ def run_container(sc: Scenario, progress: bool | None = None) -> master.Result:
             child.stdout.close()
         errors.seek(0)
         stderr = errors.read()
+        _replay_fmu_log(stderr, fmu.stem)
         if child.returncode != 0 or not out.exists():
             raise ScenarioError(f"{sc.path}: the FMU container's run failed ({exit_reason(child.returncode)}): "
                                 f"{_child_reason(stderr)}")
@@ -313,6 +324,15 @@ def run_container(sc: Scenario, progress: bool | None = None) -> master.Result:
     return master.Result(sc, np.arange(expected) * sc.record_interval,
                          {name: _held(record[port]) if port != name else record[port] for name, port in recorded.items()},
                          wall)
+
+
+def _replay_fmu_log(stderr: str, container: str) -> None:
+    """The contained FMUs' messages the child logged (with -v) into this process's FMU log."""
+    for line in stderr.splitlines():
+        if line.startswith("fmu-log "):
+            status, _, text = line[len("fmu-log "):].partition(" ")
+            level = LOG_LEVELS[int(status)] if status.isdigit() and int(status) < len(LOG_LEVELS) else logging.ERROR
+            FMU_LOG.log(level, "%s: %s", container, text)
 
 
 def _held(source: np.ndarray) -> np.ndarray:

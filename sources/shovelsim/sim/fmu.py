@@ -10,6 +10,8 @@ Values are SI, as the FMUs declare them. Errors name the FMU and the variable.
 
 from __future__ import annotations
 
+import logging
+import logging as logging_module  # the parameter `logging` shadows the module
 import shutil
 import tempfile
 from pathlib import Path
@@ -19,6 +21,11 @@ from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
 
 from shovelsim.errors import ShovelsimError
+
+# Every FMU's log messages, "NAME: [STATUS] text" (shovelsim -v shows them); silent unless a handler is added.
+FMU_LOG = logging.getLogger("shovelsim.fmu")
+FMU_LOG.addHandler(logging.NullHandler())
+LOG_LEVELS = (logging.INFO, logging.WARNING, logging.WARNING, logging.ERROR, logging.CRITICAL, logging.INFO)  # by status
 
 class FmuError(ShovelsimError, RuntimeError):
     pass
@@ -117,13 +124,16 @@ class Fmu:
                          modelIdentifier=md.coSimulation.modelIdentifier, instanceName=self.name)
         self.time = start_time
         self._logger = logger
+        verbose = FMU_LOG.isEnabledFor(logging_module.INFO)  # shovelsim -v: every FMU, every category
         try:
             if self.fmi_version == 2:
                 self._callbacks = _fmi2_callbacks(self._record)
-                self.slave.instantiate(loggingOn=logging, callbacks=self._callbacks)
+                self.slave.instantiate(loggingOn=logging or verbose, callbacks=self._callbacks)
             else:
-                self.slave.instantiate(loggingOn=logging, logMessage=self._record_fmi3)
-            if logging:  # errors and warnings only (a pythonfmu FMU logs nothing at all with logging off)
+                self.slave.instantiate(loggingOn=logging or verbose, logMessage=self._record_fmi3)
+            if verbose:
+                self.slave.setDebugLogging(True, [])
+            elif logging:  # errors and warnings only (a pythonfmu FMU logs nothing at all with logging off)
                 wanted = [c.name for c in md.logCategories if c.name in ("logStatusError", "logStatusWarning")]
                 if wanted:
                     self.slave.setDebugLogging(True, wanted)
@@ -148,6 +158,7 @@ class Fmu:
     def _record(self, env, instance_name, status, category, message):
         text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
         self.log.append(f"[{self._LABELS[status] if 0 <= status < 6 else status}] {text}")
+        FMU_LOG.log(LOG_LEVELS[status] if 0 <= status < 6 else logging.ERROR, "%s: %s", self.name, self.log[-1])
         if self._logger:
             self._logger(self.name, status, text)
 
