@@ -44,6 +44,25 @@ def test_the_container_validates_and_exposes_the_scenarios_parameters_and_record
     assert all(f"{i}.{v}" in variables for i, v in sc.record)  # every recorded variable, by its own name
 
 
+def test_its_model_description_is_the_projects_with_every_unit_and_the_scenarios_stop_time(exported):
+    """What a vendor tool reads first: the project's author, licence, copyright and version (not the toolbox's
+    host user and "Proprietary"), the scenario's stop time as the default experiment (the first pass ends at 15 s),
+    and on every Real the unit its own FMU declares (oracle: the contained FMUs' model descriptions)."""
+    sc, path = exported
+    md = fmpy.read_model_description(str(path))
+    assert md.author == "shovelsim" and md.license.startswith("BSD-3-Clause") and "shovelsim" in md.copyright
+    assert md.defaultExperiment.stopTime == str(sc.stop_time) or float(md.defaultExperiment.stopTime) == sc.stop_time
+    sources = {name: {v.name: v.unit for v in fmpy.read_model_description(str(spec.path)).modelVariables}
+               for name, spec in sc.fmus.items()}
+    reals = [v for v in md.modelVariables if v.type == "Real" and v.name != "time"]
+    assert reals and all(v.unit for v in reals)
+    for v in reals:
+        instance, _, variable = v.name.removeprefix("fast.").partition(".")
+        assert v.unit == sources[instance][variable], v.name
+    units = {u.name for u in md.unitDefinitions}
+    assert {v.unit for v in reals} <= units
+
+
 def test_its_per_pass_estimates_equal_the_python_masters(exported):
     """The same exchange (a 10 ms FMU's outputs held to its next communication point): every estimate of
     every pass within 0.1 % of the master's, and the operator's phases change at the same samples."""

@@ -147,6 +147,72 @@ def export(sc: Scenario, out: Path, profiling: bool = False) -> Path:
             raise ScenarioError(f"{sc.path}: the FMU container cannot be built: {err}") from err
         finally:
             log.setLevel(level)
+        _describe(stage / f"{out.stem}.fmu", sc)
         with files.replacing(out) as temporary:  # a failed write leaves an earlier file as it was
             shutil.copyfile(stage / f"{out.stem}.fmu", temporary)
     return out
+
+
+def _units(sc: Scenario) -> tuple[dict[tuple[str, str], str], dict]:
+    """Every contained FMU's Real variables' units, by (instance, variable), and their unit definitions (the XML
+    elements, by name)."""
+    import xml.etree.ElementTree as ET
+    import zipfile
+    units, definitions = {}, {}
+    for name, spec in sc.fmus.items():
+        with zipfile.ZipFile(spec.path) as zf:
+            root = ET.fromstring(zf.read("modelDescription.xml"))
+        for unit in root.iterfind("UnitDefinitions/Unit"):
+            definitions.setdefault(unit.get("name"), unit)
+        for variable in root.iterfind("ModelVariables/ScalarVariable"):
+            real = variable.find("Real")
+            if real is not None and real.get("unit"):
+                units[name, variable.get("name")] = real.get("unit")
+    return units, definitions
+
+
+def _describe(fmu: Path, sc: Scenario) -> None:
+    """The container's model description as a vendor tool reads it: the project's author, copyright, licence and
+    version (the toolbox writes its host's user, "Proprietary" and "See Embedded FMU's copyrights."), the scenario's
+    stop time as the default experiment, and on every Real the unit its FMU declares, with the unit definitions.
+    Attributes only: the container's binary reads its own resources, not this file."""
+    import xml.etree.ElementTree as ET
+    import zipfile
+    from importlib.metadata import version
+
+    from shovelsim.codegen.fmi_interface import COPYRIGHT, LICENSE, generation_tool
+    with zipfile.ZipFile(fmu) as zf:
+        members = {info.filename: zf.read(info) for info in zf.infolist()}
+    root = ET.fromstring(members["modelDescription.xml"])
+    root.set("author", "shovelsim")
+    root.set("copyright", COPYRIGHT)
+    root.set("license", LICENSE)
+    root.set("version", version("shovelsim"))
+    root.set("generationTool", f"{generation_tool()} (an FMU container: {root.get('generationTool', '?')})")
+    experiment = root.find("DefaultExperiment")
+    if experiment is not None:
+        experiment.set("stopTime", repr(float(sc.stop_time)))
+    units, definitions = _units(sc)
+    used = set()
+    for variable in root.iterfind("ModelVariables/ScalarVariable"):
+        real, name = variable.find("Real"), variable.get("name")
+        if real is None:
+            continue
+        if name == "time":
+            unit = "s"
+        else:
+            instance, _, rest = name.removeprefix(FAST.removesuffix(".fmu") + ".").partition(".")
+            unit = units.get((instance, rest))
+        if unit:
+            real.set("unit", unit)
+            used.add(unit)
+    if used and root.find("UnitDefinitions") is None:
+        block = ET.Element("UnitDefinitions")
+        for unit in sorted(used):
+            block.append(definitions.get(unit, ET.Element("Unit", name=unit)))
+        after = root.find("CoSimulation")  # FMI 2.0's order: CoSimulation, UnitDefinitions, TypeDefinitions, ...
+        root.insert(list(root).index(after) + 1 if after is not None else 0, block)
+    members["modelDescription.xml"] = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+    with zipfile.ZipFile(fmu, "w", zipfile.ZIP_DEFLATED) as zf:
+        for name, data in members.items():
+            zf.writestr(name, data)
