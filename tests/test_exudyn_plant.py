@@ -499,7 +499,9 @@ def c_host_run(tmp_path, inputs: dict, outputs: list[str], stop: float = 5.0, ti
     from fmpy import extract, read_model_description
     from shovelsim.codegen import build
     from shovelsim.qa import robust
-    env = robust.python_fmu_environment()
+    from shovelsim.sim.fmu import c_host_environment
+    env = c_host_environment()
+    env = None if env is None else dict(os.environ, **env)
     if env is None:
         pytest.skip("this Python has no shared library: a C host cannot load a Python FMU")
     path = build.fmu_path("ShovelPlantExudyn", 2)
@@ -552,7 +554,9 @@ def test_it_runs_in_fmusim(tmp_path, fmi_version):
     """The FMI reference importer (modelica/Reference-FMUs), 5 s with its default inputs, within a timeout."""
     from shovelsim.codegen import build
     from shovelsim.qa import robust
-    env = robust.python_fmu_environment()
+    from shovelsim.sim.fmu import c_host_environment
+    env = c_host_environment()
+    env = None if env is None else dict(os.environ, **env)
     if env is None:
         pytest.skip("this Python has no shared library: a C host cannot load a Python FMU")
     out = tmp_path / "out.csv"
@@ -591,3 +595,31 @@ def test_it_runs_in_libcosim_as_in_python():
     assert want["theta1"] > 0.1
     for name, value in zip(names, got):
         assert value == pytest.approx(want[name], rel=1e-9), name
+
+
+def test_fmu_env_prints_what_a_c_host_needs_to_load_the_plant(tmp_path, capsys):
+    """`shovelsim fmu-env`: the shell lines that let a C host (the project's, in a clean environment) load the
+    Python FMU and step it 1 s; the same host without them cannot load it. A C FMU needs nothing."""
+    from fmpy import extract, read_model_description
+    from shovelsim import cli
+    from shovelsim.codegen import build
+    from shovelsim.qa import robust
+    from shovelsim.sim.fmu import c_host_environment
+    if c_host_environment() is None:
+        pytest.skip("this Python has no shared library: a C host cannot load a Python FMU")
+    path = build.fmu_path("ShovelPlantExudyn", 2)
+    assert cli.main(["fmu-env", str(path)]) == 0
+    lines = capsys.readouterr().out
+    assert cli.main(["fmu-env", str(build.fmu_path("PayloadEstimator", 2))]) == 0
+    assert "needs nothing" in capsys.readouterr().out
+    md = read_model_description(str(path))
+    tree = Path(extract(str(path), unzipdir=str(tmp_path / "fmu")))
+    host = [str(robust.c_host_binary()), str(build.binary(tree, "ShovelPlantExudyn", 2)), md.guid,
+            (tree / "resources").as_uri() + "/", "1.0", "0.01"]
+    clean = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "HOME": os.environ.get("HOME", "/")}
+    import shlex
+    script = lines + "\nexec " + " ".join(shlex.quote(a) for a in host)
+    done = subprocess.run(["bash", "-c", script], capture_output=True, text=True, env=clean, timeout=120)
+    assert done.returncode == 0, done.stdout + done.stderr
+    without = subprocess.run(host, capture_output=True, text=True, env=clean, timeout=120)
+    assert without.returncode != 0

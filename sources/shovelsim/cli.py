@@ -96,6 +96,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="FMU.VAR=VALUE",
                    help="override a parameter before exporting (repeatable)")
 
+    p = sub.add_parser("fmu-env", help="the environment a C host (fmusim, a vendor tool) needs to load an FMU")
+    p.add_argument("fmu", type=Path, help="an FMU, e.g. fmus/fmi2/ShovelPlantExudyn.fmu")
+
     p = sub.add_parser("loadpin-demo", help="run the load-pin chain over a scripted rope force (make loadpin-demo)")
     p.add_argument("--out", type=Path, default=Path("out/loadpin-chain"), help="output folder")
 
@@ -214,6 +217,25 @@ def _export_fmu(args) -> int:
     return 0
 
 
+def _fmu_env(args) -> int:
+    """Shell lines for a C host: a Python FMU needs this Python's library and packages; a C FMU nothing."""
+    import shlex
+    from shovelsim.sim.fmu import FmuError, c_host_environment, is_python_fmu
+    if not args.fmu.is_file():
+        raise FmuError(f"{args.fmu}: no such FMU")
+    if not is_python_fmu(args.fmu):
+        print(f"# {args.fmu}: a C FMU (libc and libm only): a C host needs nothing more")
+        return EXIT_OK
+    env = c_host_environment()
+    if env is None:
+        raise FmuError(f"{args.fmu}: a Python FMU, and this Python has no shared library (built without "
+                       "--enable-shared): no C host can load it with this Python")
+    print(f"# {args.fmu}: a Python FMU (pythonfmu); a C host loads it with this Python and its packages:")
+    for name, value in env.items():
+        print(f"export {name}={shlex.quote(value)}")
+    return EXIT_OK
+
+
 def _loadpin_demo(args) -> int:
     from shovelsim.studies.loadpin_chain import demo
     demo(args.out)
@@ -248,7 +270,7 @@ def _bench(args) -> int:
 
 
 COMMANDS = {"run": _run, "campaign": _campaign, "check": _check, "report": _report, "export-ssp": _export_ssp,
-            "export-fmu": _export_fmu, "loadpin-demo": _loadpin_demo, "chain-error": _chain_error,
+            "export-fmu": _export_fmu, "fmu-env": _fmu_env, "loadpin-demo": _loadpin_demo, "chain-error": _chain_error,
             "calibrate": _calibrate, "alignment": _alignment, "bench": _bench}
 
 

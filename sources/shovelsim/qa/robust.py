@@ -42,18 +42,6 @@ def c_host_binary() -> Path:
     return _compile(C_HOST, "fmu_run")
 
 
-def python_fmu_environment() -> dict | None:
-    """The environment a C host needs to load a Python FMU (pythonfmu) of this Python: its shared library
-    preloaded, PYTHONHOME and PYTHONPATH (the environment's packages: exudyn, numpy). None when this Python
-    has no shared library (built without --enable-shared): no C host can load the FMU then."""
-    import sysconfig
-    library = Path(sysconfig.get_config_var("LIBDIR") or "") / (sysconfig.get_config_var("LDLIBRARY") or "")
-    if not library.is_file() or library.suffix != ".so":
-        return None
-    return dict(os.environ, LD_PRELOAD=str(library), PYTHONHOME=sys.base_prefix,
-                PYTHONPATH=os.pathsep.join(dict.fromkeys(sysconfig.get_paths()[k] for k in ("purelib", "platlib"))))
-
-
 def valgrind(name: str, exe: Path) -> tuple[bool, str]:
     tree = build.BUILD / name / "fmi2"
     md = read_model_description(str(tree))

@@ -27,6 +27,21 @@ FMU_LOG = logging.getLogger("shovelsim.fmu")
 FMU_LOG.addHandler(logging.NullHandler())
 LOG_LEVELS = (logging.INFO, logging.WARNING, logging.WARNING, logging.ERROR, logging.CRITICAL, logging.INFO)  # by status
 
+def c_host_environment() -> dict | None:
+    """What a C host (fmusim, a vendor tool) needs in its environment to load a Python FMU (pythonfmu: the Exudyn
+    plant) of this Python: its shared library preloaded, PYTHONHOME and PYTHONPATH (the environment's packages:
+    exudyn, numpy). None when this Python has no shared library (built without --enable-shared): no C host can
+    load the FMU then. `shovelsim fmu-env FMU` prints it."""
+    import os
+    import sys
+    import sysconfig
+    library = Path(sysconfig.get_config_var("LIBDIR") or "") / (sysconfig.get_config_var("LDLIBRARY") or "")
+    if not library.is_file() or library.suffix != ".so":
+        return None
+    return {"LD_PRELOAD": str(library), "PYTHONHOME": sys.base_prefix,
+            "PYTHONPATH": os.pathsep.join(dict.fromkeys(sysconfig.get_paths()[k] for k in ("purelib", "platlib")))}
+
+
 class FmuError(ShovelsimError, RuntimeError):
     pass
 
