@@ -105,17 +105,18 @@ def test_a_profiled_container_counts_each_fmus_steps(tmp_path):
     assert sum(steps.values()) < wall, (steps, wall)
 
 
-def _in_a_child_process(path: Path, stop_time: float, interval: float, names: list[str]) -> dict:
+def _in_a_child_process(path: Path, stop_time: float, interval: float, names: list[str],
+                        start_values: dict | None = None) -> dict:
     """fmpy runs the container in a process of its own: a C host's crash must not take the test run along,
     and the container's embedded FMUs must not meet the ones earlier tests loaded into this process."""
     result = path.with_suffix(".npz")
     script = ("import sys, json, numpy as np, fmpy\n"
               "names = json.loads(sys.argv[4])\n"
               "r = fmpy.simulate_fmu(sys.argv[1], stop_time=float(sys.argv[2]), step_size=0.01, "
-              "output_interval=float(sys.argv[3]), output=names)\n"
+              "output_interval=float(sys.argv[3]), output=names, start_values=json.loads(sys.argv[6]))\n"
               "np.savez(sys.argv[5], time=r['time'], **{n: np.asarray(r[n], dtype=float) for n in names})\n")
     done = subprocess.run([sys.executable, "-c", script, str(path), str(stop_time), str(interval), json.dumps(names),
-                           str(result)], capture_output=True, text=True, timeout=600)
+                           str(result), json.dumps(start_values or {})], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
     with np.load(result) as data:
         return {key: data[key] for key in data.files}
@@ -165,3 +166,28 @@ def test_a_scenario_a_container_cannot_nest_is_refused_with_one_line(tmp_path, c
     assert "cannot be exported as one FMU: the FMUs step at 0.001, 0.005, 0.01 s" in err and "\n" not in err
     assert not (tmp_path / "x.fmu").exists()
     assert export_fmu.containable(scenario.load(scenario.default_scenario())) is None
+
+
+def test_the_cycle_table_travels_inside_the_system_fmu_and_the_projects_cycles_are_selectable_by_name(tmp_path):
+    """A scenario naming its own cycle table: the export packs it into the Operator's resources and sets the
+    parameter to its bare name, so the system FMU carries no host path: with the file deleted it still runs that
+    cycle (its first pass's payload). The project's cycles (scenarios/cycles) ride along: cycle_file = "tare.csv"
+    runs the tare cycle's empty passes."""
+    cycle = tmp_path / "site" / "my-cycle.csv"
+    cycle.parent.mkdir()
+    cycle.write_text("pass,payload_kg,dig_s,dig_resistance_N,swing_deg,brake_in_swing,dump_s,new_truck\n"
+                     "1,77000,6.0,150000,90,0,2.5,1\n")
+    sc = scenario.load(scenario.default_scenario(), {"operator.cycle_file": str(cycle)})
+    out = tmp_path / "system.fmu"
+    export_fmu.export(sc, out)
+    md = fmpy.read_model_description(str(out))
+    start = {v.name: v.start for v in md.modelVariables}
+    assert start["operator.cycle_file"] == "my-cycle.csv"  # a bare name, without the toolbox's leading newline
+    cycle.unlink()
+    shutil.rmtree(cycle.parent)
+
+    def first_payload(**start_values):
+        result = _in_a_child_process(out, 8.0, 0.01, ["operator.pass_payload"], start_values)
+        return float(np.max(result["operator.pass_payload"]))
+    assert first_payload() == 77000.0
+    assert first_payload(**{"operator.cycle_file": "tare.csv"}) == 0.0

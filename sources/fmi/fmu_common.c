@@ -425,7 +425,9 @@ bool fmu_resource_file(const Instance *inst, const char *given, const char *para
                        char *path, size_t size)
 {
     int n;
-    if (given[0]) {
+    if (given[0] && !strchr(given, '/') && inst->resource_dir[0]) {
+        n = snprintf(path, size, "%s%s", inst->resource_dir, given); /* a bare name: that file in the resources */
+    } else if (given[0]) {
         n = snprintf(path, size, "%s", given);
     } else if (inst->resource_dir[0]) {
         n = snprintf(path, size, "%s%s", inst->resource_dir, resource_name);

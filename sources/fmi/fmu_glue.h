@@ -180,8 +180,9 @@ FMU_INTERNAL FmuStatus fmu_state_serialize(Instance *inst, const char *fn, const
                                            size_t size);
 FMU_INTERNAL void *fmu_state_deserialize(Instance *inst, const char *fn, const uint8_t *bytes, size_t size);
 
-/* The file a model reads at initialization: `given` (a file-path parameter) when not empty, else
- * `resource_name` in the FMU's resources folder. False (and logged, naming `parameter`) if neither. */
+/* The file a model reads at initialization: `given` (a file-path parameter) when not empty, a bare file name
+ * (no '/') being that file in the FMU's resources folder (what a packed FMU names: no host path), else
+ * `resource_name` in the resources folder. False (and logged, naming `parameter`) if neither. */
 FMU_INTERNAL bool fmu_resource_file(const Instance *inst, const char *given, const char *parameter,
                                     const char *resource_name, char *path, size_t size);
 

@@ -87,8 +87,9 @@ def _assemble(sc: Scenario, stage: Path, name: str, profiling: bool = False):
 
     for name, spec in sc.fmus.items():
         shutil.copy2(spec.path, stage / f"{name}.fmu")
+        packed = _pack_files(stage / f"{name}.fmu", spec)
         node(name).add_fmu(f"{name}.fmu")
-        for parameter, value in spec.parameters.items():
+        for parameter, value in {**spec.parameters, **packed}.items():
             node(name).add_start_value(f"{name}.fmu", parameter, value if isinstance(value, bool) else str(value))
             if spec.variables[parameter].causality == "parameter":  # the scenario's parameters, the FMU's
                 target = into_inner(name, parameter) if name in fast else (f"{name}.fmu", parameter)
@@ -109,6 +110,43 @@ def _assemble(sc: Scenario, stage: Path, name: str, profiling: bool = False):
         elif (instance, variable) not in linked:  # a linked one is the container's local of that name
             outer.add_output(f"{instance}.fmu", variable, f"{instance}.{variable}")
     return outer
+
+
+def _pack_files(fmu: Path, spec) -> dict[str, str]:
+    """Into the staged copy of a contained FMU, the files its String parameters name (the cycle table, a
+    calibration table) and, for the Operator, the project's cycle library (scenarios/cycles): each in its
+    resources, the parameter set to the bare file name (which the C FMUs read there), so the system FMU carries no
+    host path and runs on another machine; a cycle is selectable by name. Returns the parameters so rewritten."""
+    import zipfile
+
+    from shovelsim.paths import SCENARIOS
+    with zipfile.ZipFile(fmu) as zf:
+        present = {info.filename.removeprefix("resources/"): zf.read(info) for info in zf.infolist()
+                   if info.filename.startswith("resources/") and not info.is_dir()}
+    adding = {}
+
+    def place(path: Path) -> str:
+        """Its name in the resources: its own, unless a different file (the FMU's, or one placed) holds that."""
+        data, name = path.read_bytes(), path.name
+        while name in present and present[name] != data:
+            name = f"scenario-{name}"
+        if name not in present:
+            present[name] = adding[name] = data
+        return name
+
+    if spec.variables.get("cycle_file") is not None:
+        for path in sorted((SCENARIOS / "cycles").glob("*.csv")):
+            place(path)
+    rewritten = {}
+    for parameter, value in spec.parameters.items():
+        variable = spec.variables[parameter]
+        if variable.type == "String" and variable.causality == "parameter" and value and Path(value).is_file():
+            rewritten[parameter] = place(Path(value))
+    if adding:
+        with zipfile.ZipFile(fmu, "a", zipfile.ZIP_DEFLATED) as zf:
+            for name, data in adding.items():
+                zf.writestr(f"resources/{name}", data)
+    return rewritten
 
 
 def recorded_port(sc: Scenario, instance: str, variable: str) -> tuple[str, str]:
@@ -174,7 +212,8 @@ def _units(sc: Scenario) -> tuple[dict[tuple[str, str], str], dict]:
 def _describe(fmu: Path, sc: Scenario) -> None:
     """The container's model description as a vendor tool reads it: the project's author, copyright, licence and
     version (the toolbox writes its host's user, "Proprietary" and "See Embedded FMU's copyrights."), the scenario's
-    stop time as the default experiment, and on every Real the unit its FMU declares, with the unit definitions.
+    stop time as the default experiment, on every Real the unit its FMU declares, with the unit definitions, and
+    string start values without the newline the toolbox puts before them.
     Attributes only: the container's binary reads its own resources, not this file."""
     import xml.etree.ElementTree as ET
     import zipfile
@@ -196,6 +235,9 @@ def _describe(fmu: Path, sc: Scenario) -> None:
     used = set()
     for variable in root.iterfind("ModelVariables/ScalarVariable"):
         real, name = variable.find("Real"), variable.get("name")
+        text = variable.find("String")
+        if text is not None and text.get("start"):  # the toolbox writes a string's start after a newline
+            text.set("start", text.get("start").strip())
         if real is None:
             continue
         if name == "time":
