@@ -197,3 +197,19 @@ def test_an_input_is_recorded_on_the_container_engine_as_on_the_master():
     with pytest.raises(ScenarioError, match="records an input .* only with record_interval"):
         engine.run(sc, "container", progress=False)
     assert engine.choose(sc, "auto") == "master"  # auto takes the engine that can
+
+
+def test_a_child_that_dies_releasing_the_fmus_after_its_record_is_whole_loses_nothing(monkeypatch, capsys):
+    """The container's child writes its record, whole (renamed into place), before it releases the FMUs: killed
+    there (a heap corruption seen now and then with the Exudyn plant), the run's record is used, the same as a
+    clean run's, with a warning that says so; killed before its record, the run failed and says how."""
+    sc = scenario.load(RIGID)
+    sc.stop_time = 5.0
+    clean = engine.run_container(sc, progress=False)
+    monkeypatch.setattr(engine, "_INJECT_CRASH", "after_record")
+    kept = engine.run_container(sc, progress=False)
+    assert all(np.array_equal(kept[name], clean[name]) for name in clean.columns)
+    assert "died after the run's end" in capsys.readouterr().err
+    monkeypatch.setattr(engine, "_INJECT_CRASH", "before_record")
+    with pytest.raises(ScenarioError, match="killed by SIGABRT"):
+        engine.run_container(sc, progress=False)

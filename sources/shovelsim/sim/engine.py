@@ -53,7 +53,7 @@ KEEP_CONTAINERS = 20
 # fmpy's per-call wrappers (their status is checked here), so Python adds little to each step.
 # It writes the record and the seconds from the initialization to the last step (libcosim's simulate_until's span).
 _CHILD = """
-import ctypes, json, shutil, signal, sys, time
+import ctypes, json, os, shutil, signal, sys, time
 signal.signal(signal.SIGTERM, lambda number, frame: sys.exit(143))  # its parent gone, or ended: clean up first
 import numpy as np
 import fmpy
@@ -131,6 +131,16 @@ try:
             print(k + 1, flush=True)                                                   # the parent's progress bar
             report_at += PROGRESS_INTERVAL
     seconds = time.perf_counter() - started
+    if job["inject_crash"] == "before_record":  # tests only: a crash at the run's end
+        os.kill(os.getpid(), signal.SIGABRT)
+    # the record, whole, before the FMUs are released (renamed into place: a crash while releasing them leaves it
+    # complete or absent, never half written)
+    part = job["out"] + ".part.npz"
+    np.savez(part, time=np.arange(points + 1) * job["interval"], seconds=seconds,
+             **{name: record[:, i].astype(float) for names, record, _ in records for i, name in enumerate(names)})
+    os.replace(part, job["out"])
+    if job["inject_crash"] == "after_record":  # tests only: a crash releasing the FMUs
+        os.kill(os.getpid(), signal.SIGABRT)
     fmu.terminate()
     fmu.freeInstance()
 except Exception as err:
@@ -138,8 +148,6 @@ except Exception as err:
 finally:
     if unzipdir:
         shutil.rmtree(unzipdir, ignore_errors=True)
-np.savez(job["out"], time=np.arange(points + 1) * job["interval"], seconds=seconds,
-         **{name: record[:, i].astype(float) for names, record, _ in records for i, name in enumerate(names)})
 """
 
 
@@ -280,6 +288,9 @@ def _child_reason(stderr: str) -> str:
     return f"{own[0]} ({last})" if own and own[0] not in last else last
 
 
+_INJECT_CRASH = None  # tests only: "before_record" or "after_record", where the container's child aborts
+
+
 def run_container(sc: Scenario, progress: bool | None = None) -> master.Result:
     """Run the scenario as its FMU container in a child process; a failure is a ScenarioError. progress: as run's."""
     fmu = container_for(sc)
@@ -292,7 +303,7 @@ def run_container(sc: Scenario, progress: bool | None = None) -> master.Result:
         job = {"fmu": str(fmu), "stop_time": sc.stop_time, "step": max(s.step for s in sc.fmus.values()),
                "interval": sc.record_interval, "names": names, "start_values": _start_values(sc), "out": str(out),
                "unzipdir": str(Path(folder) / "fmu"), "progress": show,
-               "verbose": FMU_LOG.isEnabledFor(logging.INFO)}
+               "verbose": FMU_LOG.isEnabledFor(logging.INFO), "inject_crash": _INJECT_CRASH}
         # stderr to a file, stdout (progress lines) read as they come: neither pipe can fill and block the child
         child = subprocess.Popen([sys.executable, "-c", _CHILD, json.dumps(job)], stdout=subprocess.PIPE,
                                  stderr=errors, text=True, preexec_fn=_die_with_parent)
@@ -312,7 +323,13 @@ def run_container(sc: Scenario, progress: bool | None = None) -> master.Result:
         errors.seek(0)
         stderr = errors.read()
         _replay_fmu_log(stderr, fmu.stem)
-        if child.returncode != 0 or not out.exists():
+        if child.returncode < 0 and out.exists():
+            # killed by a signal after its record was whole: while releasing the FMUs (a heap corruption seen there
+            # now and then with the Exudyn plant, not root-caused); the run itself ended
+            print(f"warning: {sc.path}: the FMU container's child died after the run's end, releasing the FMUs "
+                  f"({exit_reason(child.returncode)}: {_child_reason(stderr)}); its record is complete and used",
+                  file=sys.stderr)
+        elif child.returncode != 0 or not out.exists():
             raise ScenarioError(f"{sc.path}: the FMU container's run failed ({exit_reason(child.returncode)}): "
                                 f"{_child_reason(stderr)}")
         with np.load(out) as data:
