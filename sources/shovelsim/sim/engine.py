@@ -55,6 +55,9 @@ KEEP_CONTAINERS = 20
 _CHILD = """
 import ctypes, json, os, shutil, signal, sys, time
 signal.signal(signal.SIGTERM, lambda number, frame: sys.exit(143))  # its parent gone, or ended: clean up first
+# Ctrl-C reaches the whole process group: the parent decides (it ends this child with SIGTERM), as a campaign's
+# workers do; a child dying of it would fail its run, and the worker would take the next queued one
+signal.signal(signal.SIGINT, signal.SIG_IGN)
 import numpy as np
 import fmpy
 from fmpy import fmi2
