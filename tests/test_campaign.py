@@ -394,7 +394,8 @@ def test_ctrl_c_cancels_the_queue_keeps_every_finished_run_and_says_how_to_resum
     import signal
     import time
     path = write(tmp_path)
-    path.write_text(path.read_text().replace("runs = 3", "runs = 6").replace("payload_kg = [80000.0]", "payload_kg = [80000.0]"))
+    runs = 12  # enough that the queue outlasts a loaded machine's signal handling (6 once all finished first)
+    path.write_text(path.read_text().replace("runs = 3", f"runs = {runs}"))
     out = tmp_path / "out"
     command = [sys.executable, "-m", "shovelsim", "campaign", str(path), "--out", str(out), "--workers", "1"]
     child = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -406,11 +407,11 @@ def test_ctrl_c_cancels_the_queue_keeps_every_finished_run_and_says_how_to_resum
     finished = [p for p in (out / "runs").glob("*/result.json") if campaign.read_result(p.parent) is not None]
     assert child.returncode == 130, err[-2000:]
     last = err.strip().splitlines()[-1]
-    assert last == (f"shovelsim campaign: interrupted: {len(finished)} of 6 runs are finished and kept in {out}; "
+    assert last == (f"shovelsim campaign: interrupted: {len(finished)} of {runs} runs are finished and kept in {out}; "
                     "run the same command again to resume"), err[-2000:]
-    assert 1 <= len(finished) < 6  # queued runs did not run
+    assert 1 <= len(finished) < runs  # queued runs did not run
     c = campaign.load(path)
-    assert campaign.run(c, out, workers=1, progress=False) == {"runs": 6, "ran": 6 - len(finished),
+    assert campaign.run(c, out, workers=1, progress=False) == {"runs": runs, "ran": runs - len(finished),
                                                                "skipped": len(finished), "failed": 0}
 
 
