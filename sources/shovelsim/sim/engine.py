@@ -64,7 +64,6 @@ from fmpy import fmi2
 from fmpy.simulation import apply_start_values, settable_in_initialization_mode, settable_in_instantiated
 job = json.loads(sys.argv[1])
 PROGRESS_INTERVAL = 0.5  # [s] of wall time between progress lines
-FMU_MESSAGE = "fmu-log "
 errors = []  # what the contained FMUs logged at error level ("operator.fmu: ..."), less the container's banner:
 # the first is the cause (a nested FMU's own reason), those after it the containers passing the failure up
 
@@ -74,7 +73,7 @@ def log(env, instance, status, category, message):
     if status >= 3 and not text.endswith("Solver configure...."):
         errors.append(" ".join(text.split()))  # one line: a message may end in a table's row and its newline
     if job["verbose"]:  # for the parent's log (shovelsim -v), one line each
-        print(FMU_MESSAGE + str(status) + " " + " ".join(text.split()), file=sys.stderr, flush=True)
+        print(job["log_prefix"] + str(status) + " " + " ".join(text.split()), file=sys.stderr, flush=True)
 
 
 KIND = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean"}
@@ -291,6 +290,7 @@ def _child_reason(stderr: str) -> str:
     return f"{own[0]} ({last})" if own and own[0] not in last else last
 
 
+FMU_LOG_PREFIX = "fmu-log "  # a line of the child's stderr that is a contained FMU's message (with -v)
 _INJECT_CRASH = None  # tests only: "before_record" or "after_record", where the container's child aborts
 
 
@@ -306,7 +306,8 @@ def run_container(sc: Scenario, progress: bool | None = None) -> master.Result:
         job = {"fmu": str(fmu), "stop_time": sc.stop_time, "step": max(s.step for s in sc.fmus.values()),
                "interval": sc.record_interval, "names": names, "start_values": _start_values(sc), "out": str(out),
                "unzipdir": str(Path(folder) / "fmu"), "progress": show,
-               "verbose": FMU_LOG.isEnabledFor(logging.INFO), "inject_crash": _INJECT_CRASH}
+               "verbose": FMU_LOG.isEnabledFor(logging.INFO), "log_prefix": FMU_LOG_PREFIX,
+               "inject_crash": _INJECT_CRASH}
         # stderr to a file, stdout (progress lines) read as they come: neither pipe can fill and block the child
         child = subprocess.Popen([sys.executable, "-c", _CHILD, json.dumps(job)], stdout=subprocess.PIPE,
                                  stderr=errors, text=True, preexec_fn=_die_with_parent)
@@ -349,8 +350,8 @@ def run_container(sc: Scenario, progress: bool | None = None) -> master.Result:
 def _replay_fmu_log(stderr: str, container: str) -> None:
     """The contained FMUs' messages the child logged (with -v) into this process's FMU log."""
     for line in stderr.splitlines():
-        if line.startswith("fmu-log "):
-            status, _, text = line[len("fmu-log "):].partition(" ")
+        if line.startswith(FMU_LOG_PREFIX):
+            status, _, text = line[len(FMU_LOG_PREFIX):].partition(" ")
             level = LOG_LEVELS[int(status)] if status.isdigit() and int(status) < len(LOG_LEVELS) else logging.ERROR
             FMU_LOG.log(level, "%s: %s", container, text)
 
