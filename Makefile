@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: all fmus test run run-rigid loadpin-demo bench campaign check-robust calibration generate clean
+.PHONY: all fmus test run run-rigid loadpin-demo bench campaign regress check-robust calibration generate clean
 
 all: fmus
 
@@ -44,6 +44,11 @@ campaign: fmus
 	    $(VENV)/bin/shovelsim campaign scenarios/campaigns/$$c.toml || status=1; \
 	done; \
 	exit $$status
+
+# The shipped regression suite (scenarios/suites/cycles.toml: every scripted cycle, both plants) against its
+# goldens; exits 3 when a case regressed (docs/regression.md). make test runs its quick cases.
+regress: fmus
+	$(VENV)/bin/shovelsim regress scenarios/suites/cycles.toml
 
 # valgrind memcheck of every C FMU's lifecycle, the closed loop under ASan/UBSan (needs valgrind),
 # and 30 s of fuzzing per C FMU

@@ -27,9 +27,10 @@ def _overrides(items: list[str]) -> dict:
 # Exit codes: what a CI job tells apart. argparse's own usage errors exit 2.
 EXIT_OK = 0
 EXIT_ERROR = 1       # bad input, a failed run, a refused folder: nothing to judge
-EXIT_BREACHED = 3    # a verdict: a threshold breached, or a significant change against the baseline
+EXIT_BREACHED = 3    # a verdict: a threshold breached, a significant change against the baseline, a regression
 EXIT_EPILOG = ("exit codes: 0 done (thresholds hold); 1 an error (bad input, a failed run: one line on stderr says "
-               "which); 2 a usage error; 3 a threshold breached or a significant change against --baseline; "
+               "which); 2 a usage error; 3 a threshold breached, a significant change against --baseline, or a "
+               "regression against the goldens; "
                "130/143 interrupted (Ctrl-C, SIGTERM)")
 
 ENGINES = ("auto", "container", "master")  # shovelsim.sim.engine.ENGINES, without importing fmpy for --help
@@ -75,6 +76,21 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="parallel runs (default: all cores)")
     p.add_argument("--dask", default=None, metavar="ADDRESS", help="run on an existing Dask cluster (scheduler address)")
     p.add_argument("--engine", choices=ENGINES, default="auto", help=ENGINE_HELP)
+
+    p = sub.add_parser("regress", help="run a regression suite of scripted cycles against its golden results")
+    p.add_argument("suite", type=Path, help="suite TOML, e.g. scenarios/suites/cycles.toml")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default out/regress/<suite name>/)")
+    p.add_argument("--set", action="append", default=[], metavar="FMU.VAR=VALUE",
+                   help="override a parameter in every case, e.g. --set plant.dipper_mass=50500 (repeatable)")
+    p.add_argument("--update", action="store_true",
+                   help="write this run's results as the goldens and print what changed (case, quantity, old, new)")
+    p.add_argument("--quick", action="store_true", help="only the cases marked quick = true")
+    p.add_argument("--case", action="append", default=[], metavar="NAME", help="only this case (repeatable)")
+    p.add_argument("--workers", type=int, default=None, help="parallel cases (default: all cores)")
+    p.add_argument("--dask", default=None, metavar="ADDRESS", help="run on an existing Dask cluster (scheduler address)")
+    p.add_argument("--engines", default="auto", metavar="LIST",
+                   help="engines to run every case on, comma-separated (auto, container, master): the first one's "
+                        "results are compared with the goldens, the others' with the first's (a cross-check)")
 
     p = sub.add_parser("check", help="check a scenario or campaign file (and --set values) without running it")
     p.add_argument("file", type=Path, help="a scenario or campaign TOML")
@@ -167,6 +183,49 @@ def _campaign(args) -> int:
     print(f"wrote {out / 'report.html'}, {out / 'report.md'}")
     _print_breached(breached)
     return EXIT_ERROR if counts["failed"] else EXIT_BREACHED if breached else EXIT_OK
+
+
+def _regress(args) -> int:
+    from shovelsim import files
+    from shovelsim.studies import regress, regress_report, suite
+    if args.workers is not None and args.workers < 1:
+        raise regress.RegressError(f"--workers {args.workers}: give 1 or more parallel cases")
+    engines = tuple(e.strip() for e in args.engines.split(",") if e.strip())
+    unknown = [e for e in engines if e not in ENGINES]
+    if not engines or unknown or len(set(engines)) != len(engines):
+        raise regress.RegressError(f"--engines {args.engines}: a comma-separated list of distinct engines out of "
+                                   f"{', '.join(ENGINES)}")
+    overrides = _overrides(args.set)
+    if args.update and overrides:
+        raise regress.RegressError("--update with --set would make goldens of a changed system: change the suite's "
+                                   "cases (their set tables) instead")
+    s = suite.load(args.suite)
+    cases = regress.select(s, args.quick, args.case)
+    if overrides:
+        suite.check_overrides(s, cases, overrides)
+    if not args.update:
+        for name in cases:  # every golden readable before any case runs
+            regress.read_golden(s.golden_file(name))
+    out = files.claim_folder(args.out or Path("out") / "regress" / s.name, "regress")
+    with files.FolderLock(out, "a regression suite"):
+        files.mark(out, "regress", suite=s.name)
+        outcome = regress.regress(s, out, cases, overrides, engines, args.update, args.workers, args.dask,
+                                  progress=not args.quiet)
+        written = regress_report.write(out, outcome, s.name, s.golden)
+    for case, seconds in sorted(outcome.times.items()):
+        print(f"{case}: {seconds:.1f} s")
+    for check in (outcome.changes if args.update else []):
+        print(f"changed: {check.case}: {check.quantity}: {check.message}")
+    if args.update:
+        print(f"updated {len(outcome.updated)} golden(s) in {s.golden}" if outcome.updated else
+              "no golden updated: a case did not run")
+    for check in outcome.regressed:
+        print(f"regressed: {check.case}: {check.quantity}: {check.message}", file=sys.stderr)
+    for case, error in sorted(outcome.errors.items()):
+        print(f"case {case} did not run: {error}", file=sys.stderr)
+    print(regress_report.verdict(outcome))
+    print("wrote " + ", ".join(str(p) for p in written))
+    return EXIT_ERROR if outcome.errors else EXIT_BREACHED if outcome.regressed else EXIT_OK
 
 
 def _report(args) -> int:
@@ -269,7 +328,7 @@ def _bench(args) -> int:
     return 0
 
 
-COMMANDS = {"run": _run, "campaign": _campaign, "check": _check, "report": _report, "export-ssp": _export_ssp,
+COMMANDS = {"run": _run, "campaign": _campaign, "regress": _regress, "check": _check, "report": _report, "export-ssp": _export_ssp,
             "export-fmu": _export_fmu, "fmu-env": _fmu_env, "loadpin-demo": _loadpin_demo, "chain-error": _chain_error,
             "calibrate": _calibrate, "alignment": _alignment, "bench": _bench}
 

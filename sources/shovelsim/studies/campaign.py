@@ -413,16 +413,23 @@ def run_specs(campaign: Campaign, engine: str = "auto") -> list[dict]:
 
 def _fingerprint(campaign: Campaign) -> dict:
     """What every run depends on besides its own conditions: the scenario documents, the FMU binaries."""
+    return {**scenario_fingerprint(campaign.scenario), "stop_time": campaign.stop_time}
+
+
+def scenario_fingerprint(scenario: Path) -> dict:
+    """What a run of ``scenario`` depends on besides its conditions: the scenario documents (merged through
+    ``extends``) and the SHA-256 of the FMU binaries it names and of the plants a study may swap in."""
     from shovelsim.sim.scenario import read_document
     from shovelsim.paths import fmu_path
 
-    doc = read_document(campaign.scenario)
+    scenario = Path(scenario)
+    doc = read_document(scenario)
     names = {spec.get("fmu") for spec in doc.get("fmus", {}).values()} | set(PLANTS)
     binaries = {}
     for name in sorted(n for n in names if isinstance(n, str)):
-        path = fmu_path(name, 2) if not name.endswith(".fmu") else campaign.scenario.parent / name
+        path = fmu_path(name, 2) if not name.endswith(".fmu") else scenario.parent / name
         binaries[name] = hashlib.sha256(path.read_bytes()).hexdigest() if path.exists() else None
-    return {"scenario": doc, "binaries": binaries, "stop_time": campaign.stop_time}
+    return {"scenario": doc, "binaries": binaries}
 
 
 def _cycle_text(spec: dict) -> str:
@@ -509,6 +516,15 @@ def _process_alive(pid: int) -> bool:
         return True  # no /proc: kill's answer stands
 
 
+def with_plant(base, scenario_path: str | Path, plant: str, folder: Path) -> Path:
+    """A scenario file in ``folder`` that is ``scenario_path`` (loaded: ``base``) with ``plant`` (a built FMU's name)
+    playing its plant role, through ``extends``."""
+    derived = Path(folder) / "scenario.toml"
+    derived.write_text(f"extends = {json.dumps(str(Path(scenario_path).resolve()))}\n"
+                       f"[fmus.{base.role('plant')}]\nfmu = {json.dumps(plant)}\n")
+    return derived
+
+
 def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: str, engine: str = "auto") -> dict:
     """One run with the engine asked (shovelsim.sim.engine); writes result.json (or error.txt) in run_dir."""
     from shovelsim.sim import engine as engines
@@ -524,10 +540,7 @@ def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: str, engi
         cycle.write_text(_cycle_text(spec))
         base = scenario_mod.load(scenario_path)  # who plays which role (scenario.ROLES)
         if spec.get("plant"):  # the same scenario with another plant
-            derived = run_dir / "scenario.toml"
-            derived.write_text(f"extends = {json.dumps(str(Path(scenario_path).resolve()))}\n"
-                               f"[fmus.{base.role('plant')}]\nfmu = {json.dumps(spec['plant'])}\n")
-            scenario_path = str(derived)
+            scenario_path = str(with_plant(base, scenario_path, spec["plant"], run_dir))
         overrides = {base.column("operator", "cycle_file"): str(cycle), base.column("loadpin", "seed"): spec["noise_seed"],
                      base.column("drives", "seed"): spec["noise_seed"] % 2147483647,
                      base.column("loadpin", "mount_angle"): PSI2 + math.radians(spec["mount_error_deg"])}
@@ -611,17 +624,31 @@ def run(campaign: Campaign, out_dir: Path, workers: int | None = None, progress:
     files.write_text(out_dir / "campaign.json", json.dumps(
         {"name": campaign.name, "file": str(Path(campaign.path).resolve()), "runs": specs}, indent=1) + "\n")
     todo = [s for s in specs if read_result(out_dir / "runs" / s["id"]) is None]
-    failed = 0
     args = [(str(campaign.scenario), campaign.stop_time, s, str((out_dir / "runs" / s["id"]).resolve()), engine)
             for s in todo]
+    try:
+        failed = execute(run_one, args, campaign.name, workers, dask_address, progress)
+    except KeyboardInterrupt as err:
+        kept = sum(read_result(out_dir / "runs" / s["id"]) is not None for s in specs)
+        raise CampaignInterrupted(f"interrupted: {kept} of {len(specs)} runs are finished and kept in {out_dir}; "
+                                  "run the same command again to resume") from err
+    return {"runs": len(specs), "ran": len(todo), "skipped": len(specs) - len(todo), "failed": failed}
 
+
+def execute(target, args: list[tuple], desc: str, workers: int | None = None, dask_address: str | None = None,
+            progress: bool = True) -> int:
+    """``target(*a)`` for every ``a`` in ``args`` on local worker processes or an existing Dask cluster, with a
+    progress bar (``desc``); returns how many failed. ``target`` has run_one's shape: ``a[2]`` is the run's spec
+    (with its "id"), ``a[3]`` its folder, and it returns a dict with "error" when the run failed. Ctrl-C or SIGTERM
+    raise KeyboardInterrupt once the workers are ended."""
+    failed = 0
     bar = None  # made at the first result: a setup error must not follow a progress bar's line
 
     def collect(results):
         nonlocal failed, bar
         for result in results:
             if bar is None:
-                bar = tqdm(total=len(args), desc=campaign.name, unit="run", disable=not progress)
+                bar = tqdm(total=len(args), desc=desc, unit="run", disable=not progress)
             bar.update(1)
             if "error" in result:
                 failed += 1
@@ -635,29 +662,24 @@ def run(campaign: Campaign, out_dir: Path, workers: int | None = None, progress:
                 raise CampaignError("--dask needs Dask's distributed scheduler: pip install 'shovelsim[cluster]'") from err
             _check_reachable(dask_address)
             with Client(dask_address, timeout="10s") as client:
-                futures = [client.submit(run_one, *a, pure=False) for a in args]
+                futures = [client.submit(target, *a, pure=False) for a in args]
                 try:
                     collect(f.result() for f in as_completed(futures))
                 except KeyboardInterrupt:
                     client.cancel(futures)
                     raise
         else:
-            _run_local(args, workers or os.cpu_count() or 1, collect)
-    except KeyboardInterrupt as err:
+            _run_local(target, args, workers or os.cpu_count() or 1, collect)
+    finally:
         if bar is not None:
             bar.close()
-        kept = sum(read_result(out_dir / "runs" / s["id"]) is not None for s in specs)
-        raise CampaignInterrupted(f"interrupted: {kept} of {len(specs)} runs are finished and kept in {out_dir}; "
-                                  "run the same command again to resume") from err
-    if bar is not None:
-        bar.close()
-    return {"runs": len(specs), "ran": len(todo), "skipped": len(specs) - len(todo), "failed": failed}
+    return failed
 
 
 RUNNING = ".running"  # in a run's folder while a worker runs it: after a worker's crash, the runs it held
 
 
-def _run_local(args: list[tuple], workers: int, collect) -> None:
+def _run_local(target, args: list[tuple], workers: int, collect) -> None:
     """The runs on local worker processes. A worker that dies (a crash in an FMU's native code) takes only its
     own run: the runs it held are run again one at a time, the one that dies again gets error.txt with the
     signal, and the others go on. Ctrl-C or SIGTERM ends the workers, their runs' cleanup done."""
@@ -667,16 +689,16 @@ def _run_local(args: list[tuple], workers: int, collect) -> None:
     # Workers from a fork server, never forked from this process: its threads (a progress bar's, a Dask
     # client's) and loaded FMU libraries must not be copied into a child mid-use.
     context = multiprocessing.get_context("forkserver")
-    context.set_forkserver_preload(["shovelsim.studies.campaign"])
+    context.set_forkserver_preload(sorted({"shovelsim.studies.campaign", target.__module__}))
     queue, suspects = list(args), []
     scratch = tempfile.mkdtemp(prefix="shovelsim-campaign-")  # the workers' temporary files, removed here
     try:
-        _run_pools(context, queue, suspects, workers, collect, scratch)
+        _run_pools(target, context, queue, suspects, workers, collect, scratch)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
 
 
-def _run_pools(context, queue: list, suspects: list, workers: int, collect, scratch: str) -> None:
+def _run_pools(target, context, queue: list, suspects: list, workers: int, collect, scratch: str) -> None:
     """_run_local's pools: the queue on ``workers`` processes, a crashed worker's runs one at a time."""
     from concurrent.futures.process import BrokenProcessPool
 
@@ -686,7 +708,7 @@ def _run_pools(context, queue: list, suspects: list, workers: int, collect, scra
         pool = concurrent.futures.ProcessPoolExecutor(max_workers=1 if alone else workers, mp_context=context,
                                                       initializer=_worker_start, initargs=(os.getpid(), scratch))
         try:
-            futures = {pool.submit(run_one, *a): a for a in batch}
+            futures = {pool.submit(target, *a): a for a in batch}
             processes = dict(getattr(pool, "_processes", None) or {})
             broken = []
 
