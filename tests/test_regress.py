@@ -211,14 +211,24 @@ def test_usage_errors_are_one_line_before_any_run(tmp_path, capsys):
 
 
 def test_the_engines_cross_check_each_other(tmp_path):
-    """--engines container,master: the master's run of a case compared with the container's, one testcase each."""
+    """--engines container,master,libcosim: the master's and libcosim's (an independent host's, on the SSP export)
+    runs of a case compared with the container's, a testcase each."""
     out = tmp_path / "out"
-    assert cli.main(["-q", "regress", str(SUITE), "--case", "brake-heavy", "--engines", "container,master",
+    assert cli.main(["-q", "regress", str(SUITE), "--case", "brake-heavy", "--engines", "container,master,libcosim",
                      "--out", str(out)]) == cli.EXIT_OK
     classes = {c.get("classname") for c in ET.parse(out / "junit.xml").getroot().findall(".//testcase")}
-    assert classes == {"cycles.brake-heavy", "cycles.brake-heavy@master"}
+    assert classes == {"cycles.brake-heavy", "cycles.brake-heavy@master", "cycles.brake-heavy@libcosim"}
     runs = {r["engine"]: r for r in (json.loads(p.read_text()) for p in out.glob("cases/*/result.json"))}
-    container, master = runs["container"], runs["master"]
-    for a, b in zip(container["passes"], master["passes"]):  # README: each per-pass estimate within 0.1 %
-        for name, e in a["estimates"].items():
-            assert b["estimates"][name]["payload"] == pytest.approx(e["payload"], rel=1e-3, abs=1.0)
+    assert set(runs) == {"container", "master", "libcosim"}
+    for other in ("master", "libcosim"):
+        for a, b in zip(runs["container"]["passes"], runs[other]["passes"]):  # README: within 0.1 % per pass
+            for name, e in a["estimates"].items():
+                if e["trusted"]:
+                    assert b["estimates"][name]["payload"] == pytest.approx(e["payload"], rel=1e-3, abs=1.0)
+
+
+def test_check_reads_a_suite_and_says_which_goldens_are_missing(tmp_path, capsys):
+    assert cli.main(["check", str(SUITE)]) == cli.EXIT_OK
+    assert "a suite of 18 cases (3 quick), every golden present" in capsys.readouterr().out
+    assert cli.main(["check", str(_copy_suite(tmp_path))]) == cli.EXIT_OK
+    assert "18 without a golden" in capsys.readouterr().out

@@ -33,9 +33,10 @@ EXIT_EPILOG = ("exit codes: 0 done (thresholds hold); 1 an error (bad input, a f
                "regression against the goldens; "
                "130/143 interrupted (Ctrl-C, SIGTERM)")
 
-ENGINES = ("auto", "container", "master")  # shovelsim.sim.engine.ENGINES, without importing fmpy for --help
+ENGINES = ("auto", "container", "master", "libcosim")  # shovelsim.sim.engine.ENGINES, without importing fmpy
 ENGINE_HELP = ("auto (default): the scenario as one FMU container wherever it can be contained, else the Python "
-               "master; master: the Python master, every tick visible (debugging)")
+               "master; master: the Python master, every tick visible (debugging); libcosim: its SSP export in "
+               "libcosim, an independent host (cross-checks)")
 
 
 def _version() -> str:
@@ -89,11 +90,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="parallel cases (default: all cores)")
     p.add_argument("--dask", default=None, metavar="ADDRESS", help="run on an existing Dask cluster (scheduler address)")
     p.add_argument("--engines", default="auto", metavar="LIST",
-                   help="engines to run every case on, comma-separated (auto, container, master): the first one's "
+                   help="engines to run every case on, comma-separated (auto, container, master, libcosim): the first one's "
                         "results are compared with the goldens, the others' with the first's (a cross-check)")
 
-    p = sub.add_parser("check", help="check a scenario or campaign file (and --set values) without running it")
-    p.add_argument("file", type=Path, help="a scenario or campaign TOML")
+    p = sub.add_parser("check", help="check a scenario, campaign or suite file (and --set values) without running it")
+    p.add_argument("file", type=Path, help="a scenario, campaign or suite TOML")
     p.add_argument("--set", action="append", default=[], metavar="FMU.VAR=VALUE",
                    help="a scenario's parameter override, checked as run would (repeatable)")
 
@@ -142,7 +143,17 @@ def _run(args) -> int:
 def _check(args) -> int:
     """What run or campaign checks before any work, alone: exit 0 and one line when the file would run."""
     from shovelsim.sim import scenario
-    doc = scenario.read_toml(args.file, scenario.ScenarioError, "scenario or campaign")
+    doc = scenario.read_toml(args.file, scenario.ScenarioError, "scenario, campaign or suite")
+    if "suite" in doc:
+        from shovelsim.studies import suite
+        if args.set:
+            raise suite.SuiteError(f"{args.file}: --set: give it to shovelsim regress (it applies to every case)")
+        s = suite.load(args.file)
+        missing = [n for n in s.cases if not s.golden_file(n).is_file()]
+        print(f"{args.file}: a suite of {len(s.cases)} cases ({sum(c.quick for c in s.cases.values())} quick), "
+              + (f"{len(missing)} without a golden in {s.golden} ({', '.join(missing[:3])})" if missing else
+                 "every golden present"))
+        return 0
     if "campaign" in doc:
         from shovelsim.studies import campaign
         if args.set:
@@ -334,6 +345,7 @@ COMMANDS = {"run": _run, "campaign": _campaign, "regress": _regress, "check": _c
 
 
 KEPT = {"run": "nothing written; an earlier output folder is as it was",
+        "regress": "the finished cases are kept in the output folder; run the same command again to resume",
         "export-ssp": "nothing written; an earlier file is as it was",
         "export-fmu": "nothing written; an earlier file is as it was"}
 

@@ -1,4 +1,4 @@
-"""Run a scenario with one of two engines; both give a master.Result with the same record.
+"""Run a scenario with one of three engines; each gives a master.Result with the same record.
 
 - ``container`` (the default wherever it can): the scenario as one FMU container (shovelsim.sim.export_fmu:
   the base-step FMUs nested in a container of the slower ones, the exchange in C), stepped by fmpy at the
@@ -9,6 +9,10 @@
   and for what a container cannot hold (FMUs at more than two rates, a record interval off the container's
   step). The Exudyn plant (a Python FMU) is contained like the others: the container runs in a Python
   process, and no Python runs inside the plant's solver step.
+
+- ``libcosim``: the scenario's SSP export in libcosim (shovelsim.sim.libcosim_child), an independent host with its
+  own master algorithm, for cross-checks (``shovelsim regress --engines container,libcosim``); its record's first
+  instant holds the values after the first base step (libcosim shows none before).
 
 ``auto`` takes the container where the scenario can be contained and the master otherwise. The two
 engines exchange the same way (a slower FMU's outputs held to its next communication point), so their
@@ -39,7 +43,7 @@ from shovelsim.errors import exit_reason
 from shovelsim.paths import BUILD
 from shovelsim.sim.scenario import Scenario, ScenarioError
 
-ENGINES = ("auto", "container", "master")
+ENGINES = ("auto", "container", "master", "libcosim")
 CONTAINERS = BUILD / "containers"
 KEEP_CONTAINERS = 20
 
@@ -169,8 +173,8 @@ def choose(sc: Scenario, engine: str = "auto") -> str:
     """The engine that runs the scenario: "container" or "master"; ScenarioError if "container" cannot."""
     if engine not in ENGINES:
         raise ScenarioError(f"engine {engine!r}: choose one of {', '.join(ENGINES)}")
-    if engine == "master":
-        return "master"
+    if engine in ("master", "libcosim"):
+        return engine
     reason = why_not_container(sc)
     if reason is None:
         return "container"
@@ -182,9 +186,39 @@ def choose(sc: Scenario, engine: str = "auto") -> str:
 def run(sc: Scenario, engine: str = "auto", progress: bool | None = None) -> master.Result:
     """Run the scenario to its stop time with the chosen engine (see choose); progress: a progress bar (None: for
     runs longer than 5 s of simulated time, as the master shows it)."""
-    if choose(sc, engine) == "master":
+    chosen = choose(sc, engine)
+    if chosen == "master":
         return master.run(sc, progress=progress)
+    if chosen == "libcosim":
+        return run_libcosim(sc)
     return run_container(sc, progress=progress)
+
+
+def run_libcosim(sc: Scenario) -> master.Result:
+    """Run the scenario's SSP export in libcosim (shovelsim.sim.libcosim_child, a process of its own): an
+    independent host's record, for cross-checks; a failure is a ScenarioError."""
+    from shovelsim.sim import ssp
+    from shovelsim.sim.fmu import kind
+    started = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="shovelsim-libcosim-run-") as folder, \
+            tempfile.TemporaryFile("w+") as errors:
+        out = Path(folder) / "record.npz"
+        job = {"ssp": str(ssp.export(sc, Path(folder) / "system.ssp")), "stop_time": sc.stop_time,
+               "base_step": sc.base_step, "interval": sc.record_interval, "out": str(out),
+               "record": [[i, v, kind(sc.fmus[i].variables[v])] for i, v in sc.record]}
+        (Path(folder) / "job.json").write_text(json.dumps(job))
+        child = subprocess.Popen([sys.executable, "-m", "shovelsim.sim.libcosim_child", str(Path(folder) / "job.json")],
+                                 stdout=subprocess.DEVNULL, stderr=errors, text=True, preexec_fn=_die_with_parent)
+        _wait(child, sc, "libcosim's run")
+        errors.seek(0)
+        stderr = errors.read()
+        if child.returncode != 0 or not out.exists():
+            raise ScenarioError(f"{sc.path}: libcosim's run failed ({exit_reason(child.returncode)}): "
+                                f"{_child_reason(stderr)}")
+        with np.load(out) as data:
+            record = data["record"]
+    columns = {f"{i}.{v}": record[:, k] for k, (i, v) in enumerate(sc.record)}
+    return master.Result(sc, np.arange(len(record)) * sc.record_interval, columns, time.perf_counter() - started)
 
 
 def _structure_key(sc: Scenario) -> str:
@@ -252,6 +286,20 @@ def _end(child: subprocess.Popen, grace: float = 5.0) -> None:
             child.wait()
 
 
+def _wait(child: subprocess.Popen, sc: Scenario, what: str) -> None:
+    """Wait for a run's child: a ScenarioError when it outlasts 20x the stop time (at least 10 min); a signal here
+    (Ctrl-C, SIGTERM: Terminated) ends the child, cleaning up, first."""
+    limit = max(600.0, 20.0 * sc.stop_time)
+    try:
+        child.wait(timeout=limit)
+    except subprocess.TimeoutExpired as err:
+        _end(child)
+        raise ScenarioError(f"{sc.path}: {what} did not end within {limit:.0f} s") from err
+    except BaseException:
+        _end(child)
+        raise
+
+
 def _follow_progress(child: subprocess.Popen, sc: Scenario, show: bool) -> threading.Thread:
     """A thread that reads the child's progress lines (record points done) into a progress bar over the
     simulated time, as the master engine shows one; it ends with the child's stdout."""
@@ -312,15 +360,8 @@ def run_container(sc: Scenario, progress: bool | None = None) -> master.Result:
         child = subprocess.Popen([sys.executable, "-c", _CHILD, json.dumps(job)], stdout=subprocess.PIPE,
                                  stderr=errors, text=True, preexec_fn=_die_with_parent)
         follower = _follow_progress(child, sc, show)
-        limit = max(600.0, 20.0 * sc.stop_time)
         try:
-            child.wait(timeout=limit)
-        except subprocess.TimeoutExpired as err:
-            _end(child)
-            raise ScenarioError(f"{sc.path}: the FMU container's run did not end within {limit:.0f} s") from err
-        except BaseException:  # a signal here (Ctrl-C, SIGTERM: Terminated): the child ends, cleaning up, first
-            _end(child)
-            raise
+            _wait(child, sc, "the FMU container's run")
         finally:
             follower.join(timeout=5.0)
             child.stdout.close()
