@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 import zipfile
 
+import numpy as np
 import pytest
 
 from shovelsim.codegen import build
@@ -189,6 +190,22 @@ def test_out_dir_is_checked_first_and_a_rerun_replaces_it_whole(tmp_path, capsys
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
 
 
+def test_no_plots_writes_the_results_alone_and_the_plots_match_their_serial_drawing(tmp_path):
+    """--no-plots: results.csv and summary.json, no PNG; with plots (drawn by worker processes) the same files as
+    report_run.plot draws in this process, and the same results."""
+    from shovelsim.sim import engine
+    from shovelsim.studies import report_run
+    path = short(tmp_path)
+    assert cli.main(["-q", "run", str(path), "--out", str(tmp_path / "bare"), "--no-plots"]) == 0
+    assert sorted(p.name for p in (tmp_path / "bare").iterdir()) == [".shovelsim.json", "results.csv", "summary.json"]
+    assert cli.main(["-q", "run", str(path), "--out", str(tmp_path / "full")]) == 0
+    serial = tmp_path / "serial"
+    serial.mkdir()
+    drawn = report_run.plot(engine.run(scenario.load(path), progress=False), serial)
+    assert sorted(p.name for p in drawn) == sorted(p.name for p in (tmp_path / "full").glob("*.png"))
+    assert (tmp_path / "bare" / "results.csv").read_text() == (tmp_path / "full" / "results.csv").read_text()
+
+
 def test_values_that_look_like_tonnes_are_warned_about(tmp_path):
     cycle = tmp_path / "cycle.csv"
     cycle.write_text("pass,payload_kg,dig_s,dig_resistance_N,swing_deg,brake_in_swing,dump_s,new_truck\n"
@@ -239,3 +256,19 @@ def test_quiet_verbose_and_a_log_file(tmp_path, capsys):
                      "--out", str(tmp_path / "n")]) == 1
     err = capsys.readouterr().err.strip()
     assert "--log-file" in err and "\n" not in err and not (tmp_path / "n").exists()
+
+
+def test_results_csv_reads_back_to_the_same_doubles(tmp_path):
+    """write_csv: every value the shortest text of the same double (numpy reads it back equal), NaN and infinities
+    included; the time to 0.1 ms."""
+    from types import SimpleNamespace
+    from shovelsim.studies.report_run import write_csv
+    rng = np.random.default_rng(2)
+    values = np.concatenate([rng.normal(size=500) * 10.0 ** rng.integers(-12, 12, 500),
+                             [0.0, 5e-324, 1.7976931348623157e308, np.nan, np.inf, -np.inf, 0.1 + 0.2]])
+    record = SimpleNamespace(time=np.arange(len(values)) * 0.01, columns={"a.x": values, "b.y": -values})
+    path = write_csv(record, tmp_path / "results.csv")
+    assert path.read_text().splitlines()[0] == "time,a.x,b.y"
+    back = np.genfromtxt(path, delimiter=",", skip_header=1)
+    assert np.array_equal(back[:, 1], values, equal_nan=True) and np.array_equal(back[:, 2], -values, equal_nan=True)
+    assert np.array_equal(back[:, 0], np.round(record.time, 4))

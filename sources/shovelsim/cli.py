@@ -67,6 +67,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="FMU.VAR=VALUE",
                    help="override a parameter, e.g. --set loadpin.noise_rms=0 (repeatable)")
     p.add_argument("--engine", choices=ENGINES, default="auto", help=ENGINE_HELP)
+    p.add_argument("--no-plots", dest="plots", action="store_false",
+                   help="write results.csv and summary.json only (the plots take about as long as the rigid run)")
 
     p = sub.add_parser("campaign", help="run a regression campaign, write its report, check its thresholds")
     p.add_argument("file", type=Path, help="campaign TOML, e.g. scenarios/campaigns/default.toml")
@@ -136,7 +138,8 @@ def parser() -> argparse.ArgumentParser:
 
 def _run(args) -> int:
     from shovelsim.studies.report_run import run
-    run(args.scenario, args.out, _overrides(args.set), engine=args.engine, progress=False if args.quiet else None)
+    run(args.scenario, args.out, _overrides(args.set), engine=args.engine, progress=False if args.quiet else None,
+        plots=args.plots)
     return 0
 
 

@@ -11,7 +11,9 @@ each FMU's cost per doStep. Engines: the same rigid scenario in the same run und
 as one FMU container (``shovelsim export-fmu``, stepped by fmpy) and as SSP in libcosim, as ratios; each FMU's
 cost per doStep inside the container (the container engine's profiling counters), and from their sum the most any
 engine could reach against libcosim: one that cost nothing of its own beyond the FMUs' steps.
-Campaign: single-pass runs per minute per core. The last table collects every figure.
+Campaign: single-pass runs per minute per core. The main job end to end (``shovelsim -q run``, a process from start
+to exit: rigid with and without its plots, and Exudyn) against libcosim on the rigid SSP export in the same round.
+The last table collects every figure.
 
 Every figure is measured in each of ROUNDS rounds, one after the other over the run, and reported as its
 fastest: this host's speed varies up to 2x for tens of seconds at a time, which a single measurement (or a
@@ -262,6 +264,35 @@ def campaign_throughput(runs: int = 4) -> dict:
     return {"runs": runs, "runs_per_minute_per_core": runs / elapsed * 60.0}
 
 
+def main_job() -> dict:
+    """What a user waits for, end to end: ``shovelsim -q run`` of the rigid truck loading (with its plots and with
+    --no-plots) and of the Exudyn one (make run), each a process of its own, from its start to its exit; and in the
+    same round libcosim stepping the rigid scenario's SSP export over the same stop time (simulate_until)."""
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+    from shovelsim.sim import scenario
+    from shovelsim.sim import ssp
+    walls = {}
+    rigid = scenario.default_scenario().parent / "truck-loading.toml"
+    exudyn = scenario.default_scenario().parent / "truck-loading-exudyn.toml"
+    command = [sys.executable, "-m", "shovelsim.cli", "-q", "run"]
+    with tempfile.TemporaryDirectory(prefix="shovelsim-bench-") as folder:
+        for name, args in (("rigid", [str(rigid)]), ("rigid, --no-plots", [str(rigid), "--no-plots"]),
+                           ("Exudyn (make run)", [str(exudyn)])):
+            t0 = time.perf_counter()
+            done = subprocess.run(command + args + ["--out", str(Path(folder) / "out")], capture_output=True,
+                                  text=True, timeout=1800)
+            walls[name] = time.perf_counter() - t0 if done.returncode == 0 else math.nan
+        sc = scenario.load(rigid)
+        done = subprocess.run([sys.executable, "-c", _LIBCOSIM_RUN, str(ssp.export(sc, Path(folder) / "system.ssp")),
+                               str(sc.stop_time)], capture_output=True, text=True, timeout=1800)
+        walls["libcosim (SSP), rigid"] = float(done.stdout.split()[-1]) if done.returncode == 0 else math.nan
+    return {"wall_time": walls["rigid"], "walls": walls, "stop_time": sc.stop_time}
+
+
+MAIN_JOB_TARGETS = {"rigid": 1.5, "Exudyn (make run)": 12.0}  # [s] issue 33's targets, printed beside the figures
 ROUNDS = 3  # every figure measured this many times, spread over the run; each the fastest of them
 
 
@@ -276,6 +307,7 @@ def _measure(first: bool) -> dict:
            "exudyn container": engines("truck-loading-exudyn.toml", hosts=("FMU container (fmpy)",))}
     raw["engines"] = engines()  # right after: the rest of the Exudyn scenario is the rigid one's but for the plant
     raw["profile"] = container_profile()
+    raw["main job"] = main_job()
     if first:  # slow and not a ratio: once
         raw["numpy"] = {method: numpy_bank_cost(64, method=method) for method in (2, 3)}
         raw["campaign"] = campaign_throughput()
@@ -376,6 +408,16 @@ def main(rounds: int = ROUNDS) -> None:
               f"them would run at {stop_time / (share * container):.0f}x real time, {bound:.1f}x libcosim")
         table.append(("engines: the FMUs' own steps / the FMU container's wall time", f"{share:.0%}"))
         table.append(("engines: the most any engine could reach / libcosim (speed)", f"{bound:.1f}x"))
+    job = {name: min(r["main job"]["walls"][name] for r in measured) for name in first["main job"]["walls"]}
+    lib = job.pop("libcosim (SSP), rigid")
+    print(f"\nthe main job end to end (shovelsim -q run, a process from start to exit; {first['main job']['stop_time']:g} s "
+          f"of truck loading), against libcosim stepping the rigid scenario's SSP export ({lib:.2f} s)")
+    for name, wall in job.items():
+        target = MAIN_JOB_TARGETS.get(name)
+        ratio = f", {lib / wall:.1f}x libcosim" if name.startswith("rigid") else ""
+        print(f"  {name:<20} {wall:6.2f} s{ratio}" + (f" (target <= {target:g} s)" if target else ""))
+        table.append((f"main job end to end, {name}: s" + (" (x libcosim)" if ratio else ""),
+                      f"{wall:.2f}" + (f" ({lib / wall:.1f}x)" if ratio else "")))
     c = first["campaign"]
     table.append(("campaign (rigid plant, single-pass runs): runs per minute per core", f"{c['runs_per_minute_per_core']:.1f}"))
     width = max(len(name) for name, _ in table)

@@ -8,6 +8,7 @@ method's estimate goes under ``estimates``.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
@@ -223,14 +224,19 @@ def summary(result: master.Result) -> dict:
 
 
 def write_csv(result, path: Path) -> Path:
-    """A record with .time [s] and .columns (name -> values) as CSV, one row per record instant."""
+    """A record with .time [s] and .columns (name -> values) as CSV, one row per record instant: the time to 0.1 ms,
+    every value as the shortest text that reads back to the same double (written by Arrow's C++ CSV writer, column
+    by column, not value by value in Python: 0.1 s for the truck loading's 1.2 M values, where Python took 2 s)."""
+    import pyarrow as pa
+    import pyarrow.csv as pa_csv
     path.parent.mkdir(parents=True, exist_ok=True)
     names = list(result.columns)
-    with open(path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["time", *names])
-        for k, t in enumerate(result.time):
-            w.writerow([f"{t:.4f}", *(repr(float(result.columns[n][k])) for n in names)])
+    table = pa.table([pa.array(np.round(np.asarray(result.time, dtype=float), 4)),
+                      *(pa.array(np.asarray(result.columns[n], dtype=float)) for n in names)],
+                     names=[f"c{k}" for k in range(len(names) + 1)])  # the header is written below, unquoted
+    with open(path, "wb") as f:
+        f.write((",".join(["time", *names]) + "\n").encode())
+        pa_csv.write_csv(table, f, pa_csv.WriteOptions(include_header=False))
     return path
 
 
@@ -242,17 +248,57 @@ def _shade_phases(ax, result):
             ax.axvspan(result.time[start], result.time[end - 1], color=color, lw=0)
 
 
+PLOTS = {"motions.png": "_plot_motions", "rope_tension.png": "_plot_rope", "payload_estimates.png": "_plot_estimates"}
+
+
 def plot(result: master.Result, out_dir: Path) -> list[Path]:
     """motions.png; rope_tension.png where the scenario records the load-pin chain; payload_estimates.png
     where it has estimators. Returns the files written."""
+    return [p for p in (draw(name, result, out_dir) for name in PLOTS) if p is not None]
+
+
+def draw(name: str, result: master.Result, out_dir: Path) -> Path | None:
+    """One of the run's PLOTS into out_dir, or None where the scenario does not record what it shows."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    return globals()[PLOTS[name]](plt, result, Path(out_dir) / name)
 
-    paths = [_plot_motions(plt, result, out_dir / "motions.png")]
-    rope = _plot_rope(plt, result, out_dir / "rope_tension.png")
-    estimates = _plot_estimates(plt, result, out_dir / "payload_estimates.png")
-    return paths + [p for p in (rope, estimates) if p is not None]
+
+class PlotWorkers:
+    """The run's plots drawn in processes of their own, beside the summary and the CSV (3 s of matplotlib here
+    against the run's 2 s). Made before the run: their fork server imports matplotlib while the run goes on, and
+    each plot then has a worker forked from it. ``with`` ends them, drawn or not (an error, Ctrl-C)."""
+
+    def __init__(self):
+        import concurrent.futures
+        import multiprocessing
+        import threading
+        context = multiprocessing.get_context("forkserver")  # never forked from this process mid-use (threads)
+        context.set_forkserver_preload(["shovelsim.studies.report_run", "shovelsim.studies.headless_pyplot"])
+        self.pool = concurrent.futures.ProcessPoolExecutor(max_workers=len(PLOTS), mp_context=context)
+        # the first worker waits for the fork server's imports (1 s): in a thread, so that the run starts now
+        self.warming = threading.Thread(target=lambda: [f.result() for f in [self.pool.submit(int)
+                                                                             for _ in PLOTS]], daemon=True)
+        self.warming.start()
+        self.pending = []
+
+    def start(self, result: master.Result, out_dir: Path) -> None:
+        """Every plot of the run into out_dir, each on a worker, while the caller goes on."""
+        self.warming.join()
+        self.pending = [self.pool.submit(draw, name, result, out_dir) for name in PLOTS]
+
+    def written(self) -> list[Path]:
+        """The plots drawn (waiting for them); a worker's error is raised here."""
+        return [p for p in (f.result() for f in self.pending) if p is not None]
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.warming.join()
+        self.pool.shutdown(wait=True, cancel_futures=True)
+        return False
 
 
 def _save(plt, fig, path: Path) -> Path:
@@ -421,10 +467,11 @@ def prepare_out_dir(out_dir: Path) -> tuple[Path, Path]:
 
 
 def run(path: Path, out_dir: Path | None = None, overrides: dict | None = None, progress: bool | None = None,
-        engine: str = "auto") -> dict:
+        engine: str = "auto", plots: bool = True) -> dict:
     """Run a scenario with the engine chosen (shovelsim.sim.engine: the FMU container where the scenario can be
-    contained, else the Python master) and write results.csv, summary.json and the plots into ``out_dir``
-    (default out/<scenario name>/), replacing an older run's folder whole only once everything is written."""
+    contained, else the Python master) and write results.csv, summary.json and (``plots``) the plots into
+    ``out_dir`` (default out/<scenario name>/), replacing an older run's folder whole only once everything is
+    written."""
     from shovelsim.sim import engine as engines
     sc = scenario_mod.load(path, overrides)
     check_record(sc)
@@ -434,11 +481,14 @@ def run(path: Path, out_dir: Path | None = None, overrides: dict | None = None, 
     out_dir = Path(out_dir) if out_dir else Path("out") / sc.name
     real, staging = prepare_out_dir(out_dir)
     try:
-        result = engines.run(sc, used, progress=progress)
-        s = summary(result)
-        write_csv(result, staging / "results.csv")
-        (staging / "summary.json").write_text(json.dumps(s, indent=2) + "\n")
-        plots = plot(result, staging)
+        with PlotWorkers() if plots else contextlib.nullcontext() as workers:
+            result = engines.run(sc, used, progress=progress)
+            if workers:
+                workers.start(result, staging)
+            s = summary(result)
+            write_csv(result, staging / "results.csv")
+            (staging / "summary.json").write_text(json.dumps(s, indent=2) + "\n")
+            written = workers.written() if workers else []
         files.mark(staging, "run", scenario=sc.name)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)  # the older run's folder stays as it was
@@ -446,6 +496,6 @@ def run(path: Path, out_dir: Path | None = None, overrides: dict | None = None, 
     files.swap_in(staging, real, out_dir)
     print_table(s)
     print(f"engine: {used}" + ("" if used == "container" else f" ({engines.why_not_container(sc) or 'as asked'})"))
-    print(f"wrote {out_dir / 'results.csv'}, {out_dir / 'summary.json'}, "
-          + ", ".join(str(out_dir / p.name) for p in plots))
+    print(f"wrote {out_dir / 'results.csv'}, {out_dir / 'summary.json'}"
+          + "".join(f", {out_dir / p.name}" for p in written))
     return s
