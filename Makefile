@@ -13,7 +13,7 @@ all: fmus
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev,cluster]"
+	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev,cluster,platforms]"
 	touch $(STAMP)
 
 fmus: $(STAMP)

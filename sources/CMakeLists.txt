@@ -47,6 +47,10 @@ else()
     target_compile_options(fmu PRIVATE -O3 -fno-math-errno -Wall -Wextra -Werror ${options} ${extra})
     target_link_options(fmu PRIVATE ${extra})
     target_link_libraries(fmu PRIVATE m)
+    if(CMAKE_SYSTEM_NAME STREQUAL "Linux" AND CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
+        # glibc 2.17's symbol versions (fmi/glibc_compat.h): the FMU loads on old distributions too
+        target_compile_options(fmu PRIVATE -include "${FMU_TREE}/sources/fmi/glibc_compat.h")
+    endif()
     if(UNIX AND NOT APPLE)  # ELF linkers
         # Export the FMI functions alone: hidden visibility does not reach the load-time resolvers GCC writes for
         # the estimator's AVX2 clones (lib/lanes.h), so the linker keeps every other symbol local.

@@ -463,6 +463,11 @@ bool fmu_uri_to_path(const char *uri, char *path, size_t size)
     } else {
         return false;
     }
+#ifdef _WIN32
+    /* file:///C:/dir: the path is C:/dir (Windows takes / for \\), not /C:/dir */
+    if (p[0] == '/' && ((p[1] >= 'A' && p[1] <= 'Z') || (p[1] >= 'a' && p[1] <= 'z')) && p[2] == ':')
+        p++;
+#endif
     size_t n = 0;
     while (*p) {
         char c = *p++;

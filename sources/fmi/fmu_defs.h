@@ -12,9 +12,10 @@
 #endif
 
 /* Only the FMI functions are exported; everything else is marked hidden explicitly, so the
- * binary exports nothing else even when built without -fvisibility=hidden. */
+ * binary exports nothing else even when built without -fvisibility=hidden. (A DLL exports only what is marked
+ * dllexport: the FMI functions, by the FMI headers.) */
 #ifndef FMU_INTERNAL /* a unit test may define it empty to reach the internals */
-#if defined(__GNUC__)
+#if defined(__GNUC__) && !defined(_WIN32)
 #define FMU_INTERNAL __attribute__((visibility("hidden")))
 #else
 #define FMU_INTERNAL

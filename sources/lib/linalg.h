@@ -16,7 +16,7 @@
 
 /* Cholesky factor l (lower, row-major) of a symmetric positive definite a; log det a in logdet unless NULL;
  * false if a is not positive definite. */
-inline bool mat_cholesky(int n, const double *a, double *l, double *logdet)
+FMU_INTERNAL inline bool mat_cholesky(int n, const double *a, double *l, double *logdet)
 {
     double ld = 0.0, product = 1.0; /* log det = log of the pivots' product: one log, not n */
     for (int i = 0; i < n; i++) {
@@ -41,7 +41,7 @@ inline bool mat_cholesky(int n, const double *a, double *l, double *logdet)
 }
 
 /* Solve l x = b for k right-hand sides (b and x n-by-k), l lower triangular (mat_cholesky's factor). */
-inline void mat_forward_solve(int n, int k, const double *l, const double *b, double *x)
+FMU_INTERNAL inline void mat_forward_solve(int n, int k, const double *l, const double *b, double *x)
 {
     for (int i = 0; i < n; i++) {
         double *xi = x + i * k, inverse = 1.0 / l[i * n + i];
@@ -53,7 +53,7 @@ inline void mat_forward_solve(int n, int k, const double *l, const double *b, do
 }
 
 /* Solve a x = b for k right-hand sides (b and x n-by-k) from mat_cholesky's factor. */
-inline void mat_cholesky_solve(int n, int k, const double *l, const double *b, double *x)
+FMU_INTERNAL inline void mat_cholesky_solve(int n, int k, const double *l, const double *b, double *x)
 {
     mat_forward_solve(n, k, l, b, x);
     for (int i = n - 1; i >= 0; i--) {
@@ -70,7 +70,7 @@ inline void mat_cholesky_solve(int n, int k, const double *l, const double *b, d
 #define EACH_LANE for (int lane = 0; lane < LANES; lane++)
 
 /* c(n,p) = a(n,m) b(m,p) */
-inline void lanes_mat_mul(int n, int m, int p, Lanes *a, Lanes *b, Lanes *restrict c)
+FMU_INTERNAL inline void lanes_mat_mul(int n, int m, int p, Lanes *a, Lanes *b, Lanes *restrict c)
 {
     for (int i = 0; i < n; i++)
         for (int j = 0; j < p; j++) {
@@ -81,7 +81,7 @@ inline void lanes_mat_mul(int n, int m, int p, Lanes *a, Lanes *b, Lanes *restri
 }
 
 /* c = a b^T for a product known to be symmetric (n-by-n; a and b n-by-m): the upper triangle, mirrored. */
-inline void lanes_mat_mul_bt_symmetric(int n, int m, Lanes *restrict a, Lanes *restrict b, Lanes *restrict c)
+FMU_INTERNAL inline void lanes_mat_mul_bt_symmetric(int n, int m, Lanes *restrict a, Lanes *restrict b, Lanes *restrict c)
 {
     for (int i = 0; i < n; i++)
         for (int j = i; j < n; j++) {
@@ -94,7 +94,7 @@ inline void lanes_mat_mul_bt_symmetric(int n, int m, Lanes *restrict a, Lanes *r
 /* Cholesky factor l (lower, row-major) of a symmetric a and det a (the pivots' product) in det; where a lane's a
  * is not positive definite its pivot is NaN, and so is everything computed from its factor: the callers test the
  * results' finiteness, not each kernel's. */
-inline void lanes_cholesky(int n, Lanes *restrict a, Lanes *restrict l, double *restrict det)
+FMU_INTERNAL inline void lanes_cholesky(int n, Lanes *restrict a, Lanes *restrict l, double *restrict det)
 {
     EACH_LANE det[lane] = 1.0;
     for (int i = 0; i < n; i++) {
@@ -119,7 +119,7 @@ inline void lanes_cholesky(int n, Lanes *restrict a, Lanes *restrict l, double *
 }
 
 /* log det a from lanes_cholesky's factor and det: one log a lane, the pivots' logs where det is out of range. */
-inline void lanes_log_det(int n, Lanes *restrict l, const double *restrict det, double *restrict logdet)
+FMU_INTERNAL inline void lanes_log_det(int n, Lanes *restrict l, const double *restrict det, double *restrict logdet)
 {
     EACH_LANE {
         if (det[lane] > 1e-300 && det[lane] < 1e300) {
@@ -132,7 +132,7 @@ inline void lanes_log_det(int n, Lanes *restrict l, const double *restrict det, 
 }
 
 /* Solve l x = b for k right-hand sides (b and x n-by-k), l lower triangular (lanes_cholesky's factor). */
-inline void lanes_forward_solve(int n, int k, Lanes *restrict l, Lanes *restrict b, Lanes *restrict x)
+FMU_INTERNAL inline void lanes_forward_solve(int n, int k, Lanes *restrict l, Lanes *restrict b, Lanes *restrict x)
 {
     for (int i = 0; i < n; i++) {
         double inverse[LANES];
@@ -147,7 +147,7 @@ inline void lanes_forward_solve(int n, int k, Lanes *restrict l, Lanes *restrict
 }
 
 /* Solve a x = b for k right-hand sides (b and x n-by-k) from lanes_cholesky's factor. */
-inline void lanes_cholesky_solve(int n, int k, Lanes *restrict l, Lanes *restrict b, Lanes *restrict x)
+FMU_INTERNAL inline void lanes_cholesky_solve(int n, int k, Lanes *restrict l, Lanes *restrict b, Lanes *restrict x)
 {
     lanes_forward_solve(n, k, l, b, x);
     for (int i = n - 1; i >= 0; i--) {
@@ -172,7 +172,7 @@ inline void lanes_cholesky_solve(int n, int k, Lanes *restrict l, Lanes *restric
  * multiplications a term. The lanes share K and s, from the largest finite 1-norm among them (a lane's error
  * bound holds at a larger norm: its series is only summed further); a lane whose F or f is not finite gets
  * non-finite results. False if m is too large. */
-inline bool lanes_expm_second_order(int m, Lanes *restrict lower, Lanes *restrict f, double dt, double tol,
+FMU_INTERNAL inline bool lanes_expm_second_order(int m, Lanes *restrict lower, Lanes *restrict f, double dt, double tol,
                                     Lanes *restrict e, Lanes *restrict v)
 {
     const int n = 2 * m, nn = n * n;

@@ -45,8 +45,51 @@ PLATFORM = {2: fmpy.platform, 3: fmpy.platform_tuple}
 CMAKE = shutil.which("cmake") or "cmake"
 
 
+# Further platforms, cross-compiled with Zig's C compiler where it is installed (pip install 'shovelsim[platforms]'):
+# the binaries/ folder names in FMI 2 (win64 is the standard's; aarch64 has none there, and tools take FMI 3's) and
+# FMI 3, Zig's target (aarch64 against glibc 2.17, as the x86_64 build's symbol versions: fmi/glibc_compat.h), the
+# library's suffix.
+CROSS_PLATFORMS = {
+    "x86_64-windows": {2: "win64", 3: "x86_64-windows", "target": "x86_64-windows-gnu", "suffix": ".dll"},
+    "aarch64-linux": {2: "aarch64-linux", 3: "aarch64-linux", "target": "aarch64-linux-gnu.2.17", "suffix": ".so"},
+}
+# The flags sources/CMakeLists.txt gives GCC and Clang (tests/test_platforms.py compares the two), for Zig's clang
+CROSS_FLAGS = ["-O3", "-fno-math-errno", "-Wall", "-Wextra", "-Werror"]
+
+
 class BuildError(ShovelsimError, RuntimeError):
     pass
+
+
+def zig_cc() -> list[str] | None:
+    """The command of Zig's C compiler (the ziglang package), or None where it is not installed."""
+    try:
+        import ziglang  # noqa: F401  (only whether it is there)
+    except ImportError:
+        return None
+    return [sys.executable, "-m", "ziglang", "cc"]
+
+
+def cross_compile(tree: Path, name: str, fmi_version: int, platform: str) -> Path:
+    """The staged sources compiled for one of CROSS_PLATFORMS with Zig into the tree's binaries/ folder."""
+    iface = fmi_interface.load(SOURCES / name / "interface.toml")
+    spec = CROSS_PLATFORMS[platform]
+    out = tree / "binaries" / spec[fmi_version] / f"{name}{spec['suffix']}"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    src = tree / "sources"
+    elf = spec["suffix"] == ".so"
+    command = [*zig_cc(), "-target", spec["target"], "-std=c99", "-shared", "-s", *CROSS_FLAGS,
+               *iface.compiler_options.split(), "-I", str(src), "-I", str(FMI_HEADERS),
+               *(str(src / f) for f in _source_files(iface, SOURCES / name, fmi_version)), "-o", str(out)]
+    if elf:  # as the ELF build: position-independent, the FMI functions alone exported
+        command += ["-fPIC", "-fvisibility=hidden", f"-Wl,--version-script={SOURCES / 'fmi' / 'exports.map'}", "-lm"]
+    result = subprocess.run(command, capture_output=True, text=True)
+    if result.returncode != 0 or not out.exists():
+        raise BuildError(f"cross-compiling {name} (FMI {fmi_version}) for {platform} failed:\n{result.stderr[-4000:]}")
+    for stray in out.parent.iterdir():  # the import library Zig writes beside a DLL (named for a source file)
+        if stray != out:
+            stray.unlink()
+    return out
 
 
 def _source_files(iface: fmi_interface.Interface, model_dir: Path, fmi_version: int) -> list[str]:
@@ -68,7 +111,7 @@ def stage(name: str, fmi_version: int, tree: Path | None = None) -> Path:
     src = tree / "sources"
     (src / "fmi").mkdir(parents=True)
     (src / "model").mkdir()
-    for f in ("fmu_defs.h", "fmu_glue.h", "fmu_common.c", f"fmi{fmi_version}_api.c"):
+    for f in ("fmu_defs.h", "fmu_glue.h", "glibc_compat.h", "fmu_common.c", f"fmi{fmi_version}_api.c"):
         shutil.copy2(SOURCES / "fmi" / f, src / "fmi" / f)
     for f in sorted(model_dir.iterdir()):
         if f.suffix in (".c", ".h"):
@@ -171,9 +214,14 @@ def write_docs(name: str) -> Path:
     return path
 
 
-def build(name: str, fmi_version: int) -> Path:
+def build(name: str, fmi_version: int, platforms: bool = True) -> Path:
+    """The FMU of ``name``: this platform's binary (CMake) and, with ``platforms`` where Zig is installed,
+    CROSS_PLATFORMS' binaries."""
     tree = stage(name, fmi_version)
     compile_tree(tree, name, fmi_version)
+    if platforms and zig_cc() is not None:
+        for platform in CROSS_PLATFORMS:
+            cross_compile(tree, name, fmi_version, platform)
     return zip_tree(tree, fmu_path(name, fmi_version))
 
 
