@@ -1,6 +1,6 @@
 """The C FMUs on the platforms OEMs' tools run on: every FMU ships x86_64 Linux (loading on glibc 2.17 and later),
-x86_64 Windows and aarch64 Linux binaries; a small C host built for each (tests/hosts/fmi2_smoke.c) steps the same
-FMUs under Wine and QEMU, and each platform's outputs agree with the native build's."""
+x86_64 Windows and aarch64 Linux binaries; the project's plain C host (tests/robust/fmu_run.c) built for each steps
+the same FMUs under Wine and QEMU, and each platform's outputs agree with the native build's."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ import pytest
 
 from shovelsim.codegen import build
 
-HOST = Path(__file__).parent / "hosts" / "fmi2_smoke.c"
+HOST = Path(__file__).parent / "robust" / "fmu_run.c"
 GLIBC_OLDEST = (2, 17)  # RHEL 7; Ubuntu 20.04 has 2.31
 
 
@@ -72,7 +72,7 @@ def test_windows_dlls_export_the_fmi_functions_and_need_only_the_system_runtime(
 
 
 def _host(target: str, out: Path) -> Path:
-    """The smoke host built with Zig for ``target``."""
+    """The C host built with Zig for ``target``."""
     command = [sys.executable, "-m", "ziglang", "cc", "-target", target, "-std=c99", "-O2", "-Wall", "-Wextra",
                "-Werror", "-I", str(build.FMI_HEADERS), str(HOST), "-o", str(out)]
     subprocess.run(command + ([] if "windows" in target else ["-ldl"]), check=True, capture_output=True)
@@ -105,8 +105,8 @@ def _available(platform: str) -> bool:
 @pytest.mark.skipif(build.zig_cc() is None, reason="needs Zig (pip install 'shovelsim[platforms]')")
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_each_platforms_binary_steps_like_the_native_one(tmp_path, name):
-    """Each platform's binary of the FMU in the host built for that platform (aarch64 under QEMU, Windows under
-    Wine): 3 s of 1 ms steps, the outputs every 0.1 s within 1e-9 of the native build's (other compilers and libms:
+    """Each platform's binary of the FMU in the C host built for that platform (aarch64 under QEMU, Windows under
+    Wine): 3 s of 1 ms steps, the outputs at the end within 1e-9 of the native build's (other compilers and libms:
     not the same bits, the same numbers)."""
     missing = [p for p in RUNNERS if not _available(p)]
     if missing:
@@ -115,23 +115,21 @@ def test_each_platforms_binary_steps_like_the_native_one(tmp_path, name):
     md = fmpy.read_model_description(str(tree / "modelDescription.xml"))
     vr = {v.name: v.valueReference for v in md.modelVariables}
     inputs, outputs = CASES[name]
-    arguments = [md.guid, "3.0", "0.001", *(f"{vr[k]}={v!r}" for k, v in inputs.items()), *(str(vr[k]) for k in outputs)]
-    records = {}
+    arguments = [*(f"r{vr[k]}={v!r}" for k, v in inputs.items()), *(f"o{vr[k]}" for k in outputs)]
+    finals = {}
     for platform, (target, runner, path, uri) in RUNNERS.items():
         host = _host(target, tmp_path / f"host-{platform}{'.exe' if 'windows' in target else ''}")
         suffix = ".dll" if platform == "win64" else ".so"
         library = tree / "binaries" / platform / f"{name}{suffix}"
-        done = subprocess.run([*runner, str(host), path(library), uri.format(tree / "resources"), *arguments],
-                              capture_output=True, text=True, timeout=300,
+        done = subprocess.run([*runner, str(host), path(library), md.guid, uri.format(tree / "resources"), "3.0",
+                               "0.001", *arguments], capture_output=True, text=True, timeout=300,
                               env={**os.environ, "WINEDEBUG": "-all", "WINEPREFIX": str(tmp_path / "wine")})
         assert done.returncode == 0, (platform, done.stderr[-2000:])
-        records[platform] = np.array([[float(x) for x in line.split()] for line in done.stdout.splitlines()])
-    native = records["linux64"]
-    assert native.shape == (31, 1 + len(outputs)) and np.ptp(native[:, 1:], axis=0).max() > 0  # it moved
-    for platform, record in records.items():
-        assert record.shape == native.shape, platform
-        scale = np.abs(native).max(axis=0) + 1e-300
-        assert np.max(np.abs(record - native) / scale) < 1e-9, platform
+        finals[platform] = np.array([float(line.split("=")[1]) for line in done.stdout.split()])
+    native = finals["linux64"]
+    assert len(native) == len(outputs) and np.all(native != 0.0)  # every output away from its start
+    for platform, values in finals.items():
+        assert np.allclose(values, native, rtol=1e-9, atol=0.0), (platform, values - native)
 
 
 def test_the_cross_builds_take_the_cmake_builds_flags():

@@ -7,14 +7,27 @@
  * rVR=VALUE sets a Real, bVR=0|1 a Boolean (before initialisation, kept through the run); oVR prints the
  * Real with that value reference at the end, one "VR=VALUE" line each.
  * Exit: 0 every call ok; 3 fmi2DoStep failed (the time and status on stderr); 1 another call failed;
- * 2 usage or loading. */
-#include <dlfcn.h>
+ * 2 usage or loading. Portable: tests/test_platforms.py builds it for Windows and aarch64 too (Wine, QEMU). */
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
-#include "fmi2Functions.h"
+#include "fmi2FunctionTypes.h"
+
+#ifdef _WIN32
+#include <windows.h>
+#define OPEN(path) ((void *)LoadLibraryA(path))
+#define SYMBOL(lib, name) ((void *)GetProcAddress((HMODULE)(lib), name))
+#define OPEN_ERROR() "LoadLibrary failed"
+#define CLOSE(lib) FreeLibrary((HMODULE)(lib))
+#else
+#include <dlfcn.h>
+#define OPEN(path) dlopen(path, RTLD_NOW | RTLD_LOCAL)
+#define SYMBOL(lib, name) dlsym(lib, name)
+#define OPEN_ERROR() dlerror()
+#define CLOSE(lib) dlclose(lib)
+#endif
 
 #define MAX_VARIABLES 64
 
@@ -31,7 +44,7 @@ static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status sta
     va_end(args);
 }
 
-#define LOAD(sym) sym##TYPE *sym = (sym##TYPE *)dlsym(lib, #sym); if (!sym) { fprintf(stderr, "missing %s\n", #sym); return 2; }
+#define LOAD(sym) sym##TYPE *sym = (sym##TYPE *)SYMBOL(lib, #sym); if (!sym) { fprintf(stderr, "missing %s\n", #sym); return 2; }
 #define CHECK(call) do { if ((call) != fmi2OK) { fprintf(stderr, "%s failed\n", #call); return 1; } } while (0)
 
 int main(int argc, char **argv)
@@ -69,9 +82,9 @@ int main(int argc, char **argv)
             return 2;
         }
     }
-    void *lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
+    void *lib = OPEN(argv[1]);
     if (!lib) {
-        fprintf(stderr, "%s\n", dlerror());
+        fprintf(stderr, "%s: %s\n", argv[1], OPEN_ERROR());
         return 2;
     }
     LOAD(fmi2Instantiate) LOAD(fmi2FreeInstance) LOAD(fmi2SetupExperiment) LOAD(fmi2EnterInitializationMode)
@@ -103,6 +116,6 @@ int main(int argc, char **argv)
     for (size_t i = 0; i < n_out; i++) printf("%u=%.17g\n", (unsigned)out_vr[i], outs[i]);
     CHECK(fmi2Terminate(c));
     fmi2FreeInstance(c);
-    dlclose(lib);
+    CLOSE(lib);
     return 0;
 }
