@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from shovelsim.qa import estimator_reference as reference
+from shovelsim.machine import estimator_reference as reference
 from shovelsim.machine import kinematics
 from shovelsim import machine
 from shovelsim.sim import master
@@ -123,7 +123,7 @@ def test_the_linearised_prediction_of_a_filter_with_its_own_covariance_is_near_t
 @pytest.mark.parametrize("groups", [2, 1, 0])
 @pytest.mark.parametrize("method", [2, 3])
 def test_one_cdekf_step_matches_an_independent_numpy_implementation(method, groups):
-    """Reset and one predict-update of a two-filter bank against numpy (shovelsim.qa.estimator_reference): RK3, F
+    """Reset and one predict-update of a two-filter bank against numpy (shovelsim.machine.estimator_reference): RK3, F
     by central differences (the FMU's F is generated from the sympy model's partials), scipy's expm (the FMU's
     Taylor series), the exact white-noise-acceleration Qd, the Kalman update in the Joseph form; Method III with
     the tension's row in H. Each filter its own covariance (covariance_groups 2), or one shared (1) at the

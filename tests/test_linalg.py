@@ -115,7 +115,7 @@ def test_second_order_expm_over_the_estimators_operating_range(lib):
     """Phi = expm(F dt) at the estimator's own F (Methods II and III, the numpy reference's Jacobian by
     differences) over the operating range: swing angles -1..2 rad, handle 0..0.6 rad, crowd 9..13 m, speeds up
     to 0.4 rad/s and 0.5 m/s, payloads 0..150 t, rope tensions 0.8..2.5 MN, dt = 10 ms (1-norms 0.01..0.3)."""
-    from shovelsim.qa import estimator_reference as reference
+    from shovelsim.machine import estimator_reference as reference
     rng = np.random.default_rng(11)
     dt, worst, checked, batch = 0.01, 0.0, 0, []
     while checked < 200:

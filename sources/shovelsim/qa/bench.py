@@ -3,7 +3,7 @@
 PayloadEstimator: wall time of one 10 ms sample for n = 8..128 filters, as a real-time factor at
 100 Hz (the cost per filter should stay flat: linear in n).
 
-PayloadEstimator against shovelsim.qa.estimator_reference, the same filter step in numpy (the test oracle),
+PayloadEstimator against shovelsim.machine.estimator_reference, the same filter step in numpy (the test oracle),
 one sample of a 64-filter bank each, in the same run.
 
 Closed loop: the truck-loading scenarios' real-time factor per plant, where the wall time goes and
@@ -137,9 +137,9 @@ def estimator_cost(n_filters: int, samples: int = 200, method: int = 3, covarian
 
 
 def numpy_bank_cost(n_filters: int = 64, method: int = 2, samples: int = 1) -> float:
-    """Wall time [s] of one sample of an n-filter bank in numpy (shovelsim.qa.estimator_reference; its F by
+    """Wall time [s] of one sample of an n-filter bank in numpy (shovelsim.machine.estimator_reference; its F by
     Richardson differences, 25 model evaluations a filter where the C FMU evaluates the generated partials once)."""
-    from shovelsim.qa import estimator_reference as reference
+    from shovelsim.machine import estimator_reference as reference
     x = np.array([0.3, 0.25, 10.5, 0.2, 0.01, -0.02])
     m = 6 if method == 2 else 7
     z, R = np.append(x, 1.7e6)[:m], np.append(np.full(6, 1e-6), (0.035 * 1.7e6) ** 2)[:m]

@@ -559,6 +559,8 @@ def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: str, engi
         rows = report_run.passes(result)
         if len(rows) != lead_in + len(spec["passes"]):
             raise RuntimeError(f"expected {lead_in} empty and {len(spec['passes'])} loaded swing(s), found {len(rows)}")
+        for row, bound in zip(rows, report_run.pass_bounds(result) or []):  # the Cramér-Rao bound [kg]
+            row["pass_crlb_sigma"] = bound
         rows = rows[lead_in:]  # the lead-in's swings are not passes of the run
         for row in rows:
             row["pass"] -= lead_in

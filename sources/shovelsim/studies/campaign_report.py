@@ -14,6 +14,9 @@ plant when the campaign varies it, and per condition (all passes, brake set in t
   estimator said it could not trust its input) or a missed one (the estimator did not see the swing)
   is counted in ``flagged_share``, never averaged in;
 - ``coverage``: the share of trusted estimates with |error| <= 2 sigma [%] (90-98 % for an honest sigma);
+- ``efficiency``: the trusted estimates' RMS error over their passes' RMS Cramér-Rao bound (shovelsim.studies.crlb:
+  the information limit of the estimator's own model with the sensors' stated noise); 1 is the limit, and the
+  systematic errors the bound leaves out (tare, model error, frictions) keep it above;
 - ``truck_p95``: p95 of |truck total / truth - 1| [%] over the trucks whose passes are all trusted (a
   run of several passes is a truck; single-pass runs make trucks of ``passes_per_truck`` consecutive
   runs); trucks with an untrusted pass are counted (``incomplete_trucks``), not summed. The 10/10/20
@@ -33,7 +36,7 @@ from shovelsim import files
 from shovelsim.errors import ShovelsimError
 
 STATISTICS = ("pass_mean", "pass_std", "pass_p95", "pass_max", "truck_p95", "coverage", "flagged_share",
-              "misleading", "hazardous", "availability")
+              "misleading", "hazardous", "availability", "efficiency")
 HAZARD = 5.0  # [%] an unflagged error beyond this share of the truth is hazardous (the 10/10/20 policy's scale)
 MIN_BIN = 20  # passes a condition's bin needs before a verdict is drawn from it
 CONDITIONS = {"all": lambda r: True, "brake": lambda r: r["brake"], "nobrake": lambda r: not r["brake"]}
@@ -122,6 +125,8 @@ def rows_of(results: list[dict]) -> list[dict]:
                              "noise_rms": spec.get("noise_rms"),
                              "settle_s": settle_time(history) if history and not missed else None,
                              "rope_error": row.get("rope_tension_error_percent"),
+                             "crlb": row.get("pass_crlb_sigma"),
+                             "swing_s": row["swing_end_s"] - row["swing_start_s"],
                              "truck": spec["id"] if len(res["passes"]) > 1 else None})
     return rows
 
@@ -153,6 +158,11 @@ def _pass_statistics(sel: list[dict]) -> dict:
         if with_sigma:
             stats["coverage"] = 100.0 * float(np.mean([abs(r["estimate"] - r["truth"]) <= 2.0 * r["sigma"]
                                                        for r in with_sigma]))
+        bounded = [r for r in trusted if r.get("crlb")]
+        if bounded:  # how far the trusted errors are from the information limit: RMS error / RMS bound
+            stats["efficiency"] = float(np.sqrt(np.mean([(r["estimate"] - r["truth"]) ** 2 for r in bounded])
+                                                / np.mean([r["crlb"] ** 2 for r in bounded])))
+            stats["crlb_rms_percent"] = float(np.sqrt(np.mean([(100 * r["crlb"] / r["truth"]) ** 2 for r in bounded])))
         settles = [r["settle_s"] for r in trusted if r["settle_s"] is not None]
         stats["settle_p95_s"] = float(np.percentile(settles, 95)) if settles else None
     return stats
@@ -391,7 +401,7 @@ def _method_table(stats: dict, method: str) -> list[list[str]]:
 
 def _reported_table(stats: dict) -> list[list[str]]:
     head = ["plant", "passes", "flagged (missed)", "p95 |err| %", "max |err| %", "mean %", "2-sigma coverage %", "truck p95 %",
-            "incomplete trucks", "misleading", "hazardous", "availability %"]
+            "incomplete trucks", "misleading", "hazardous", "availability %", "CRLB rms %", "efficiency"]
     body = []
     for key, s in stats.items():
         label, condition = key.rsplit(".", 1)
@@ -400,7 +410,8 @@ def _reported_table(stats: dict) -> list[list[str]]:
         body.append([label.split("@")[1] if "@" in label else "all plants", str(s["n"]), f"{s['flagged']} ({s['missed']})",
                      _fmt(s.get("pass_p95")), _fmt(s.get("pass_max")), _fmt(s.get("pass_mean")),
                      _fmt(s.get("coverage"), "{:.0f}"), _fmt(s.get("truck_p95")), _fmt(s.get("incomplete_trucks"), "{}"),
-                     _fmt(s.get("misleading"), "{}"), _fmt(s.get("hazardous"), "{}"), _fmt(s.get("availability"), "{:.1f}")])
+                     _fmt(s.get("misleading"), "{}"), _fmt(s.get("hazardous"), "{}"), _fmt(s.get("availability"), "{:.1f}"),
+                     _fmt(s.get("crlb_rms_percent"), "{:.2f}"), _fmt(s.get("efficiency"), "{:.2f}")])
     return [head] + body
 
 
@@ -459,6 +470,9 @@ def _plots(rows: list[dict], out_dir: Path) -> list[Path]:
     paths = [out_dir / "accuracy.png"]
     _savefig(fig, paths[0])
     plt.close(fig)
+    bound = _bound_plot(plt, rows, out_dir / "crlb.png")
+    if bound:
+        paths.append(bound)
     stanford = _stanford(plt, rows, out_dir / "stanford.png")
     if stanford:
         paths.append(stanford)
@@ -477,6 +491,30 @@ def _plots(rows: list[dict], out_dir: Path) -> list[Path]:
         _savefig(fig, paths[-1])
         plt.close(fig)
     return paths
+
+
+def _bound_plot(plt, rows: list[dict], path: Path) -> Path | None:
+    """The reported payload's trusted |error| and each pass's Cramér-Rao bound [% of the truth] against the loaded
+    swing's duration and the payload; None without bounds."""
+    sel = [r for r in rows if r["method"] == REPORTED and not r["flagged"] and r.get("crlb") and r["truth"]]
+    if not sel:
+        return None
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), sharey=True)
+    for ax, (key, label) in zip(axes, ((lambda r: r["swing_s"], "loaded swing [s]"),
+                                       (lambda r: r["truth"] / 1e3, "payload [t]"))):
+        ax.scatter([key(r) for r in sel], [abs(r["error"]) for r in sel], s=10, label="|error|, trusted reported")
+        ax.scatter([key(r) for r in sel], [100 * r["crlb"] / r["truth"] for r in sel], s=10, marker="_", color="k",
+                   label="Cramer-Rao bound (1 sigma)")
+        ax.set_xlabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("% of the truth")
+    axes[0].legend(fontsize=8)
+    efficiency = _pass_statistics(sel).get("efficiency")
+    fig.suptitle(f"The reported payload against its information limit: RMS error / RMS bound {efficiency:.2f}")
+    fig.tight_layout()
+    _savefig(fig, path)
+    plt.close(fig)
+    return path
 
 
 def _stanford(plt, rows: list[dict], path: Path) -> Path | None:

@@ -194,8 +194,12 @@ def reported_entry(estimates: dict, reported: str) -> dict:
     return {"from": reported, **own}
 
 
-def summary(result: master.Result) -> dict:
+def summary(result: master.Result, bounds: list[float | None] | None = None) -> dict:
+    """The run's summary.json: per pass the truth, the chain, each estimate and (``bounds``, shovelsim.studies.crlb)
+    the payload's Cramér-Rao bound ``pass_crlb_sigma`` [kg]; the truck's totals."""
     rows = passes(result)
+    for row, bound in zip(rows, bounds or []):
+        row["pass_crlb_sigma"] = bound
     target = float(result.scenario.raw["scenario"].get("truck_target", 363000.0))
     truth = float(sum(r["payload_true"] for r in rows))
     truck = {"target": target, "payload_true": truth, "estimates": {}}
@@ -275,7 +279,8 @@ class PlotWorkers:
         import multiprocessing
         import threading
         context = multiprocessing.get_context("forkserver")  # never forked from this process mid-use (threads)
-        context.set_forkserver_preload(["shovelsim.studies.report_run", "shovelsim.studies.headless_pyplot"])
+        context.set_forkserver_preload(["shovelsim.studies.report_run", "shovelsim.studies.headless_pyplot",
+                                        "shovelsim.studies.crlb", "shovelsim.machine.estimator_reference"])
         self.pool = concurrent.futures.ProcessPoolExecutor(max_workers=len(PLOTS), mp_context=context)
         # the first worker waits for the fork server's imports (1 s): in a thread, so that the run starts now
         self.warming = threading.Thread(target=lambda: [f.result() for f in [self.pool.submit(int)
@@ -284,8 +289,9 @@ class PlotWorkers:
         self.pending = []
 
     def start(self, result: master.Result, out_dir: Path) -> None:
-        """Every plot of the run into out_dir, each on a worker, while the caller goes on."""
+        """The passes' bounds and every plot of the run into out_dir on the workers, while the caller goes on."""
         self.warming.join()
+        self.bounds = self.pool.submit(pass_bounds, result)
         self.pending = [self.pool.submit(draw, name, result, out_dir) for name in PLOTS]
 
     def written(self) -> list[Path]:
@@ -425,8 +431,11 @@ def print_table(s: dict) -> None:
     methods = list(s["passes"][0]["estimates"]) if s["passes"] else []
     reported = s["truck"].get("reported")
     head = f"{'pass':>4} {'payload':>8} {'brake':>5} {'Tp load pin':>11} |"
+    bounded = any(r.get("pass_crlb_sigma") is not None for r in s["passes"])
     if reported:
         head += f" {'REPORTED: estimate  error  sigma':>34} | {'PL':>7} | {'from':<14}|"
+    if bounded:
+        head += f" {'CRLB':>7} |"
     for m in methods:
         head += f" {m + ': estimate  error  sigma':>34} |"
     print(head)
@@ -437,6 +446,9 @@ def print_table(s: dict) -> None:
             level = r["reported"].get("protection_level")
             line += _cell(r["reported"]) + (f" {level / 1e3:5.2f} t |" if level is not None else f" {'':>7} |")
             line += f" {r['reported'].get('method', ''):<14}|"
+        if bounded:
+            bound = r.get("pass_crlb_sigma")
+            line += f" {bound / 1e3:5.2f} t |" if bound is not None else f" {'':>7} |"
         for m in methods:
             line += _cell(r["estimates"][m])
         print(line)
@@ -456,6 +468,15 @@ def print_table(s: dict) -> None:
 
 
 RUN_FILES = {"results.csv", "summary.json", "motions.png", "rope_tension.png", "payload_estimates.png"}
+
+
+def pass_bounds(result: master.Result) -> list[float | None] | None:
+    """Each pass's Cramér-Rao bound [kg] (shovelsim.studies.crlb: 0.1 s a pass here; None for an empty pass); None
+    where the record lacks what the bound reads."""
+    from shovelsim.studies import crlb
+    if not crlb.recorded(result):
+        return None
+    return [None if w is None else crlb.window_bound(result, *w) for w in crlb.windows(result, passes(result))]
 
 
 def prepare_out_dir(out_dir: Path) -> tuple[Path, Path]:
@@ -485,8 +506,8 @@ def run(path: Path, out_dir: Path | None = None, overrides: dict | None = None, 
             result = engines.run(sc, used, progress=progress)
             if workers:
                 workers.start(result, staging)
-            s = summary(result)
             write_csv(result, staging / "results.csv")
+            s = summary(result, workers.bounds.result() if workers else pass_bounds(result))
             (staging / "summary.json").write_text(json.dumps(s, indent=2) + "\n")
             written = workers.written() if workers else []
         files.mark(staging, "run", scenario=sc.name)

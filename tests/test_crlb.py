@@ -1,0 +1,79 @@
+"""The Cramér-Rao bound of each pass (shovelsim.studies.crlb): its recursion against closed forms, its step against
+10 ms, information that never decreases, the run's summary and the campaign's efficiency."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from shovelsim.sim import engine, scenario
+from shovelsim.studies import campaign_report, crlb, report_run
+
+
+def test_a_static_mass_weighed_under_gaussian_force_noise_is_bounded_by_sigma_over_root_n():
+    """m constant, each sample measures m g + v, v ~ N(0, sigma^2): 1/B_N = 1/B_0 + N g^2 / sigma^2 (the closed form;
+    with a prior of no information, sigma / (g sqrt(N)))."""
+    g, sigma, prior = 9.81, 2000.0, 1e12
+    B = np.array([[prior]])
+    for n in range(1, 401):
+        B = crlb.information_step(B, np.eye(1), np.zeros((1, 1)), np.array([[g]]), np.array([sigma ** 2]))
+        if n in (1, 10, 400):
+            assert B[0, 0] == pytest.approx(1.0 / (1.0 / prior + n * g ** 2 / sigma ** 2), rel=1e-9)
+    assert math.sqrt(B[0, 0]) == pytest.approx(sigma / (g * math.sqrt(400)), rel=1e-6)
+
+
+def test_a_random_walk_observed_in_noise_reaches_the_riccati_equations_fixed_point():
+    """x_{k+1} = x_k + w (variance q), z = x + v (variance r): the bound's steady prediction P solves
+    P = P - P^2 / (P + r) + q, i.e. P = (q + sqrt(q^2 + 4 q r)) / 2, and the filtered one P r / (P + r)."""
+    q, r = 0.3, 2.0
+    B = np.array([[100.0]])
+    for _ in range(500):
+        B = crlb.information_step(B, np.eye(1), np.array([[q]]), np.eye(1), np.array([r]))
+    predicted = (q + math.sqrt(q * q + 4 * q * r)) / 2
+    assert B[0, 0] == pytest.approx(predicted * r / (predicted + r), rel=1e-9)
+
+
+@pytest.fixture(scope="module")
+def truck():
+    sc = scenario.load(scenario.default_scenario())
+    result = engine.run(sc, progress=False)
+    return result, report_run.passes(result)
+
+
+def test_the_bound_steps_every_0_1_s_as_it_would_every_10_ms_and_information_never_decreases(truck):
+    result, rows = truck
+    columns = {key: result.by_role(*key) for key in crlb.RECORD}
+    noise = crlb.noise_of(result.scenario.fmus["method_ii"])
+    row = rows[2]
+    start, end = row["swing_start_s"], row["swing_end_s"]
+    coarse = crlb.pass_bound(result.time, columns, start, end, row["payload_true"], noise)
+    fine = crlb.pass_bound(result.time, columns, start, end, row["payload_true"], noise, step=0.01)
+    assert coarse == pytest.approx(fine, rel=0.02)
+    halves = [crlb.pass_bound(result.time, columns, start, start + f * (end - start), row["payload_true"], noise)
+              for f in (0.25, 0.5, 1.0)]
+    assert halves[0] > halves[1] > halves[2] == pytest.approx(coarse)  # a longer swing: more information
+    assert 0.0005 < coarse / row["payload_true"] < 0.01  # 0.05..1 %: the sensors' stated noise over a swing
+
+
+def test_the_run_summary_carries_each_passes_bound_below_the_estimators_statistical_sigma(truck):
+    """summary.json: pass_crlb_sigma per loaded pass; the Method II filter's own (statistical) sigma of a tared pass,
+    the same model with the same noise, is not below the bound of its information."""
+    result, rows = truck
+    s = report_run.summary(result, report_run.pass_bounds(result))
+    bounds = [r["pass_crlb_sigma"] for r in s["passes"]]
+    assert all(b is not None and b > 0 for b in bounds)
+    latch = [k for k in report_run._latches(result, "method_ii")]
+    statistical = [float(result["method_ii.payload_sigma_statistical"][k]) for k in latch]
+    for bound, sigma in zip(bounds[1:], statistical[1:]):  # tared passes
+        assert sigma >= 0.95 * bound, (sigma, bound)
+
+
+def test_efficiency_is_the_rms_error_over_the_rms_bound_of_the_trusted_passes():
+    def row(error_kg, bound, flagged=False):
+        return {"truth": 100000.0, "estimate": 100000.0 + error_kg, "error": error_kg / 1000.0, "sigma": 500.0,
+                "flagged": flagged, "missed": False, "settle_s": None, "crlb": bound}
+    rows = [row(300.0, 200.0), row(-400.0, 100.0), row(5000.0, 100.0, flagged=True)]  # the flagged one left out
+    stats = campaign_report._pass_statistics(rows)
+    assert stats["efficiency"] == pytest.approx(math.sqrt((300 ** 2 + 400 ** 2) / 2) / math.sqrt((200 ** 2 + 100 ** 2) / 2))
