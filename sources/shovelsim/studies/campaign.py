@@ -418,7 +418,7 @@ def _fingerprint(campaign: Campaign) -> dict:
 
 def scenario_fingerprint(scenario: Path) -> dict:
     """What a run of ``scenario`` depends on besides its conditions: the scenario documents (merged through
-    ``extends``) and the SHA-256 of the FMU binaries it names and of the plants a study may swap in."""
+    ``extends``) and the digest (fmu_digest) of the FMUs it names and of the plants a study may swap in."""
     from shovelsim.sim.scenario import read_document
     from shovelsim.paths import fmu_path
 
@@ -428,8 +428,27 @@ def scenario_fingerprint(scenario: Path) -> dict:
     binaries = {}
     for name in sorted(n for n in names if isinstance(n, str)):
         path = fmu_path(name, 2) if not name.endswith(".fmu") else scenario.parent / name
-        binaries[name] = hashlib.sha256(path.read_bytes()).hexdigest() if path.exists() else None
+        binaries[name] = fmu_digest(path) if path.exists() else None
     return {"scenario": doc, "binaries": binaries}
+
+
+def fmu_digest(path: Path) -> str:
+    """SHA-256 of an FMU's content: every member's name and bytes, not the archive's (whose timestamps change with
+    each build of the same content); of the model description all but its guid and generation time (pythonfmu
+    draws a new guid at each build of the same plant)."""
+    import re
+    import zipfile
+    digest = hashlib.sha256()
+    try:
+        with zipfile.ZipFile(path) as z:
+            for name in sorted(z.namelist()):
+                data = z.read(name)
+                if name == "modelDescription.xml":
+                    data = re.sub(rb'\s(guid|instantiationToken|generationDateAndTime)="[^"]*"', b"", data)
+                digest.update(name.encode() + b"\0" + hashlib.sha256(data).digest())
+    except zipfile.BadZipFile:
+        digest.update(Path(path).read_bytes())  # not an FMU: the run fails and says so; its identity is its bytes
+    return digest.hexdigest()
 
 
 def _cycle_text(spec: dict) -> str:
