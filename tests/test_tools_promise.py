@@ -290,6 +290,14 @@ def _descendants(pid: int) -> list[int]:
     return found
 
 
+def _is_container_child(pid: int) -> bool:
+    """Whether process pid is the container engine's child (its program imports fmpy: shovelsim.sim.engine)."""
+    try:
+        return b"import fmpy" in Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return False
+
+
 def _wait_for(condition, timeout: float = 60.0) -> None:
     deadline = time.monotonic() + timeout
     while not condition():
@@ -310,8 +318,8 @@ def _alive(pid: int) -> bool:
 def test_a_signal_ends_a_run_leaving_nothing_behind(tmp_path, number, code):
     out = tmp_path / "out"
     process = _start(["run", str(EXUDYN), "--out", str(out)], tmp_path)
-    _wait_for(lambda: len(_descendants(process.pid)) >= 1)  # the container's child is running
-    children = _descendants(process.pid)
+    _wait_for(lambda: any(_is_container_child(c) for c in _descendants(process.pid)))  # the run is under way
+    children = _descendants(process.pid)  # the container's child and the plots' workers
     time.sleep(1.0)
     os.killpg(process.pid, number) if number == signal.SIGINT else process.send_signal(number)
     _, err = process.communicate(timeout=30)

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from shovelsim import files
+from shovelsim.errors import check_interrupted
 from shovelsim.sim import master
 from shovelsim.sim import scenario as scenario_mod
 
@@ -510,6 +511,7 @@ def run(path: Path, out_dir: Path | None = None, overrides: dict | None = None, 
             s = summary(result, workers.bounds.result() if workers else pass_bounds(result))
             (staging / "summary.json").write_text(json.dumps(s, indent=2) + "\n")
             written = workers.written() if workers else []
+        check_interrupted()  # a signal whose exception was lost on the way (in a __del__): nothing is put in place
         files.mark(staging, "run", scenario=sc.name)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)  # the older run's folder stays as it was
