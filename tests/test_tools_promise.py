@@ -369,20 +369,19 @@ def test_a_signal_ends_a_campaign_and_its_workers(tmp_path, how):
 
 def test_ctrl_c_ends_a_regression_suite_keeping_its_finished_cases(tmp_path):
     """Ctrl-C mid-suite: exit 130, the running cases ended (no marker left, no worker alive), what finished kept."""
-    from shovelsim.studies import regress
     out = tmp_path / "o"
     process = _start(["regress", str(SCENARIOS / "suites" / "cycles.toml"), "--out", str(out), "--workers", "2",
                       "--case", "truck-loading-exudyn", "--case", "tight-spot-exudyn", "--case", "long-swing-exudyn"],
                      tmp_path)
     cases = out / "cases"
-    _wait_for(lambda: cases.is_dir() and len([c for c in cases.iterdir() if (c / regress.RUNNING).exists()]) == 2)
+    _wait_for(lambda: cases.is_dir() and len([c for c in cases.iterdir() if (c / campaign.RUNNING).exists()]) == 2)
     workers = _descendants(process.pid)
     os.killpg(process.pid, signal.SIGINT)
     _, err = process.communicate(timeout=30)
     _wait_for(lambda: not any(_alive(w) for w in workers), 10.0)
     assert process.returncode == 130, err
     assert "finished cases are kept in the output folder; run the same command again to resume" in err
-    assert not [c for c in cases.iterdir() if (c / regress.RUNNING).exists()]
+    assert not [c for c in cases.iterdir() if (c / campaign.RUNNING).exists()]
     assert not (out / "report.html").exists()  # no verdict from a suite that did not finish
 
 

@@ -544,72 +544,87 @@ def with_plant(base, scenario_path: str | Path, plant: str, folder: Path) -> Pat
     return derived
 
 
-def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: str, engine: str = "auto") -> dict:
-    """One run with the engine asked (shovelsim.sim.engine); writes result.json (or error.txt) in run_dir."""
+def in_run_folder(body):
+    """A worker's run (execute's target) from ``body(scenario_path, stop_time, spec, run_dir, engine) -> result``:
+    the run's folder marked RUNNING while it runs (after a worker's crash, the runs it held); the result written
+    whole into result.json; a failure into error.txt, returned as {"spec", "error"} so the other runs go on; SIGTERM
+    in a worker ends the worker once the run's cleanup has run."""
+    import functools
+
+    @functools.wraps(body)
+    def run(scenario_path: str, stop_time: float, spec: dict, run_dir: str, engine: str = "auto") -> dict:
+        run_dir = Path(run_dir)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / RUNNING).write_text(f"{os.getpid()}\n")
+        try:
+            out = body(scenario_path, stop_time, spec, run_dir, engine)
+            files.write_text(run_dir / "result.json", json.dumps(out) + "\n")
+            (run_dir / "error.txt").unlink(missing_ok=True)
+            return out
+        except KeyboardInterrupt:  # SIGTERM in a worker (Terminated): this run's cleanup has run; the worker ends
+            if multiprocessing.parent_process() is not None:
+                (run_dir / RUNNING).unlink(missing_ok=True)
+                _orphan_cleanup()
+                os._exit(143)
+            raise
+        except Exception as err:  # one failing run is reported, the others go on
+            (run_dir / "error.txt").write_text(f"{type(err).__name__}: {err}\n\n{traceback.format_exc()}")
+            return {"spec": spec, "error": f"{type(err).__name__}: {err}"}
+        finally:  # not after a crash: then the marker says which runs the dead worker held
+            (run_dir / RUNNING).unlink(missing_ok=True)
+    return run
+
+
+@in_run_folder
+def run_one(scenario_path: str, stop_time: float, spec: dict, run_dir: Path, engine: str = "auto") -> dict:
+    """One run of a campaign with the engine asked (shovelsim.sim.engine): its result (in_run_folder writes it)."""
     from shovelsim.sim import engine as engines
     from shovelsim.studies import report_run
     from shovelsim.sim import scenario as scenario_mod
     from shovelsim.studies.loadpin_chain import PSI2
 
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / RUNNING).write_text(f"{os.getpid()}\n")
-    try:
-        cycle = run_dir / "cycle.csv"
-        cycle.write_text(_cycle_text(spec))
-        base = scenario_mod.load(scenario_path)  # who plays which role (scenario.ROLES)
-        if spec.get("plant"):  # the same scenario with another plant
-            scenario_path = str(with_plant(base, scenario_path, spec["plant"], run_dir))
-        overrides = {base.column("operator", "cycle_file"): str(cycle), base.column("loadpin", "seed"): spec["noise_seed"],
-                     base.column("drives", "seed"): spec["noise_seed"] % 2147483647,
-                     base.column("loadpin", "mount_angle"): PSI2 + math.radians(spec["mount_error_deg"])}
-        if spec.get("noise_rms") is not None:
-            overrides[base.column("loadpin", "noise_rms")] = float(spec["noise_rms"])
-        sc = scenario_mod.load(scenario_path, overrides)
-        applied = {}  # a varied parameter applies where the run's FMU has it (the rigid plant has no rope EA)
-        for key, value in spec.get("parameters", {}).items():
-            instance, name = key.split(".", 1)
-            if name in sc.fmus[instance].variables:
-                sc.fmus[instance].parameters[name] = value
-                applied[key] = value
-        lead_in = spec.get("lead_in_swings", 0)
-        sc.stop_time = stop_time + lead_in * STOP_TIME_PER_PASS
-        result = engines.run(sc, engine, progress=False)
-        rows = report_run.passes(result)
-        if len(rows) != lead_in + len(spec["passes"]):
-            raise RuntimeError(f"expected {lead_in} empty and {len(spec['passes'])} loaded swing(s), found {len(rows)}")
-        for row, bound in zip(rows, report_run.pass_bounds(result) or []):  # the Cramér-Rao bound [kg]
-            row["pass_crlb_sigma"] = bound
-        rows = rows[lead_in:]  # the lead-in's swings are not passes of the run
-        for row in rows:
-            row["pass"] -= lead_in
-        t = result.time
-        for row in rows:
-            sel = (t >= row["swing_start_s"]) & (t <= row["swing_end_s"])
-            row["history"] = {name: {"time": (t[sel] - row["swing_start_s"]).round(3).tolist(),
-                                     "payload": result[f"{name}.payload"][sel].round(1).tolist()}
-                              for name in report_run.estimators(result)}
-        extra = {}
-        if "processor" in sc.roles and sc.column("processor", "mount_offset") in result.columns:
-            extra = {"mount_offset_deg": math.degrees(float(result.by_role("processor", "mount_offset")[-1])),
-                     "mount_offset_sigma_deg": math.degrees(float(result.by_role("processor", "mount_offset_sigma")[-1]))}
-        out = {"spec": spec, "passes": rows, "wall_time_s": result.wall_time, "engine": engines.choose(sc, engine),
-               "plant": sc.fmus[sc.role("plant")].path.stem,
-               "reported": sc.raw["scenario"].get("reported"), "parameters_applied": applied, **extra}
-        files.write_text(run_dir / "result.json", json.dumps(out) + "\n")
-        (run_dir / "error.txt").unlink(missing_ok=True)
-        return out
-    except KeyboardInterrupt:  # SIGTERM in a worker (Terminated): this run's cleanup has run; the worker ends
-        if multiprocessing.parent_process() is not None:
-            (run_dir / RUNNING).unlink(missing_ok=True)
-            _orphan_cleanup()
-            os._exit(143)
-        raise
-    except Exception as err:  # one failing run is reported, the others go on
-        (run_dir / "error.txt").write_text(f"{type(err).__name__}: {err}\n\n{traceback.format_exc()}")
-        return {"spec": spec, "error": f"{type(err).__name__}: {err}"}
-    finally:  # not after a crash: then the marker says which runs the dead worker held
-        (run_dir / RUNNING).unlink(missing_ok=True)
+    cycle = run_dir / "cycle.csv"
+    cycle.write_text(_cycle_text(spec))
+    base = scenario_mod.load(scenario_path)  # who plays which role (scenario.ROLES)
+    if spec.get("plant"):  # the same scenario with another plant
+        scenario_path = str(with_plant(base, scenario_path, spec["plant"], run_dir))
+    overrides = {base.column("operator", "cycle_file"): str(cycle), base.column("loadpin", "seed"): spec["noise_seed"],
+                 base.column("drives", "seed"): spec["noise_seed"] % 2147483647,
+                 base.column("loadpin", "mount_angle"): PSI2 + math.radians(spec["mount_error_deg"])}
+    if spec.get("noise_rms") is not None:
+        overrides[base.column("loadpin", "noise_rms")] = float(spec["noise_rms"])
+    sc = scenario_mod.load(scenario_path, overrides)
+    applied = {}  # a varied parameter applies where the run's FMU has it (the rigid plant has no rope EA)
+    for key, value in spec.get("parameters", {}).items():
+        instance, name = key.split(".", 1)
+        if name in sc.fmus[instance].variables:
+            sc.fmus[instance].parameters[name] = value
+            applied[key] = value
+    lead_in = spec.get("lead_in_swings", 0)
+    sc.stop_time = stop_time + lead_in * STOP_TIME_PER_PASS
+    result = engines.run(sc, engine, progress=False)
+    rows = report_run.passes(result)
+    if len(rows) != lead_in + len(spec["passes"]):
+        raise RuntimeError(f"expected {lead_in} empty and {len(spec['passes'])} loaded swing(s), found {len(rows)}")
+    for row, bound in zip(rows, report_run.pass_bounds(result) or []):  # the Cramér-Rao bound [kg]
+        row["pass_crlb_sigma"] = bound
+    rows = rows[lead_in:]  # the lead-in's swings are not passes of the run
+    for row in rows:
+        row["pass"] -= lead_in
+    t = result.time
+    for row in rows:
+        sel = (t >= row["swing_start_s"]) & (t <= row["swing_end_s"])
+        row["history"] = {name: {"time": (t[sel] - row["swing_start_s"]).round(3).tolist(),
+                                 "payload": result[f"{name}.payload"][sel].round(1).tolist()}
+                          for name in report_run.estimators(result)}
+    extra = {}
+    if "processor" in sc.roles and sc.column("processor", "mount_offset") in result.columns:
+        extra = {"mount_offset_deg": math.degrees(float(result.by_role("processor", "mount_offset")[-1])),
+                 "mount_offset_sigma_deg": math.degrees(float(result.by_role("processor", "mount_offset_sigma")[-1]))}
+    out = {"spec": spec, "passes": rows, "wall_time_s": result.wall_time, "engine": engines.choose(sc, engine),
+           "plant": sc.fmus[sc.role("plant")].path.stem,
+           "reported": sc.raw["scenario"].get("reported"), "parameters_applied": applied, **extra}
+    return out
 
 
 def _check_reachable(address: str, timeout: float = 3.0) -> None:

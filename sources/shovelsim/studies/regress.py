@@ -14,9 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
 import time
-import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,9 +22,12 @@ import numpy as np
 
 from shovelsim import files
 from shovelsim.errors import ShovelsimError
+from shovelsim.sim import engine as engines
+from shovelsim.sim import scenario as scenario_mod
+from shovelsim.studies import report_run
+from shovelsim.studies.campaign import execute, in_run_folder, scenario_fingerprint, with_plant
 from shovelsim.studies.suite import Case, Suite
 
-RUNNING = ".running"
 GOLDEN_FORMAT = 1
 SIGNIFICANT = 6  # digits kept of a signal's values in a golden
 
@@ -42,8 +43,6 @@ def _round(value: float, digits: int = SIGNIFICANT) -> float:
 def outcome(result, case_spec: dict, interval: float) -> dict:
     """What a case's run is compared by, from its record: per pass and estimator (and the reported payload) the
     estimate [kg], its sigma [kg], flags and verdict; per truck of the cycle the reported total; the signals."""
-    from shovelsim.studies import report_run
-
     rows = report_run.passes(result)
     passes = []
     for row in rows:
@@ -79,49 +78,28 @@ def _estimate(entry: dict) -> dict:
     return out
 
 
-def run_case(scenario_path: str, stop_time: float, spec: dict, run_dir: str, engine: str = "auto") -> dict:
-    """Run one case (campaign.execute's target): writes result.json, or error.txt when it fails."""
-    from shovelsim.sim import engine as engines
-    from shovelsim.sim import scenario as scenario_mod
-    from shovelsim.studies.campaign import with_plant
-
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / RUNNING).write_text(f"{os.getpid()}\n")
+@in_run_folder
+def run_case(scenario_path: str, stop_time: float, spec: dict, run_dir: Path, engine: str = "auto") -> dict:
+    """One case's run (campaign.execute's target; in_run_folder writes its result.json, or error.txt)."""
     case = spec["case"]
-    try:
-        base = scenario_mod.load(scenario_path)
-        path = with_plant(base, scenario_path, case["plant"], run_dir) if case["plant"] else Path(scenario_path)
-        sc = scenario_mod.load(path, {**case["overrides"], base.column("operator", "cycle_file"): case["cycle"]})
-        sc.stop_time = stop_time
-        started = time.perf_counter()
-        result = engines.run(sc, engine, progress=False)
-        out = outcome(result, case, spec["interval"])
-        expected = sum(len(t) for t in case["trucks"])
-        if len(out["passes"]) != expected:
-            raise RegressError(f"the run ends at {stop_time:g} s with {len(out['passes'])} of the cycle's {expected} "
-                               "passes swung: give the case a longer stop_time")
-        out.update(case=case["case"], engine=engines.choose(sc, engine), wall_time_s=time.perf_counter() - started,
-                   made_from=spec["made_from"])
-        files.write_text(run_dir / "result.json", json.dumps({"spec": spec, **out}) + "\n")
-        (run_dir / "error.txt").unlink(missing_ok=True)
-        return {"spec": spec, **out}
-    except KeyboardInterrupt:
-        import multiprocessing
-        if multiprocessing.parent_process() is not None:  # SIGTERM in a worker: this case's cleanup has run
-            (run_dir / RUNNING).unlink(missing_ok=True)
-            os._exit(143)
-        raise
-    except Exception as err:  # one failing case is reported, the others go on
-        (run_dir / "error.txt").write_text(f"{type(err).__name__}: {err}\n\n{traceback.format_exc()}")
-        return {"spec": spec, "error": f"{type(err).__name__}: {err}"}
-    finally:
-        (run_dir / RUNNING).unlink(missing_ok=True)
+    base = scenario_mod.load(scenario_path)
+    path = with_plant(base, scenario_path, case["plant"], run_dir) if case["plant"] else Path(scenario_path)
+    sc = scenario_mod.load(path, {**case["overrides"], base.column("operator", "cycle_file"): case["cycle"]})
+    sc.stop_time = stop_time
+    started = time.perf_counter()
+    result = engines.run(sc, engine, progress=False)
+    out = outcome(result, case, spec["interval"])
+    expected = sum(len(t) for t in case["trucks"])
+    if len(out["passes"]) != expected:
+        raise RegressError(f"the run ends at {stop_time:g} s with {len(out['passes'])} of the cycle's {expected} "
+                           "passes swung: give the case a longer stop_time")
+    out.update(case=case["case"], engine=engines.choose(sc, engine), wall_time_s=time.perf_counter() - started,
+               made_from=spec["made_from"])
+    return {"spec": spec, **out}
 
 
 def made_from(case: Case) -> dict:
     """The FMU binaries' and the documents' hashes a case's outcome comes from (stored in its golden)."""
-    from shovelsim.studies.campaign import scenario_fingerprint
     fingerprint = scenario_fingerprint(case.scenario)
     spec = {**case.spec(), "scenario": case.scenario.name, "cycle": case.cycle.name}  # no host path in it
     documents = json.dumps([fingerprint["scenario"], case.cycle.read_text(encoding="utf-8"), spec],
@@ -343,7 +321,6 @@ def regress(suite: Suite, out_dir: Path, cases: list[str], overrides: dict | Non
             dask_address: str | None = None, progress: bool = True) -> Outcome:
     """Run ``cases`` on each engine (resuming finished ones in ``out_dir/cases``), compare the first engine's with
     the goldens (and every other engine's with the first's), or with ``update`` write them as the goldens."""
-    from shovelsim.studies.campaign import execute
     overrides = overrides or {}
     goldens = {} if update else {name: read_golden(suite.golden_file(name)) for name in cases}  # before any run
     specs = {engine: case_specs(suite, cases, overrides, engine) for engine in engines}

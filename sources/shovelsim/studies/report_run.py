@@ -270,9 +270,9 @@ def draw(name: str, result: master.Result, out_dir: Path) -> Path | None:
     return globals()[PLOTS[name]](plt, result, Path(out_dir) / name)
 
 
-class PlotWorkers:
-    """The run's plots drawn in processes of their own, beside the summary and the CSV (3 s of matplotlib here
-    against the run's 2 s). Made before the run: their fork server imports matplotlib while the run goes on, and
+class RunWorkers:
+    """The run's plots and its passes' bounds computed in processes of their own, beside the summary and the CSV
+    (3 s of matplotlib here against the run's 2 s). Made before the run: their fork server imports matplotlib while the run goes on, and
     each plot then has a worker forked from it. ``with`` ends them, drawn or not (an error, Ctrl-C)."""
 
     def __init__(self):
@@ -503,7 +503,7 @@ def run(path: Path, out_dir: Path | None = None, overrides: dict | None = None, 
     out_dir = Path(out_dir) if out_dir else Path("out") / sc.name
     real, staging = prepare_out_dir(out_dir)
     try:
-        with PlotWorkers() if plots else contextlib.nullcontext() as workers:
+        with RunWorkers() if plots else contextlib.nullcontext() as workers:
             result = engines.run(sc, used, progress=progress)
             if workers:
                 workers.start(result, staging)

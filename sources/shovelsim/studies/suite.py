@@ -42,7 +42,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from shovelsim.errors import ShovelsimError
-from shovelsim.sim.scenario import SAFE_NAME
+from shovelsim.sim import scenario as scenario_mod
+from shovelsim.sim.scenario import SAFE_NAME, ScenarioError, read_toml
+from shovelsim.studies.campaign import PLANTS, with_plant
+from shovelsim.studies.report_run import check_record
 
 CASE_KEYS = {"description", "scenario", "cycle", "plant", "set", "stop_time", "quick", "extends", "compare"}
 COMPARE_DEFAULTS = {
@@ -176,8 +179,6 @@ def read_cycle(path: Path, where: str) -> list[list[int]]:
 
 def load(path: str | Path) -> Suite:
     """Read and check a suite, every case's scenario, cycle, overrides and signals, before any run."""
-    from shovelsim.sim.scenario import read_toml
-
     path = Path(path)
     doc = read_toml(path, SuiteError, "suite")
     unknown = sorted(set(doc) - {"suite", "compare", "cases"})
@@ -238,10 +239,6 @@ def _resolved(path: Path, cases: dict, name: str, chain: tuple = ()) -> dict:
 
 def _case(path: Path, name: str, doc: dict, compare: dict) -> Case:
     """One resolved case, checked: its scenario loads with its plant and overrides and records its signals."""
-    from shovelsim.sim import scenario as scenario_mod
-    from shovelsim.studies.campaign import PLANTS
-    from shovelsim.studies.report_run import check_record
-
     where = f"{path}: cases.{name}"
     if not isinstance(doc.get("scenario"), str):
         raise SuiteError(f"{where}.scenario: give the scenario file, relative to the suite")
@@ -258,14 +255,13 @@ def _case(path: Path, name: str, doc: dict, compare: dict) -> Case:
     overrides = doc.get("set", {})
     if not isinstance(overrides, dict):
         raise SuiteError(f"{where}.set: a table of \"instance.parameter\" = value")
-    for key in ("quick",):
-        if not isinstance(doc.get(key, False), bool):
-            raise SuiteError(f"{where}.{key}: true or false")
+    if not isinstance(doc.get("quick", False), bool):
+        raise SuiteError(f"{where}.quick: true or false")
     compare = _merged(compare, _check_compare(path, f"cases.{name}.compare", doc.get("compare", {})))
     try:
         sc = scenario_of(scenario, plant, cycle, overrides)
         check_record(sc)
-    except scenario_mod.ScenarioError as err:
+    except ScenarioError as err:
         raise SuiteError(f"{where}: {err}") from err
     recorded = {f"{i}.{v}" for i, v in sc.record}
     missing = [s for s in compare["signals"] if s not in recorded]
@@ -278,11 +274,8 @@ def _case(path: Path, name: str, doc: dict, compare: dict) -> Case:
                 bool(doc.get("quick", False)), compare, trucks)
 
 
-
 def scenario_of(scenario: Path, plant: str | None, cycle: Path, overrides: dict):
     """The loaded (checked) scenario a case runs: its plant swapped in, its cycle and overrides applied."""
-    from shovelsim.sim import scenario as scenario_mod
-    from shovelsim.studies.campaign import with_plant
     base = scenario_mod.load(scenario)
     with tempfile.TemporaryDirectory() as scratch:
         swapped = with_plant(base, scenario, plant, Path(scratch)) if plant else scenario
@@ -291,7 +284,6 @@ def scenario_of(scenario: Path, plant: str | None, cycle: Path, overrides: dict)
 
 def check_overrides(suite: Suite, cases: list[str], overrides: dict) -> None:
     """``--set`` overrides, checked against every case's scenario (as run would) before any case runs."""
-    from shovelsim.sim.scenario import ScenarioError
     for name in cases:
         case = suite.cases[name]
         try:
