@@ -36,3 +36,17 @@ def test_nothing_that_runs_a_scenario_imports_the_build():
     running = [(module, target) for layer, module, target in imports()
                if layer in ("machine", "plants", "sim", "studies") and target.startswith("shovelsim.codegen.build")]
     assert running == []
+
+
+def test_the_architecture_doc_lists_the_layers_in_order_and_each_module_where_it_is():
+    """docs/architecture.md's layer list: one bullet per layer, in ORDER; every module it names in a layer's bullet
+    exists in that layer (so the doc cannot drift from the code unseen)."""
+    import re
+    doc = (SOURCES.parent / "docs" / "architecture.md").read_text()
+    section = doc.split("## Python side (`sources/shovelsim/`), by layer", 1)[1].split("\n## ", 1)[0]
+    bullets = re.findall(r"^- `([\w./]+)`(.*?)(?=^- |\Z)", section, flags=re.M | re.S)
+    assert [name.rstrip("/").removesuffix(".py") for name, _ in bullets] == ORDER
+    for name, text in bullets:
+        if name.endswith("/"):
+            for module in re.findall(r"`([\w]+\.py)`", text):
+                assert (PACKAGE / name / module).is_file(), f"{name}{module}"
