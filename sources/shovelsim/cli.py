@@ -40,12 +40,9 @@ ENGINE_HELP = ("auto (default): the scenario as one FMU container wherever it ca
 
 
 def _version() -> str:
-    """The package and its version (pyproject.toml), as every model description's generationTool names it."""
-    from importlib.metadata import PackageNotFoundError, version
-    try:
-        return f"shovelsim {version('shovelsim')}"
-    except PackageNotFoundError:  # run from the sources without installing
-        return "shovelsim (not installed)"
+    """The package and its version, as every model description's generationTool names it."""
+    from shovelsim import version
+    return f"shovelsim {version()}"
 
 
 def parser() -> argparse.ArgumentParser:

@@ -35,8 +35,8 @@ LICENSE = "BSD-3-Clause (the LICENSE file of the shovelsim sources)"
 
 def generation_tool() -> str:
     """What every model description names as its generation tool: the package and its version (CHANGELOG.md)."""
-    from importlib.metadata import version
-    return f"shovelsim {version('shovelsim')}"
+    from shovelsim import version
+    return f"shovelsim {version()}"
 
 TYPES = ("Real", "Integer", "Boolean", "String")
 CAUSALITIES = ("parameter", "calculatedParameter", "input", "output", "local")

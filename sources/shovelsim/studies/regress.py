@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from shovelsim import files
+from shovelsim import files, version
 from shovelsim.errors import ShovelsimError
 from shovelsim.sim import engine as engines
 from shovelsim.sim import scenario as scenario_mod
@@ -242,16 +242,8 @@ def compare(case: str, golden: dict, new: dict, tolerances: dict) -> list[Check]
 def golden_document(result: dict) -> dict:
     """A case's outcome as its golden: compact, with what it was made from."""
     return {"format": GOLDEN_FORMAT, "case": result["case"], "engine": result["engine"],
-            "made_from": {**result["made_from"], "shovelsim": _version()}, "passes": result["passes"],
+            "made_from": {**result["made_from"], "shovelsim": version()}, "passes": result["passes"],
             "trucks": result["trucks"], "signals": result["signals"]}
-
-
-def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-    try:
-        return version("shovelsim")
-    except PackageNotFoundError:
-        return "not installed"
 
 
 def differences(golden: dict, now: dict) -> list[str]:
