@@ -325,10 +325,13 @@ def test_whole_truck_runs_vary_any_fmu_parameter(tmp_path):
     assert [p["payload_true"] for p in result["passes"]] == [spec["passes"][k]["payload_kg"] for k in range(2)]
     rows = campaign_report.rows_of([result])
     assert {r["conditions"]["plant.dipper_mass"] for r in rows} == {51500.0}
-    # the dipper 3 % heavier than the estimator's model: Method II's first pass, before any tare, reads high
-    # (the plant got the parameter); the second, after the first return swing's tare, much less
+    # the dipper 3 % heavier than the estimator's model: Method II's first pass, latched before any tare, reads high
+    # (the plant got the parameter); the second, after the first return swing's tare, much less, and so does the
+    # first once weighed again with that tare
     first, second = sorted((r["pass"], r["error"]) for r in rows if r["method"] == "method_ii")
-    assert first[1] > 0.5 and abs(second[1]) < 0.5 * first[1]
+    latched = result["passes"][0]["estimates"]["method_ii"]["latched"]["payload_estimate"]
+    latched_error = (latched / spec["passes"][0]["payload_kg"] - 1) * 100
+    assert latched_error > 0.5 and abs(second[1]) < 0.5 * latched_error and abs(first[1]) < 0.5 * latched_error
     stats = campaign_report.statistics(rows, 4)
     assert stats["method_ii.all"]["trucks"] == 1  # the run is the truck
 

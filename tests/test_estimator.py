@@ -627,9 +627,38 @@ def test_tare_recovers_an_injected_dipper_mass_error_within_three_return_swings(
     carry = [float(np.median(result[f"plant.{c}"][result["operator.phase"] == 2])) for c in ("theta1", "theta2", "d3")]
     assert abs(tare[k] - payload_equivalent(dipper_error, carry)) < 0.003 * P["dipper_mass"]
     first, last = rows[0]["estimates"]["method_ii"], rows[3]["estimates"]["method_ii"]
-    assert abs(first["error_percent"]) > 1.0  # untared, the error shows
+    assert abs(first["latched"]["payload_estimate"] / rows[0]["payload_true"] - 1) > 0.01  # untared, the error shows
     assert abs(last["error_percent"]) < 0.3, last  # tared
     assert result["method_ii.tare_status"][-1] in (1, 2)  # within the plausible envelope: no drift flag
+
+
+@pytest.mark.parametrize("error", [0.03, -0.03])
+def test_a_pass_latched_before_the_first_tare_is_weighed_again_with_it(tmp_path, error):
+    """A shift's cold start, the dipper 3 % off the estimator's model: the first pass, latched with no tare, reads the
+    dipper's error with the untared sigma; at the first empty swing's tare it is weighed again as a pass latched then
+    would be (its estimate less the tare, the tare's variance for the untared one's), so most of the error goes, and
+    the FMU's truck total holds the revised value (the sum of what the report calls trusted)."""
+    dipper_error = error * P["dipper_mass"]
+    result = master.run(truck_scenario(tmp_path, [90000.0, 70000.0, 100000.0],
+                                       {"plant.dipper_mass": P["dipper_mass"] + dipper_error}), progress=False)
+    rows = report_run.passes(result)
+    first = rows[0]["estimates"]["method_ii"]
+    latched, truth = first["latched"], rows[0]["payload_true"]
+    assert first["tare"]["untared"] and abs(latched["payload_estimate"] / truth - 1) > 0.01  # the dipper shows
+    assert abs(first["payload_estimate"] - truth) < 0.35 * abs(latched["payload_estimate"] - truth), first
+    assert abs(first["payload_estimate"] - truth) < 2 * first["payload_sigma"] < latched["payload_sigma"]
+    t, tare, tare_sigma = result.time, result["method_ii.tare"], result["method_ii.tare_sigma"]
+    at_latch, at_revision = np.searchsorted(t, first["detected_swing_end_s"]), np.searchsorted(t, first["revised_s"])
+    assert first["payload_estimate"] - latched["payload_estimate"] == pytest.approx(
+        tare[at_latch] - tare[at_revision], abs=1e-6)
+    assert first["payload_sigma"] ** 2 == pytest.approx(
+        latched["payload_sigma"] ** 2 - tare_sigma[at_latch] ** 2 + tare_sigma[at_revision] ** 2, rel=1e-9)
+    assert all("latched" not in r["estimates"]["method_ii"] for r in rows[1:])  # tared when latched
+    trusted = [r["estimates"]["method_ii"] for r in rows if not r["estimates"]["method_ii"]["flagged"]]
+    assert result["method_ii.truck_payload"][-1] == pytest.approx(sum(e["payload_estimate"] for e in trusted), abs=1e-6)
+    assert result["method_ii.revisions"][-1] == 1
+    beside = rows[0]["estimates"]["motor_current"]  # its tare from Method II's (tare_mode 2): weighed again too
+    assert beside["latched"]["payload_sigma"] > beside["payload_sigma"] and beside["revised_s"] >= first["revised_s"]
 
 
 def test_empty_swings_with_the_load_pin_out_for_much_of_them_are_not_taken_for_the_tare(tmp_path):

@@ -790,6 +790,7 @@ static void estimate(Instance *inst)
     s->sigma_statistical = sigma;
     s->payload = payload - s->tare;
     s->sigma = sqrt(total * total + s->tare_var);
+    s->sigma_before_tare = total;
     s->mean = mean - s->tare;
     s->at_edge = edge; /* flags the pass when its final estimate is there (early samples may touch it) */
     if (edge && v->status == STATUS_OK) v->status = STATUS_EDGE;
@@ -1124,6 +1125,26 @@ static double choose_input(Instance *inst, Inputs *u, double dt)
                       : (s->loadpin_bad_time <= v->loadpin_grace ? s->held_tension : v->hoist_ratio * u->hoist);
 }
 
+/* A tare has been taken: its own from an empty swing (tare_mode 1), or the other estimator's tare has left its prior
+ * (2). Without a tare (0) there is nothing to weigh a pass again with. */
+static bool tared(const Instance *inst)
+{
+    const Variables *v = &inst->d.v;
+    switch (v->tare_mode) {
+    case TARE_OWN: return inst->d.s.tare_count > 0;
+    case TARE_FROM_INPUT: return isfinite(v->tare_input_sigma) && v->tare_input_sigma < v->tare_start_sigma;
+    default: return true;
+    }
+}
+
+/* A pass's flags with the alert limit held against its protection level (flag 128 set or cleared). */
+static int alert_flags(const Variables *v, int flags, double payload, double sigma)
+{
+    flags &= ~PASS_ALERT;
+    if (v->protection_factor * sigma > v->alert_limit * fmax(fabs(payload), v->alert_floor)) flags |= PASS_ALERT;
+    return flags;
+}
+
 /* A loaded swing's end: its estimate latched as the pass, summed into the truck if trusted. */
 static void latch_pass(Instance *inst)
 {
@@ -1134,13 +1155,57 @@ static void latch_pass(Instance *inst)
     s->pass_count++;
     const Variables *v = &inst->d.v;
     if (s->at_edge) s->swing_flags |= PASS_EDGE;
-    if (v->protection_factor * s->sigma > v->alert_limit * fmax(fabs(s->payload), v->alert_floor))
-        s->swing_flags |= PASS_ALERT;
+    s->swing_flags = alert_flags(v, s->swing_flags, s->payload, s->sigma);
     s->pass_flags = s->swing_flags;
     s->pass_method = s->bank_method;
     s->pass_trusted = (s->swing_flags & PASS_UNTRUSTED) == 0;
     if (s->pass_trusted) s->truck_payload += s->payload;
     else s->truck_untrusted++;
+    if (!tared(inst) && s->untared_count < MAX_UNTARED)
+        s->untared[s->untared_count++] = (UntaredPass){.pass = s->pass_count, .flags = s->pass_flags,
+                                                       .trusted = s->pass_trusted, .payload = s->payload,
+                                                       .sigma = s->sigma, .suspended = s->payload + s->tare,
+                                                       .sigma_before_tare = s->sigma_before_tare};
+}
+
+/* The first tare: the truck's passes latched before it weighed again with it, as a pass latched now would be (its
+ * estimate less the tare, the tare's sigma in its own), the alert limit held against the new protection level, and
+ * the truck's total and untrusted count corrected. They are given out one a sample (revised_pass...). */
+static void revise_untared(Instance *inst)
+{
+    const Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
+    for (int i = s->revised_count; i < s->untared_count; i++) {
+        UntaredPass *p = &s->untared[i];
+        double payload = p->suspended - s->tare, sigma = hypot(p->sigma_before_tare, sqrt(s->tare_var));
+        int flags = alert_flags(v, p->flags, payload, sigma);
+        bool trusted = (flags & PASS_UNTRUSTED) == 0;
+        if (p->trusted) s->truck_payload -= p->payload;
+        else s->truck_untrusted--;
+        if (trusted) s->truck_payload += payload;
+        else s->truck_untrusted++;
+        p->flags = flags;
+        p->trusted = trusted;
+        p->payload = payload;
+        p->sigma = sigma;
+    }
+    s->revised_count = s->untared_count;
+}
+
+/* The next revised pass not yet given out, to the revised_pass outputs (one a sample: a recorder sees each). */
+static void emit_revision(Instance *inst)
+{
+    Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
+    if (s->emitted_count >= s->revised_count) return;
+    const UntaredPass *p = &s->untared[s->emitted_count++];
+    v->revised_pass = p->pass;
+    v->revised_pass_payload = p->payload;
+    v->revised_pass_payload_sigma = p->sigma;
+    v->revised_pass_protection_level = v->protection_factor * p->sigma;
+    v->revised_pass_flags = p->flags;
+    v->revised_pass_trusted = p->trusted;
+    v->revisions = ++s->revisions;
 }
 
 static void process_sample(Instance *inst, double dt)
@@ -1153,6 +1218,7 @@ static void process_sample(Instance *inst, double dt)
         s->truck_payload = 0.0;
         s->pass_count = 0;
         s->truck_untrusted = 0;
+        s->untared_count = s->revised_count = s->emitted_count = 0; /* the truck has gone: its bill is closed */
     }
     s->last_truck_change = v->truck_change;
     const double inputs[] = {v->swing_speed, v->crowd_speed, v->hoist_speed, v->swing_current, v->crowd_current,
@@ -1226,7 +1292,9 @@ static void process_sample(Instance *inst, double dt)
         s->tare_rejected++;
         s->tare_reject_reason = TARE_REJECT_NO_SAMPLE;
     }
+    if (s->revised_count < s->untared_count && tared(inst)) revise_untared(inst);
     if (ended && s->bank_mode == BANK_PASS) latch_pass(inst);
+    emit_revision(inst);
     write_outputs(inst);
 }
 

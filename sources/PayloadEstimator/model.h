@@ -12,6 +12,17 @@
 #define NX 6 /* state: q = (theta1, theta2, d3), q' */
 
 #define DRIVE_CHECK_RECENT 3 /* one-bridge blocks the drive check's disagreement is the mean of */
+#define MAX_UNTARED 16 /* a truck's passes latched before the first tare, weighed again when it comes */
+
+/* A pass latched with no tare yet (a shift's cold start): what it is weighed again from once the first tare comes. */
+typedef struct {
+    int pass;               /* its number in the truck */
+    int flags;              /* its pass_flags at the latch */
+    bool trusted;           /* at the latch (summed into the truck then) */
+    double payload, sigma;  /* [kg] as latched; once revised, as revised */
+    double suspended;       /* [kg] the estimate before the tare: payload + the tare it was latched with */
+    double sigma_before_tare; /* [kg] its sigma without the tare's */
+} UntaredPass;
 
 /* The filters' states over the hypotheses, each quantity one row of MAX_FILTERS (the estimator's lanes read
  * consecutive filters: lib/lanes.h). */
@@ -62,6 +73,11 @@ typedef struct {
     double payload, sigma, mean; /* [kg] */
     double pass_payload, pass_sigma, truck_payload; /* [kg] */
     int pass_count;
+    double sigma_before_tare; /* [kg] the running estimate's sigma without the tare's */
+    UntaredPass untared[MAX_UNTARED]; /* the current truck's passes latched before the first tare */
+    int untared_count;
+    int revised_count, emitted_count; /* of them weighed again at the first tare, and given out (one a sample) */
+    int revisions;           /* passes weighed again since the start */
     bool last_truck_change;
     double loadpin_bad_time; /* how long the load pin has not been ok [s] */
     double held_tension;     /* its last good rope tension [N] */

@@ -121,6 +121,9 @@ def rows_of(results: list[dict]) -> list[dict]:
                              "pl": est.get("protection_level"), "from": est.get("from", method),
                              "flag_reasons": est.get("flag_reasons", []),
                              "flagged": missed or est["flagged"], "missed": missed, "brake": pass_spec["brake_in_swing"],
+                             # weighed again at the first tare (a cold start): its verdict at the latch
+                             "revised": "latched" in est,
+                             "flagged_at_latch": missed or est.get("latched", est)["flagged"],
                              "conditions": conditions, "mount_error_deg": spec["mount_error_deg"],
                              "noise_rms": spec.get("noise_rms"),
                              "settle_s": settle_time(history) if history and not missed else None,
@@ -145,6 +148,8 @@ def _pass_statistics(sel: list[dict]) -> dict:
     trusted = [r for r in sel if not r["flagged"]]
     stats = {"n": len(sel), "flagged": len(sel) - len(trusted), "flagged_share": 100.0 * (len(sel) - len(trusted)) / len(sel),
              "missed": sum(1 for r in sel if r.get("missed")), "availability": 100.0 * len(trusted) / len(sel),
+             "revised": sum(1 for r in sel if r.get("revised")),
+             "availability_at_latch": 100.0 * sum(1 for r in sel if not r.get("flagged_at_latch", r["flagged"])) / len(sel),
              # integrity: trusted passes beyond their protection level (misleading) or beyond HAZARD % (hazardous)
              "hazardous": sum(1 for r in trusted if r["error"] is not None and abs(r["error"]) > HAZARD)}
     with_level = [r for r in trusted if r.get("pl") is not None]
@@ -401,7 +406,8 @@ def _method_table(stats: dict, method: str) -> list[list[str]]:
 
 def _reported_table(stats: dict) -> list[list[str]]:
     head = ["plant", "passes", "flagged (missed)", "p95 |err| %", "max |err| %", "mean %", "2-sigma coverage %", "truck p95 %",
-            "incomplete trucks", "misleading", "hazardous", "availability %", "CRLB rms %", "efficiency"]
+            "incomplete trucks", "misleading", "hazardous", "availability % (at the latch)", "weighed again",
+            "CRLB rms %", "efficiency"]
     body = []
     for key, s in stats.items():
         label, condition = key.rsplit(".", 1)
@@ -410,8 +416,9 @@ def _reported_table(stats: dict) -> list[list[str]]:
         body.append([label.split("@")[1] if "@" in label else "all plants", str(s["n"]), f"{s['flagged']} ({s['missed']})",
                      _fmt(s.get("pass_p95")), _fmt(s.get("pass_max")), _fmt(s.get("pass_mean")),
                      _fmt(s.get("coverage"), "{:.0f}"), _fmt(s.get("truck_p95")), _fmt(s.get("incomplete_trucks"), "{}"),
-                     _fmt(s.get("misleading"), "{}"), _fmt(s.get("hazardous"), "{}"), _fmt(s.get("availability"), "{:.1f}"),
-                     _fmt(s.get("crlb_rms_percent"), "{:.2f}"), _fmt(s.get("efficiency"), "{:.2f}")])
+                     _fmt(s.get("misleading"), "{}"), _fmt(s.get("hazardous"), "{}"),
+                     f"{_fmt(s.get('availability'), '{:.1f}')} ({_fmt(s.get('availability_at_latch'), '{:.1f}')})",
+                     _fmt(s.get("revised"), "{}"), _fmt(s.get("crlb_rms_percent"), "{:.2f}"), _fmt(s.get("efficiency"), "{:.2f}")])
     return [head] + body
 
 

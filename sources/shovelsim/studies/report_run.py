@@ -141,12 +141,14 @@ def passes(result: master.Result) -> list[dict]:
     starts = [r["swing_start_s"] for r in out] + [math.inf]
     for name in estimators(result):
         latches = _latches(result, name)
+        latch_rows = {}  # record index of a latch -> the row it is the estimate of
         for i, row in enumerate(out):
             found = [k for k in latches if starts[i] <= t[k] < starts[i + 1]]
             if not found:
                 row["estimates"][name] = {"payload_estimate": None, "detected": False}
                 continue
             k = found[0]
+            latch_rows[k] = row
             estimate, sigma = float(result[f"{name}.pass_payload"][k]), float(result[f"{name}.pass_payload_sigma"][k])
             swing = (t >= row["swing_start_s"]) & (t <= t[k])
             status = result[f"{name}.status"][swing].astype(int)
@@ -173,11 +175,38 @@ def passes(result: master.Result) -> list[dict]:
             else:  # an input the estimate cannot trust (brake, invalid, numerical, fallback); held is not flagged
                 entry["flagged"] = bool(np.any(status >= 2))
             row["estimates"][name] = entry
+        _apply_revisions(result, name, latch_rows)
     reported = result.scenario.raw["scenario"].get("reported")
     for row in out:
         if reported in row["estimates"]:
             row["reported"] = reported_entry(row["estimates"], reported)
     return out
+
+
+def _apply_revisions(result: master.Result, name: str, latch_rows: dict[int, dict]) -> None:
+    """A pass the estimator weighed again at the first tare (``revisions`` stepping; a shift's cold start): its
+    entry becomes the revised one (what the truck total holds), the figures at its latch kept under ``latched``."""
+    if f"{name}.revisions" not in result.columns:
+        return
+    t = result.time
+    count = result[f"{name}.revisions"]
+    number = result[f"{name}.pass_count"]
+    for r in (k for k in range(1, len(count)) if count[k] > count[k - 1]):
+        revised = int(result[f"{name}.revised_pass"][r])
+        earlier = [k for k in latch_rows if k < r and int(number[k]) == revised]
+        if not earlier:
+            continue  # a pass the report did not see latch (its swing outside the record)
+        row = latch_rows[max(earlier)]
+        entry = row["estimates"][name]
+        flags = int(result[f"{name}.revised_pass_flags"][r])
+        estimate = float(result[f"{name}.revised_pass_payload"][r])
+        entry["latched"] = {key: entry[key] for key in ("payload_estimate", "payload_sigma", "protection_level",
+                                                       "flags", "flagged") if key in entry}
+        entry.update({"payload_estimate": estimate, "payload_sigma": float(result[f"{name}.revised_pass_payload_sigma"][r]),
+                      "protection_level": float(result[f"{name}.revised_pass_protection_level"][r]),
+                      "error_percent": (estimate / row["payload_true"] - 1) * 100 if row["payload_true"] else None,
+                      "flags": flags, "flag_reasons": [text for bit, text in PASS_FLAGS.items() if flags & bit],
+                      "flagged": not bool(result[f"{name}.revised_pass_trusted"][r]), "revised_s": float(t[r])})
 
 
 def reported_entry(estimates: dict, reported: str) -> dict:
@@ -422,7 +451,7 @@ def _plot_estimates(plt, result: master.Result, path: Path) -> Path | None:
 def _cell(e: dict) -> str:
     if e.get("payload_estimate") is None:
         return f" {'not detected':>34} |"
-    flag = " !" if e["flagged"] else "  "
+    flag = ("*" if "latched" in e else " ") + ("!" if e["flagged"] else " ")
     error = "    n/a" if e["error_percent"] is None else f"{e['error_percent']:+6.2f}%"  # an empty pass
     return f" {e['payload_estimate'] / 1e3:17.2f} t {error} {e['payload_sigma'] / 1e3:5.2f} t{flag}|"
 
@@ -466,6 +495,11 @@ def print_table(s: dict) -> None:
                       for why in e.get("flag_reasons", ["untrusted input"]) if why in UNTRUSTED_REASONS})
     if reasons:
         print("! flagged, untrusted: " + "; ".join(reasons))
+    revised = [(r["pass"], e) for r in s["passes"] for e in r["estimates"].values() if "latched" in e]
+    if revised:
+        pass_number, e = revised[0]
+        print(f"* weighed again at the first tare (latched before it, with the dipper's prior: pass {pass_number} read "
+              f"{e['latched']['payload_estimate'] / 1e3:.2f} t, sigma {e['latched']['payload_sigma'] / 1e3:.2f} t)")
 
 
 RUN_FILES = {"results.csv", "summary.json", "motions.png", "rope_tension.png", "payload_estimates.png"}
