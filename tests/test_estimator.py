@@ -661,6 +661,26 @@ def test_a_pass_latched_before_the_first_tare_is_weighed_again_with_it(tmp_path,
     assert beside["latched"]["payload_sigma"] > beside["payload_sigma"] and beside["revised_s"] >= first["revised_s"]
 
 
+def test_the_model_error_is_counted_once_in_a_tared_pass_not_again_in_its_tare(tmp_path):
+    """The model's error (model_error) is a relative error of the machine, common to its empty and loaded swings:
+    the tare takes the empty attachment's share off with it. So it widens a tared pass by model_error times the
+    pass's whole suspended mass (payload plus the attachment's equivalent), once, and leaves the tare's sigma as
+    it was."""
+    runs = {}
+    for model_error in (0.0015, 0.01):
+        sc = truck_scenario(tmp_path, [90000.0, 70000.0], {"method_ii.model_error": model_error})
+        sc.record.append(("method_ii", "attachment_mass"))
+        result = master.run(sc, progress=False)
+        runs[model_error] = result, report_run.passes(result)[1]["estimates"]["method_ii"]
+    (narrow, tared_narrow), (wide, tared_wide) = runs[0.0015], runs[0.01]
+    assert tared_narrow["tare"]["count"] == tared_wide["tare"]["count"] == 1
+    assert wide["method_ii.tare_sigma"][-1] == pytest.approx(narrow["method_ii.tare_sigma"][-1], rel=1e-3)
+    k = np.searchsorted(wide.time, tared_wide["detected_swing_end_s"])
+    suspended = tared_wide["payload_estimate"] + wide["method_ii.attachment_mass"][k]
+    added = math.sqrt(tared_wide["payload_sigma"] ** 2 - tared_narrow["payload_sigma"] ** 2)
+    assert added == pytest.approx(math.sqrt(0.01 ** 2 - 0.0015 ** 2) * suspended, rel=0.05)
+
+
 def test_empty_swings_with_the_load_pin_out_for_much_of_them_are_not_taken_for_the_tare(tmp_path):
     """Beyond the envelope's corner (Exudyn plant, rope damping 0.015 and EA -30 %, 300 kN digging, 120-130 t passes):
     the rope recoils from each dump nearly slack, the pin's force leaves its calibrated range for much of the empty

@@ -775,17 +775,19 @@ static void estimate(Instance *inst)
     /* A rope ringing hard (lightly damped, soft) biases what the rigid model makes of the swing, to second order in
      * the bounce: bounce_error times the swing's mean square of the bounce over the mean tension. */
     double ringing = v->bounce_error * mean_ringing(s);
-    double systematic =
-        sqrt(bias * bias + v->model_error * v->model_error + friction_error * friction_error + ringing * ringing) *
-        suspended;
-    double total = sqrt(sigma * sigma * fmax(1.0, nis_ratio) + systematic * systematic);
+    /* The load pin's bias and the model's error are relative errors of the machine, common to its loaded and empty
+     * swings: the tare takes the empty attachment's share of them off with it. They are counted once, in the pass's
+     * sigma over its whole suspended mass, not again in the tare's (each empty swing's own errors only). */
+    double common = hypot(bias, v->model_error) * suspended, own = hypot(friction_error, ringing) * suspended;
+    double widened = sigma * sigma * fmax(1.0, nis_ratio); /* [kg^2] */
     bool edge = best == 0 || best == n - 1; /* the likelihood still rises at the range's end: beyond it */
     if (s->bank_mode == BANK_TARE) {
         s->tare_estimate = payload;
-        s->tare_estimate_sigma = total;
+        s->tare_estimate_sigma = sqrt(widened + own * own);
         s->tare_edge = edge;
         return;
     }
+    double total = sqrt(widened + common * common + own * own);
     /* A loaded swing: less the tare (the empty attachment's difference from the model, in payload terms). */
     s->sigma_statistical = sigma;
     s->payload = payload - s->tare;
