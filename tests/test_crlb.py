@@ -57,17 +57,24 @@ def test_the_bound_steps_every_0_1_s_as_it_would_every_10_ms_and_information_nev
     assert 0.0005 < coarse / row["payload_true"] < 0.01  # 0.05..1 %: the sensors' stated noise over a swing
 
 
-def test_the_run_summary_carries_each_passes_bound_below_the_estimators_statistical_sigma(truck):
-    """summary.json: pass_crlb_sigma per loaded pass; the Method II filter's own (statistical) sigma of a tared pass,
-    the same model with the same noise, is not below the bound of its information."""
+def test_the_run_summary_carries_each_passes_bound_under_the_pins_measured_noise(truck):
+    """summary.json: pass_crlb_sigma per loaded pass, under the load pin's noise as the processor measured it (its
+    white equivalent, about 5.8 %). Under the estimator's own tension_noise (3.5 %, the same model with the same
+    noise) the bound lies below the Method II filter's own statistical sigma of a tared pass; under the pin's real
+    noise it is higher, by less than the noises' ratio (the resolvers' information is the same)."""
     result, rows = truck
     s = report_run.summary(result, report_run.pass_bounds(result))
     bounds = [r["pass_crlb_sigma"] for r in s["passes"]]
     assert all(b is not None and b > 0 for b in bounds)
+    columns = {key: result.by_role(*key) for key in crlb.RECORD}
+    own_noise = crlb.noise_of(result.scenario.fmus["method_ii"])
     latch = [k for k in report_run._latches(result, "method_ii")]
     statistical = [float(result["method_ii.payload_sigma_statistical"][k]) for k in latch]
-    for bound, sigma in zip(bounds[1:], statistical[1:]):  # tared passes
-        assert sigma >= 0.95 * bound, (sigma, bound)
+    for (start, end, mass, _), bound, sigma in list(zip(crlb.windows(result, rows), bounds, statistical))[1:]:
+        own = crlb.pass_bound(result.time, columns, start, end, mass, own_noise)  # tared passes, as the filter sees
+        ratio = crlb.measured_noise(result, start, end) / own_noise["tension_noise"]
+        assert sigma >= 0.95 * own, (sigma, own)
+        assert 1.5 < ratio < 1.9 and own < bound < ratio * own, (own, bound, ratio)
 
 
 def test_efficiency_is_the_rms_error_over_the_rms_bound_of_the_trusted_passes():

@@ -681,6 +681,30 @@ def test_the_model_error_is_counted_once_in_a_tared_pass_not_again_in_its_tare(t
     assert added == pytest.approx(math.sqrt(0.01 ** 2 - 0.0015 ** 2) * suspended, rel=0.05)
 
 
+def test_the_pin_noise_the_processor_measures_widens_the_statistical_sigma(tmp_path):
+    """The filters take the filtered tension's samples as independent at tension_noise (3.5 %, their spread); the
+    processor measures their white equivalent (rope_tension_noise, about 5.8 % here), so the likelihood overstates
+    the information by the ratio r of the two: the statistical width is widened by r, the estimate left as it was
+    (the same bits before the tare as with the measurement off), and a pass's variance grows by at least (r^2 - 1) times the
+    statistical width's square, its sigma by at most r."""
+    runs = {}
+    for name, overrides in (("measured", {}), ("off", {"processor.noise_time": 0.0})):
+        pin = {"loadpin.noise_rms": 0.09, "loadpin.seed": 3, **overrides}  # the machine file's pin noise
+        result = master.run(truck_scenario(tmp_path, [90000.0, 40000.0], pin), progress=False)
+        runs[name] = result, [r["estimates"]["method_ii"] for r in report_run.passes(result)]
+    (measured, with_noise), (off, without) = runs["measured"], runs["off"]
+    for entry, bare in zip(with_noise, without):
+        k = np.searchsorted(measured.time, entry["detected_swing_end_s"])
+        before_tare = [e.get("latched", e)["payload_estimate"] + r["method_ii.tare"][k]
+                       for e, r in ((entry, measured), (bare, off))]
+        assert before_tare[0] == before_tare[1]  # the filters' estimate as it was (the tare's weights differ)
+        ratio = measured["processor.rope_tension_noise"][k] / 0.035
+        statistical = measured["method_ii.payload_sigma_statistical"][k]
+        assert 1.5 < ratio < 1.9 and off["processor.rope_tension_noise"][k] == 0.0
+        assert entry["payload_sigma"] ** 2 - bare["payload_sigma"] ** 2 >= (ratio ** 2 - 1) * statistical ** 2 * 0.999
+        assert bare["payload_sigma"] < entry["payload_sigma"] <= ratio * bare["payload_sigma"]
+
+
 def test_empty_swings_with_the_load_pin_out_for_much_of_them_are_not_taken_for_the_tare(tmp_path):
     """Beyond the envelope's corner (Exudyn plant, rope damping 0.015 and EA -30 %, 300 kN digging, 120-130 t passes):
     the rope recoils from each dump nearly slack, the pin's force leaves its calibrated range for much of the empty

@@ -13,7 +13,7 @@ from scipy.signal import firwin, lfilter
 
 from shovelsim.studies import calibration
 from shovelsim.studies.alignment import tension_ratio
-from shovelsim.studies.loadpin_chain import pin_force, run_chain, static_error, steady_statistics
+from shovelsim.studies.loadpin_chain import STEADY_WINDOWS, pin_force, run_chain, static_error, steady_statistics
 
 from conftest import PHI, PSI1, PSI2, fmu, vm_from_bridge
 
@@ -525,3 +525,32 @@ def test_self_calibration_starts_from_the_previous_shift_and_holds_it_without_a_
     assert np.all(c["mount_offset"] == offset) and np.all(c["alignment_status"] == 2)  # no reference: held
     carry = (run.time > 14) & (run.time < 20)  # the carry, with a rope bounce: its mean (the FIR delays it)
     assert abs(c["rope_tension_filtered"][carry].mean() / c["tension_true"][carry].mean() - 1) < 0.003
+
+
+@pytest.mark.parametrize("noise", [0.05, 0.09])
+def test_the_processor_measures_the_tension_noise_and_its_white_equivalent(noise):
+    """rope_tension_noise against numpy on the same run: the raw tension's relative spread per sample in the
+    profile's steady windows (within 10 %), which is also the filtered tension's white equivalent: the spread of
+    its means over 0.5 s blocks times the root of the block's length (within 35 %: some 40 blocks), though its own
+    per-sample spread is far smaller. Noise off, it reads next to nothing through the profile's moves and bounce."""
+    run = run_chain(sensor_parameters={"noise_rms": noise}, progress=False)
+    c, t = run.columns, run.time
+    raw, filtered, block = [], [], 50
+    for t0, t1 in ((t0 + 0.5, t1) for t0, t1 in STEADY_WINDOWS):  # the filter flushed
+        sel = (t >= t0) & (t <= t1)
+        truth = c["tension_true"][sel]
+        raw.append(c["rope_tension"][sel] / truth - 1)
+        error = c["rope_tension_filtered"][sel] / truth - 1
+        means = error[:len(error) // block * block].reshape(-1, block).mean(axis=1)
+        filtered.append(means - means.mean())
+    raw_sigma = float(np.sqrt(np.mean(np.concatenate([r - r.mean() for r in raw]) ** 2)))
+    white = float(np.sqrt(np.mean(np.concatenate(filtered) ** 2) * block))
+    measured = float(np.median(c["rope_tension_noise"][t > 5.0]))
+    assert measured == pytest.approx(raw_sigma, rel=0.10)
+    assert white == pytest.approx(measured, rel=0.35)
+    per_sample = float(np.std(np.concatenate([c["rope_tension_filtered"][(t >= a + 0.5) & (t <= b)] /
+                                              c["tension_true"][(t >= a + 0.5) & (t <= b)] for a, b in STEADY_WINDOWS])))
+    assert per_sample < 0.75 * measured
+    assert c["rope_tension_noise"][t < 0.5].max() == 0.0  # no figure before 1 s of samples
+    quiet = run_chain(sensor_parameters={"noise_rms": 0.0}, progress=False).columns["rope_tension_noise"]
+    assert quiet[-1] < 0.05 * measured

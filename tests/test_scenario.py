@@ -231,7 +231,7 @@ def test_a_connector_group_wires_exactly_its_members_written_out_by_hand(tmp_pat
     key = lambda c: (c.source, c.output, c.target, c.input, c.kind)
     grouped = {key(c) for c in scenario.load(scenario.default_scenario()).connections}
     written = {key(c) for c in scenario.load(broken(tmp_path, text)).connections}
-    assert grouped == written and len(grouped) == 82
+    assert grouped == written and len(grouped) == 85
 
 
 def test_quiet_verbose_and_a_log_file(tmp_path, capsys):

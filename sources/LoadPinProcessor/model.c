@@ -541,6 +541,40 @@ static double tension_bias_sigma(const Instance *inst, bool kinematic_tension)
     return kinematic_tension ? 0.0 : fabs(tan(0.5 * s->good[3])) * sd;
 }
 
+/* The raw tension's noise, for the estimators (rope_tension_noise): the second difference of three good samples in a
+ * row, relative to the filtered tension, has the variance 6 sigma^2 for a white noise of relative sigma per sample,
+ * and next to nothing from the rope's motion (a 1.5 Hz bounce of +-30 % moves it by 0.3 % of the tension). Its mean
+ * square, over all samples at first, then exponentially over noise_time, each sample clipped at NOISE_CLIP times the
+ * estimate so far (a dig's jumps are not noise). The filtered tension's white equivalent is this raw sigma: the FIR
+ * passes the noise's low frequencies, where a swing's information lies, whole. */
+#define NOISE_MIN_SAMPLES 100 /* 1 s: before, no figure (0) */
+#define NOISE_CLIP 4.0
+#define NOISE_TENSION_FLOOR 1e5 /* [N] below, a slack rope: no sample */
+static void track_noise(Instance *inst, bool good)
+{
+    Variables *v = &inst->d.v;
+    ModelState *s = &inst->d.s;
+    if (!good || !(v->noise_time > 0.0)) {
+        s->tension_run = 0; /* a difference across a fault is not noise */
+    } else {
+        s->tension_recent[2] = s->tension_recent[1];
+        s->tension_recent[1] = s->tension_recent[0];
+        s->tension_recent[0] = s->good[2];
+        if (s->tension_run < 3) s->tension_run++;
+        double reference = fabs(v->rope_tension_filtered);
+        if (s->tension_run == 3 && reference > NOISE_TENSION_FLOOR) {
+            double d = (s->tension_recent[0] - 2.0 * s->tension_recent[1] + s->tension_recent[2]) / reference;
+            double sample = d * d / 6.0;
+            if (s->tension_noise_samples >= NOISE_MIN_SAMPLES)
+                sample = fmin(sample, NOISE_CLIP * NOISE_CLIP * s->tension_noise_var);
+            s->tension_noise_samples++;
+            double weight = fmax(1.0 / (double)s->tension_noise_samples, v->sample_period / v->noise_time);
+            s->tension_noise_var += weight * (sample - s->tension_noise_var);
+        }
+    }
+    v->rope_tension_noise = s->tension_noise_samples >= NOISE_MIN_SAMPLES ? sqrt(s->tension_noise_var) : 0.0;
+}
+
 /* One sample: stage I to III, the filters, the self-calibration. */
 static void process_sample(Instance *inst)
 {
@@ -590,6 +624,7 @@ static void process_sample(Instance *inst)
     v->rope_angle = s->good[3];
     v->wrap_angle = s->have_good ? M_PI - s->good[3] : 0.0;
     filter_outputs(inst, status, kinematic_delayed, delayed_ok);
+    track_noise(inst, good);
     if (v->self_calibration && status == STATUS_OK && kinematic_ok && raw_force >= v->alignment_min_force) {
         self_calibrate(inst, bridge, raw_force, raw_beta);
     } else { /* a block holds consecutive good samples only */

@@ -36,6 +36,12 @@ typedef struct {
     int block_count;
     int64_t alignment_samples, alignment_blocks;
     int alignment_status, alignment_jumps;
+    /* The raw tension's noise (noise_time): its latest good samples [N], how many in a row, the mean square of
+     * their second difference over 6, relative to the filtered tension, and how many samples it holds. */
+    double tension_recent[3];
+    int tension_run;
+    double tension_noise_var;
+    int64_t tension_noise_samples;
     double start_time;  /* [s] */
     int64_t next_sample; /* index of the next sample instant start_time + k * sample_period */
 } ModelState;

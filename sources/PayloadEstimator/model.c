@@ -328,6 +328,17 @@ static void track_tension(Instance *inst, double tension, double dt)
     s->tension_var += (1.0 - exp(-dt / (2.0 * v->bounce_time))) * (y * y - s->tension_var);
 }
 
+/* How much the filters overstate the load pin's information at this sample: the filtered tension's white
+ * equivalent as the processor measures it (rope_tension_noise) over the noise the filters take its samples as
+ * independent with (tension_noise, times one_bridge_noise on one bridge), at least 1 (a quieter pin than assumed
+ * is not taken for a better one); 1 where the processor gives none. The filters keep their noise (their estimate as
+ * tuned); the statistical width is scaled by the swing's mean of this. */
+static double pin_noise_ratio(const Variables *v, double filters_noise)
+{
+    bool measured = isfinite(v->rope_tension_noise) && v->rope_tension_noise > 0.0 && filters_noise > 0.0;
+    return measured ? fmax(1.0, v->rope_tension_noise / filters_noise) : 1.0;
+}
+
 /* Variance of the rope tension's bounce [N^2]: the band's variance less what the load pin's white noise
  * (tension_noise) leaves in it, the band-pass's noise gain alpha / (1 + alpha) of the noise's variance. */
 static double bounce_variance(const Instance *inst)
@@ -437,6 +448,8 @@ static void reset_bank(Instance *inst, const double z[7], const double r_diag[7]
     s->bank_samples = s->pin_out_samples = 0;
     s->bias_sum = 0.0;
     s->bias_count = 0;
+    s->noise_ratio_sum = 0.0;
+    s->noise_ratio_count = 0;
 }
 
 /* After a bridged load-pin fault: every filter restarts from this measurement, as at the swing's start, but the
@@ -779,7 +792,11 @@ static void estimate(Instance *inst)
      * swings: the tare takes the empty attachment's share of them off with it. They are counted once, in the pass's
      * sigma over its whole suspended mass, not again in the tare's (each empty swing's own errors only). */
     double common = hypot(bias, v->model_error) * suspended, own = hypot(friction_error, ringing) * suspended;
-    double widened = sigma * sigma * fmax(1.0, nis_ratio); /* [kg^2] */
+    /* the statistical width, widened by the innovations and (the load pin's input) by its noise's white equivalent */
+    double noise_ratio = s->bank_method == METHOD_MOTOR_CURRENT || s->noise_ratio_count == 0
+                             ? 1.0
+                             : s->noise_ratio_sum / (double)s->noise_ratio_count;
+    double widened = sigma * sigma * fmax(1.0, nis_ratio) * noise_ratio * noise_ratio; /* [kg^2] */
     bool edge = best == 0 || best == n - 1; /* the likelihood still rises at the range's end: beyond it */
     if (s->bank_mode == BANK_TARE) {
         s->tare_estimate = payload;
@@ -1273,6 +1290,10 @@ static void process_sample(Instance *inst, double dt)
             double check = checked ? fmin(drive_disagreement_sigma(inst), 1.0) : 0.0;
             s->bias_sum += u.method == METHOD_MOTOR_CURRENT ? 0.0 : hypot(v->rope_tension_bias_sigma, check);
             s->bias_count++;
+        }
+        if (u.method != METHOD_MOTOR_CURRENT) {
+            s->noise_ratio_sum += pin_noise_ratio(v, u.tension_noise);
+            s->noise_ratio_count++;
         }
         update_bank(inst, &u, z, r_diag, m, dt);
         s->hoist_friction_sum += hoist_friction_scale(inst) *

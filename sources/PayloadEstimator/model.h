@@ -90,6 +90,8 @@ typedef struct {
     int64_t bank_samples, pin_out_samples; /* the running bank's samples, and those with the load pin not ok */
     double bias_sum; /* the running bank's sum of the load pin's rope_tension_bias_sigma, over bias_count samples */
     int64_t bias_count;
+    double noise_ratio_sum; /* the running bank's sum of the pin noise's ratio (measured over the filters'), */
+    int64_t noise_ratio_count; /* over this many samples */
     /* The hoist friction learned against the load pin: per block of moving samples the least-squares scale of the
      * model's friction to the observed one, then their mean and spread over the blocks (Welford). */
     double friction_block_mm, friction_block_mo; /* sums of f_model^2 and f_model f_observed [N^2 m^2] */

@@ -62,7 +62,7 @@ import numpy as np
 from tqdm import tqdm
 
 from shovelsim import files
-from shovelsim.errors import ShovelsimError, exit_reason
+from shovelsim.errors import ShovelsimError, check_interrupted, exit_reason
 from shovelsim.sim.scenario import SAFE_NAME, _short
 
 PASS_VARIABLES = ("payload_kg", "swing_deg", "brake_in_swing", "dig_resistance_N")
@@ -683,6 +683,7 @@ def execute(target, args: list[tuple], desc: str, workers: int | None = None, da
     def collect(results):
         nonlocal failed, bar
         for result in results:
+            check_interrupted()  # a Ctrl-C whose exception was lost (raised inside a __del__) ends the runs here
             if bar is None:
                 bar = tqdm(total=len(args), desc=desc, unit="run", disable=not progress)
             bar.update(1)

@@ -39,6 +39,7 @@ RECORD = (("plant", "theta1"), ("plant", "theta2"), ("plant", "d3"), ("plant", "
 # the estimator's parameters the bound takes (its instance's values, as the run had them)
 PROCESS_NOISE = ("tension_noise", "current_noise", "friction_uncertainty", "friction_time")
 NOISE_PARAMETERS = ("resolver_counts_per_rev", "angle_noise", "speed_noise", "payload_max", *PROCESS_NOISE)
+MEASURED_NOISE = "rope_tension_noise"  # the processor's output the bound takes the pin's noise from, where recorded
 
 
 def noise_of(spec) -> dict:
@@ -130,11 +131,29 @@ def recorded(result) -> bool:
         spec.path.stem == "PayloadEstimator" for spec in sc.fmus.values())
 
 
+def measured_noise(result, start: float, end: float) -> float | None:
+    """The load pin's tension noise as the processor measured it over [start, end] (its median there): the filtered
+    tension's white equivalent, relative per sample; None where the record lacks it or it has no figure yet."""
+    sc = result.scenario
+    if "processor" not in sc.roles or sc.column("processor", MEASURED_NOISE) not in result.columns:
+        return None
+    window = (result.time >= start) & (result.time <= end)
+    values = np.asarray(result.by_role("processor", MEASURED_NOISE), dtype=float)[window]
+    figure = float(np.median(values)) if values.size else 0.0
+    return figure if figure > 0.0 else None
+
+
 def window_bound(result, start: float, end: float, mass: float, estimator: str) -> float:
     """The bound [kg] of a pass swung over [start, end] with true payload ``mass`` [kg] in ``result``, with the noise
-    parameters of the estimator instance ``estimator``."""
+    parameters of the estimator instance ``estimator``, but the load pin's noise as the processor measured it where
+    the record has it (measured_noise: the filtered tension's white equivalent, the noise the pin really has; the
+    estimator's tension_noise takes the filtered samples as independent)."""
     columns = {key: result.by_role(*key) for key in RECORD}
-    return pass_bound(result.time, columns, start, end, mass, noise_of(result.scenario.fmus[estimator]))
+    noise = noise_of(result.scenario.fmus[estimator])
+    measured = measured_noise(result, start, end)
+    if measured is not None:
+        noise["tension_noise"] = measured
+    return pass_bound(result.time, columns, start, end, mass, noise)
 
 
 def windows(result, rows: list[dict]) -> list[tuple[float, float, float, str] | None]:

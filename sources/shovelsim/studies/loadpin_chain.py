@@ -80,7 +80,7 @@ def run_chain(stop_time: float = PROFILE[-1][0], sensor_parameters: dict | None 
     ratio = int(round(PROCESSOR_STEP / SENSOR_STEP))
     names = ["rope_tension", "rope_angle", "rope_tension_filtered", "rope_angle_filtered", "pin_force",
              "load_angle", "status", "filtered_status", "iterations", "mount_offset", "mount_offset_sigma",
-             "alignment_status", "alignment_jumps", "rope_tension_bias_sigma"]
+             "alignment_status", "alignment_jumps", "rope_tension_bias_sigma", "rope_tension_noise"]
     rec = {k: np.zeros(n_out + 1) for k in ["tension_true", "alpha_true", "Vm_x", "Vm_y", *names]}
     fx0, fy0 = pin_force(*rope_profile(0.0))
     sensor_start = {**(sensor_parameters or {}), "force_x": float(fx0), "force_y": float(fy0)}
