@@ -401,7 +401,10 @@ def test_ctrl_c_cancels_the_queue_keeps_every_finished_run_and_says_how_to_resum
     path.write_text(path.read_text().replace("runs = 3", f"runs = {runs}"))
     out = tmp_path / "out"
     command = [sys.executable, "-m", "shovelsim", "campaign", str(path), "--out", str(out), "--workers", "1"]
-    child = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # Ctrl-C as a terminal gives it: a harness started in the background (`make test &`) ignores SIGINT, which its
+    # children would inherit (Python then leaves Ctrl-C ignored, as the CLI does on purpose)
+    child = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 300
     while not list((out / "runs").glob("*/result.json")) and time.monotonic() < deadline:
         time.sleep(0.2)

@@ -84,3 +84,32 @@ def test_efficiency_is_the_rms_error_over_the_rms_bound_of_the_trusted_passes():
     rows = [row(300.0, 200.0), row(-400.0, 100.0), row(5000.0, 100.0, flagged=True)]  # the flagged one left out
     stats = campaign_report._pass_statistics(rows)
     assert stats["efficiency"] == pytest.approx(math.sqrt((300 ** 2 + 400 ** 2) / 2) / math.sqrt((200 ** 2 + 100 ** 2) / 2))
+
+
+def test_monte_carlo_on_the_rigid_plant_with_the_model_matching_stays_above_the_bound_and_near_it(tmp_path):
+    """The same 90 t pass on the rigid plant, frictionless on both sides (the estimator's model is the plant's), the
+    tare off, only the sensors' noise drawn anew (12 seeds): the spread of Method II's estimates is a lower bound's
+    business, so it is not below the bound under the pin's measured noise (within the spread's own 25 % sampling
+    error at 12 draws), and an efficient filter stays near it (below twice); the bound at the filters' own 3.5 %,
+    which takes the FIR's correlated samples as independent, lies below what the runs scatter by."""
+    cycle = tmp_path / "cycle.csv"
+    cycle.write_text("pass,payload_kg,dig_s,dig_resistance_N,swing_deg,brake_in_swing,dump_s,new_truck\n"
+                     "1,90000,6.0,150000,90,0,2.5,1\n")
+    frictionless = {f"{role}.{a}_{k}": 0.0 for role in ("plant", "method_ii") for a in ("swing", "crowd", "hoist")
+                    for k in ("coulomb", "viscous")}
+    estimates, bounds, own_bounds = [], [], []
+    for seed in range(1, 13):
+        sc = scenario.load(scenario.default_scenario(), {
+            **frictionless, "operator.cycle_file": str(cycle), "method_ii.tare_mode": 0, "loadpin.seed": seed,
+            "drives.seed": seed, "loadpin.conditioner_accuracy": 0.0})
+        sc.stop_time = 24.0
+        result = engine.run(sc, progress=False)
+        (row,) = report_run.passes(result)
+        estimates.append(row["estimates"]["method_ii"]["payload_estimate"])
+        (window,) = crlb.windows(result, [row])
+        bounds.append(crlb.window_bound(result, *window))
+        columns = {key: result.by_role(*key) for key in crlb.RECORD}
+        own_bounds.append(crlb.pass_bound(result.time, columns, *window[:3], crlb.noise_of(sc.fmus["method_ii"])))
+    spread, bound, own = float(np.std(estimates, ddof=1)), float(np.mean(bounds)), float(np.mean(own_bounds))
+    assert 0.75 * bound < spread < 2.0 * bound, (spread, bound)
+    assert own < 0.8 * bound and own < spread, (own, bound, spread)
